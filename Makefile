@@ -1,0 +1,16 @@
+# dd_sph: `make demo` runs the main job, `make test` runs the tests; both set up first.
+PY      := .venv/bin/python
+MPIEXEC ?= mpiexec.openmpi
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+export OMPI_MCA_rmaps_base_oversubscribe := 1
+
+.PHONY: setup demo test
+setup:
+	bash scripts/setup.sh
+
+demo: setup
+	$(PY) -m dd_sph run jobs/lj_melt.toml
+
+test: setup
+	$(PY) -m pytest -q

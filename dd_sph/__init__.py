@@ -1,0 +1,1 @@
+"""dd_sph: a domain-decomposed particle simulator."""

@@ -1,0 +1,281 @@
+"""Every setting of a job as frozen dataclasses, loaded from TOML and validated.
+
+A job file has one table per dataclass below (``[system]``, ``[box]``, ...).
+Loading checks names (unknown keys, with the nearest known one suggested),
+types, and values; every message names the key, the value and what is allowed.
+``--set section.key=value`` overrides are applied to the TOML tables before
+loading, so they are checked the same way.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import ConfigError
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SystemConfig:
+    """Initial particles: a lattice (``fcc``, ``bcc``, ``sc``) or explicit ``positions``."""
+
+    lattice: str = "fcc"
+    density: float = 0.8442
+    cells: tuple[int, int, int] = (10, 10, 10)
+    positions: tuple[Vec3, ...] = ()
+    velocities: tuple[Vec3, ...] = ()
+    types: tuple[int, ...] = ()
+    mass: float = 1.0
+    temperature: float = 1.0
+    seed: int = 12345
+
+    def validate(self):
+        _choice("system.lattice", self.lattice, ("fcc", "bcc", "sc", "none"))
+        if self.lattice == "none":
+            if not self.positions:
+                raise ConfigError("system.positions is empty: with system.lattice = \"none\" "
+                                  "give the particles as a list of [x, y, z]")
+            for key, seq in (("velocities", self.velocities), ("types", self.types)):
+                if seq and len(seq) != len(self.positions):
+                    raise ConfigError(f"system.{key} has {len(seq)} entries but system.positions "
+                                      f"has {len(self.positions)}: give one per particle or none")
+            if any(t < 0 for t in self.types):
+                raise ConfigError(f"system.types = {list(self.types)}: types are integers >= 0")
+        else:
+            _positive("system.density", self.density)
+            if any(c < 1 for c in self.cells):
+                raise ConfigError(f"system.cells = {list(self.cells)}: each count must be >= 1")
+        _positive("system.mass", self.mass)
+        _nonnegative("system.temperature", self.temperature)
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    """Box ``[origin, origin + edges)``; ``edges`` may be left out for a lattice (cells * a)."""
+
+    edges: Vec3 | None = None
+    origin: Vec3 = (0.0, 0.0, 0.0)
+    periodic: tuple[bool, bool, bool] = (True, True, True)
+
+    def validate(self):
+        if self.edges is not None:
+            for d, e in zip("xyz", self.edges):
+                if not e > 0:
+                    raise ConfigError(f"box.edges = {list(self.edges)}: the {d} edge must be > 0")
+
+
+@dataclass(frozen=True)
+class LJPair:
+    """Lennard-Jones coefficients of one type pair."""
+
+    types: tuple[int, int] = (0, 0)
+    epsilon: float = 1.0
+    sigma: float = 1.0
+    cutoff: float = 2.5
+
+
+@dataclass(frozen=True)
+class LJConfig:
+    """Truncated Lennard-Jones; unlisted unlike pairs mix geometrically from the like pairs."""
+
+    pairs: tuple[LJPair, ...] = (LJPair(),)
+    shift: bool = False
+
+    def validate(self):
+        if not self.pairs:
+            raise ConfigError("lj.pairs is empty: give at least [[lj.pairs]] types = [0, 0]")
+        given = set()
+        for k, p in enumerate(self.pairs):
+            key = f"lj.pairs[{k}]"
+            if min(p.types) < 0:
+                raise ConfigError(f"{key}.types = {list(p.types)}: types are integers >= 0")
+            _positive(f"{key}.epsilon", p.epsilon)
+            _positive(f"{key}.sigma", p.sigma)
+            _positive(f"{key}.cutoff", p.cutoff)
+            given.add(tuple(sorted(p.types)))
+        ntypes = 1 + max(max(p.types) for p in self.pairs)
+        for t in range(ntypes):
+            if (t, t) not in given:
+                raise ConfigError(f"lj.pairs has no entry for types = [{t}, {t}]: every like pair "
+                                  "needs coefficients (unlike pairs are mixed from them)")
+
+    @property
+    def ntypes(self):
+        return 1 + max(max(p.types) for p in self.pairs)
+
+
+@dataclass(frozen=True)
+class NeighborConfig:
+    """Verlet list with a skin, built from a ``sorted`` or ``linked`` cell list."""
+
+    skin: float = 0.3
+    cell_list: str = "sorted"
+    sort: bool = True
+
+    def validate(self):
+        _nonnegative("neighbor.skin", self.skin)
+        _choice("neighbor.cell_list", self.cell_list, ("sorted", "linked"))
+
+
+@dataclass(frozen=True)
+class IntegratorConfig:
+    """Velocity Verlet with time step ``dt``."""
+
+    dt: float = 0.005
+
+    def validate(self):
+        _positive("integrator.dt", self.dt)
+
+
+@dataclass(frozen=True)
+class ThermostatConfig:
+    """``none`` (NVE) or ``bussi``: stochastic velocity rescaling (Bussi et al. 2007)."""
+
+    kind: str = "none"
+    temperature: float = 1.0
+    tau: float = 0.5
+    seed: int = 4711
+
+    def validate(self):
+        _choice("thermostat.kind", self.kind, ("none", "bussi"))
+        _positive("thermostat.temperature", self.temperature)
+        _positive("thermostat.tau", self.tau)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Length of the run, thermo interval, Numba threads per rank (0: cores / ranks)."""
+
+    steps: int = 100
+    thermo_every: int = 50
+    threads: int = 0
+
+    def validate(self):
+        _nonnegative("run.steps", self.steps)
+        if self.thermo_every < 0:
+            raise ConfigError(f"run.thermo_every = {self.thermo_every}: must be >= 0 (0: first and last step only)")
+        _nonnegative("run.threads", self.threads)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole job."""
+
+    system: SystemConfig = field(default_factory=SystemConfig)
+    box: BoxConfig = field(default_factory=BoxConfig)
+    lj: LJConfig = field(default_factory=LJConfig)
+    neighbor: NeighborConfig = field(default_factory=NeighborConfig)
+    integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
+    thermostat: ThermostatConfig = field(default_factory=ThermostatConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def validate(self):
+        for f in dataclasses.fields(self):
+            getattr(self, f.name).validate()
+        return self
+
+
+# ---------------------------------------------------------------------------------------------
+def load(path, overrides=()):
+    """Read a TOML job file, apply ``section.key=value`` overrides, build and validate a Config."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"job file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"job file {path} is not valid TOML: {e}") from None
+    for item in overrides:
+        apply_override(raw, item)
+    return from_dict(raw)
+
+
+def from_dict(raw):
+    """Build and validate a :class:`Config` from nested dicts (a parsed TOML file)."""
+    return _build(Config, raw, "").validate()
+
+
+def apply_override(raw, item):
+    """Set ``section.key=value`` in the raw tables; the value is read as TOML, else as a string."""
+    key, sep, text = item.partition("=")
+    parts = key.strip().split(".")
+    if not sep or len(parts) < 2 or not all(parts):
+        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    table = raw
+    for p in parts[:-1]:
+        table = table.setdefault(p, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"--set {item!r}: {p} is not a table")
+    table[parts[-1]] = value
+
+
+def _build(cls, table, prefix):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{prefix or 'job file'} must be a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in table.items():
+        where = f"{prefix}.{key}" if prefix else key
+        if key not in names:
+            near = difflib.get_close_matches(key, names, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(f"unknown key {where!r}{hint}; allowed: {', '.join(names)}")
+        kwargs[key] = _convert(hints[key], value, where)
+    return cls(**kwargs)
+
+
+def _convert(tp, value, where):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, where)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        return _convert(next(a for a in args if a is not type(None)), value, where)
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} = {value!r}: expected a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{k}]") for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{where} = {value!r}: expected a list of {len(args)} values")
+        return tuple(_convert(a, v, f"{where}[{k}]") for k, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: expected a number")
+        return float(value)
+    if tp is int or tp is bool or tp is str:
+        if type(value) is not tp:
+            raise ConfigError(f"{where} = {value!r}: expected {_NAMES[tp]}")
+        return value
+    raise TypeError(f"config field {where} has unsupported type {tp}")  # a bug in this module
+
+
+_NAMES = {int: "an integer", bool: "true or false", str: "a string"}
+
+
+def _choice(key, value, allowed):
+    if value not in allowed:
+        raise ConfigError(f"{key} = {value!r}: allowed values are {', '.join(map(repr, allowed))}")
+
+
+def _positive(key, value):
+    if not value > 0:
+        raise ConfigError(f"{key} = {value!r}: must be > 0")
+
+
+def _nonnegative(key, value):
+    if not value >= 0:
+        raise ConfigError(f"{key} = {value!r}: must be >= 0")

@@ -1,0 +1,99 @@
+"""Truncated Lennard-Jones pair force, as LAMMPS' ``pair_style lj/cut``.
+
+    U(r) = 4 eps [(sigma/r)^12 - (sigma/r)^6] - U_shift,   r < r_c
+    F(r) = 24 eps (sigma/r)^6 [2 (sigma/r)^6 - 1] r_vec / r^2
+
+per type pair (eps, sigma, r_c); pairs not given are mixed geometrically from
+the like pairs (``pair_modify mix geometric``, LAMMPS' default for lj/cut);
+``U_shift = U(r_c)`` when shifting is on (``pair_modify shift yes``), else 0.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class LJTables:
+    """Per type-pair constants, precomputed once (LAMMPS' lj1..lj4, cutsq, offset)."""
+
+    lj1: np.ndarray  # 48 eps sigma^12
+    lj2: np.ndarray  # 24 eps sigma^6
+    lj3: np.ndarray  # 4 eps sigma^12
+    lj4: np.ndarray  # 4 eps sigma^6
+    cutsq: np.ndarray
+    offset: np.ndarray
+    cutoff: float  # the largest r_c: the neighbour lists' interaction range
+
+    @classmethod
+    def from_config(cls, cfg):
+        """Tables from an :class:`dd_sph.config.LJConfig` (already validated)."""
+        nt = 1 + max(max(p.types) for p in cfg.pairs)
+        eps = np.full((nt, nt), np.nan)
+        sig = np.full((nt, nt), np.nan)
+        rc = np.full((nt, nt), np.nan)
+        for p in cfg.pairs:
+            a, b = p.types
+            eps[a, b] = eps[b, a] = p.epsilon
+            sig[a, b] = sig[b, a] = p.sigma
+            rc[a, b] = rc[b, a] = p.cutoff
+        for a in range(nt):
+            for b in range(nt):
+                if np.isnan(eps[a, b]):
+                    eps[a, b] = np.sqrt(eps[a, a] * eps[b, b])
+                    sig[a, b] = np.sqrt(sig[a, a] * sig[b, b])
+                    rc[a, b] = np.sqrt(rc[a, a] * rc[b, b])
+        s6 = sig ** 6
+        offset = 4.0 * eps * ((sig / rc) ** 12 - (sig / rc) ** 6) if cfg.shift else np.zeros_like(eps)
+        return cls(48.0 * eps * s6 * s6, 24.0 * eps * s6, 4.0 * eps * s6 * s6, 4.0 * eps * s6,
+                   rc * rc, offset, float(rc.max()))
+
+
+@njit(cache=True)
+def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, f):
+    """Forces on the first ``nlocal`` particles from a half Verlet list.
+
+    Local pairs (``j < nlocal``) act on both particles; a local-ghost pair acts
+    on the local only and counts half of its energy and virial, its other half
+    belonging to the ghost's owner. Returns ``(U, W)``: potential energy and
+    virial ``sum_pairs r_ij . F_ij`` of this rank's share.
+    """
+    f[:nlocal] = 0.0
+    epot = 0.0
+    vir = 0.0
+    for i in range(nlocal):
+        ti = typ[i]
+        xi = x[i, 0]
+        yi = x[i, 1]
+        zi = x[i, 2]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for k in range(nn[i]):
+            j = nbr[i, k]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            tj = typ[j]
+            if r2 < cutsq[ti, tj]:
+                r2inv = 1.0 / r2
+                r6inv = r2inv * r2inv * r2inv
+                fpair = r6inv * (lj1[ti, tj] * r6inv - lj2[ti, tj]) * r2inv
+                e = r6inv * (lj3[ti, tj] * r6inv - lj4[ti, tj]) - offset[ti, tj]
+                fx += dx * fpair
+                fy += dy * fpair
+                fz += dz * fpair
+                if j < nlocal:
+                    f[j, 0] -= dx * fpair
+                    f[j, 1] -= dy * fpair
+                    f[j, 2] -= dz * fpair
+                    epot += e
+                    vir += r2 * fpair
+                else:
+                    epot += 0.5 * e
+                    vir += 0.5 * r2 * fpair
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+    return epot, vir

@@ -1,0 +1,70 @@
+"""Time integration: velocity Verlet and the Bussi-Donadio-Parrinello thermostat.
+
+Velocity Verlet (Swope et al. 1982), split around the force computation:
+
+    v(t + dt/2) = v(t) + dt/2 F(t)/m ;  x(t + dt) = x(t) + dt v(t + dt/2)   (half_kick, drift)
+    v(t + dt)   = v(t + dt/2) + dt/2 F(t + dt)/m                             (half_kick)
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(parallel=True, cache=True)
+def half_kick(v, f, mass, n, dt):
+    """``v += dt/2 * f / m`` for the first ``n`` particles."""
+    for i in prange(n):
+        s = 0.5 * dt / mass[i]
+        for d in range(3):
+            v[i, d] += s * f[i, d]
+
+
+@njit(parallel=True, cache=True)
+def drift(x, v, n, dt):
+    """``x += dt * v`` for the first ``n`` particles."""
+    for i in prange(n):
+        for d in range(3):
+            x[i, d] += dt * v[i, d]
+
+
+@njit(parallel=True, cache=True)
+def kinetic_energy(v, mass, n):
+    """``sum_i m_i |v_i|^2 / 2`` over the first ``n`` particles."""
+    ke = 0.0
+    for i in prange(n):
+        ke += 0.5 * mass[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+    return ke
+
+
+class BussiThermostat:
+    """Canonical sampling through velocity rescaling (Bussi, Donadio, Parrinello,
+    J. Chem. Phys. 126, 014101 (2007), eq. (A7)).
+
+    Each step the kinetic energy K is replaced by
+
+        K' = K + (1 - c)(K_t (R_1^2 + S) / N_f - K) + 2 R_1 sqrt(c (1 - c) K K_t / N_f),
+
+    ``c = exp(-dt / tau)``, ``K_t = N_f T / 2``, ``R_1`` standard normal and ``S``
+    chi-squared with ``N_f - 1`` degrees of freedom; velocities are scaled by
+    ``alpha = sqrt(K'/K)`` with the sign of ``R_1 + sqrt(c N_f K / ((1 - c) K_t))``.
+    Every rank holds the same generator state, so every rank draws the same alpha.
+    """
+
+    def __init__(self, temperature, tau, seed):
+        self.temperature = temperature
+        self.tau = tau
+        self.rng = np.random.default_rng(seed)
+
+    def scale(self, ke, ndof, dt):
+        """The factor alpha for kinetic energy ``ke`` of ``ndof`` degrees of freedom."""
+        if ke <= 0.0 or ndof < 1:
+            return 1.0
+        c = math.exp(-dt / self.tau)
+        kt = 0.5 * ndof * self.temperature
+        r1 = self.rng.standard_normal()
+        s = self.rng.chisquare(ndof - 1) if ndof > 1 else 0.0
+        alpha2 = (c + (1.0 - c) * (s + r1 * r1) * kt / (ndof * ke)
+                  + 2.0 * r1 * math.sqrt(c * (1.0 - c) * kt / (ndof * ke)))
+        sign = -1.0 if r1 + math.sqrt(c * ndof * ke / ((1.0 - c) * kt)) < 0.0 else 1.0
+        return sign * math.sqrt(alpha2)

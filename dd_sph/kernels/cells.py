@@ -1,0 +1,71 @@
+"""Cell lists over locals and ghosts.
+
+The grid covers the region the particles (locals and ghosts) occupy; cells
+are at least the interaction range wide, so the neighbours of a particle lie
+in the 27 cells around its own (Allen & Tildesley, *Computer Simulation of
+Liquids*, 2nd ed., sec. 5.3). Grid edges are hard: images across periodic
+faces are ghosts, never wrapped cell indices. Two layouts:
+
+* linked list: ``head[ncells]`` and ``next[n]`` start at -1 and are filled in
+  a ``prange`` loop with an atomic exchange,
+  ``old = atomic_xchg(head, c, i); next[i] = old``;
+* sorted (CSR): a counting sort gives ``start[ncells + 1]`` and ``order[n]``,
+  the particles of cell ``c`` being ``order[start[c]:start[c + 1]]``; the
+  stable order is also the permutation that reorders particles by cell.
+"""
+import numpy as np
+from numba import njit, prange
+
+from .atomic import atomic_xchg
+
+
+def grid_shape(lo, hi, rng):
+    """Cells per axis (at least 1, each at least ``rng`` wide) and their widths."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    nc = np.maximum(np.floor((hi - lo) / rng).astype(np.int64), 1)
+    return nc, (hi - lo) / nc
+
+
+@njit(parallel=True, cache=True)
+def cell_index(x, n, lo, width, nc, cell):
+    """Flat cell index ``(ix * ny + iy) * nz + iz`` of the first ``n`` positions.
+
+    Positions on or beyond the grid edges (round-off, ghosts at the rim) are
+    clamped into the outermost cells, which is exact because cells are at
+    least the interaction range wide.
+    """
+    for i in prange(n):
+        c = 0
+        for d in range(3):
+            k = int(np.floor((x[i, d] - lo[d]) / width[d]))
+            if k < 0:
+                k = 0
+            elif k >= nc[d]:
+                k = nc[d] - 1
+            c = c * nc[d] + k
+        cell[i] = c
+
+
+@njit(parallel=True, cache=True)
+def linked_cells(cell, n, ncells, head, nxt):
+    """Fill ``head`` and ``next`` for the first ``n`` particles, in parallel."""
+    for c in prange(ncells):
+        head[c] = -1
+    for i in prange(n):
+        nxt[i] = atomic_xchg(head, cell[i], i)
+
+
+@njit(cache=True)
+def sorted_cells(cell, n, ncells, start, order):
+    """Counting sort of the first ``n`` particles by cell (stable: ties keep index order)."""
+    start[:] = 0
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncells):
+        start[c + 1] += start[c]
+    cursor = start[:ncells].copy()
+    for i in range(n):
+        c = cell[i]
+        order[cursor[c]] = i
+        cursor[c] += 1

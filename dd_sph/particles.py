@@ -1,0 +1,85 @@
+"""Structure-of-arrays particle store laid out as ``[locals | ghosts]``.
+
+Every per-particle field is one contiguous array with a capacity of at least
+``n_local + n_ghost`` rows; capacity grows geometrically so that steady runs
+allocate nothing. Ghosts are always the tail and are dropped before locals are
+reordered, migrated or compacted.
+"""
+import numpy as np
+
+# name -> (dtype, trailing shape)
+FIELDS = {
+    "id": (np.int64, ()),
+    "type": (np.int32, ()),
+    "x": (np.float64, (3,)),
+    "v": (np.float64, (3,)),
+    "f": (np.float64, (3,)),
+    "mass": (np.float64, ()),
+}
+
+
+class Particles:
+    """Locals followed by ghosts; ``self.<field>[:n_local]`` are the owned particles."""
+
+    def __init__(self, capacity=0):
+        self.n_local = 0
+        self.n_ghost = 0
+        self._cap = 0
+        for name, (dtype, shape) in FIELDS.items():
+            setattr(self, name, np.zeros((0,) + shape, dtype=dtype))
+        self.reserve(capacity)
+
+    @classmethod
+    def from_arrays(cls, ids, types, x, v, mass):
+        p = cls(len(ids))
+        n = len(ids)
+        p.n_local = n
+        p.id[:n] = ids
+        p.type[:n] = types
+        p.x[:n] = x
+        p.v[:n] = v
+        p.mass[:n] = mass
+        return p
+
+    @property
+    def n_total(self):
+        return self.n_local + self.n_ghost
+
+    @property
+    def capacity(self):
+        return self._cap
+
+    def reserve(self, n):
+        """Make room for ``n`` rows, keeping the content; grows by 1.5x at least."""
+        if n <= self._cap:
+            return
+        cap = max(n, int(1.5 * self._cap) + 16)
+        for name, (dtype, shape) in FIELDS.items():
+            old = getattr(self, name)
+            new = np.zeros((cap,) + shape, dtype=dtype)
+            new[: self.n_total] = old[: self.n_total]
+            setattr(self, name, new)
+        self._cap = cap
+
+    def drop_ghosts(self):
+        self.n_ghost = 0
+
+    def permute_locals(self, order):
+        """Reorder the locals so that new row ``k`` is old row ``order[k]`` (ghosts dropped)."""
+        self.drop_ghosts()
+        n = self.n_local
+        for name in FIELDS:
+            a = getattr(self, name)
+            a[:n] = a[:n][order]
+
+    def append_ghosts(self, src, shift):
+        """Append ghosts copied from rows ``src`` with positions shifted by ``shift``."""
+        start = self.n_total
+        self.reserve(start + len(src))
+        end = start + len(src)
+        for name in FIELDS:
+            a = getattr(self, name)
+            a[start:end] = a[src]
+        self.x[start:end] += shift
+        self.n_ghost += len(src)
+        return start

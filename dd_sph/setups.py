@@ -1,0 +1,66 @@
+"""Initial conditions that do not depend on the number of ranks.
+
+Lattices are generated whole (ids in lattice order) and each rank keeps what its
+slab owns. Velocities come from a counter-based hash of (seed, particle id), so a
+particle starts with the same velocity on any number of ranks.
+"""
+import numpy as np
+
+from .errors import UserError
+
+BASES = {
+    "sc": np.array([[0.0, 0.0, 0.0]]),
+    "bcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5]]),
+    "fcc": np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]]),
+}
+
+
+def lattice_constant(kind, density):
+    """Cubic cell edge ``a = (n_basis / rho)^(1/3)`` for a reduced number density."""
+    return (len(BASES[kind]) / density) ** (1.0 / 3.0)
+
+
+def lattice(kind, density, cells, origin=(0.0, 0.0, 0.0)):
+    """Positions of a ``cells[0] x cells[1] x cells[2]`` lattice of unit cells, and ``a``.
+
+    Ordered by (ix, iy, iz, basis site), which is also the id order.
+    """
+    a = lattice_constant(kind, density)
+    basis = BASES[kind]
+    grid = np.stack(np.meshgrid(*[np.arange(c) for c in cells], indexing="ij"), axis=-1)
+    x = (grid.reshape(-1, 1, 3) + basis[None, :, :]).reshape(-1, 3) * a
+    return x + np.asarray(origin, dtype=np.float64), a
+
+
+def check_inside(x, lo, hi):
+    """Refuse initial positions outside ``[lo, hi)``, naming the first offender."""
+    bad = np.flatnonzero(np.any((x < lo) | (x >= hi), axis=1))
+    if len(bad):
+        i = bad[0]
+        raise UserError(f"particle {i} at {x[i].tolist()} is outside the box "
+                        f"[{lo.tolist()}, {hi.tolist()}) ({len(bad)} particles outside in all)")
+
+
+def _splitmix64(z):
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def hashed_uniform(seed, ids, stream):
+    """Uniform numbers in (0, 1), one per id, from splitmix64 of (seed, id, stream)."""
+    key = _splitmix64(np.full(1, seed, dtype=np.uint64))[0]
+    z = _splitmix64(key ^ _splitmix64(np.asarray(ids, dtype=np.uint64) * np.uint64(64)
+                                      + np.uint64(stream)))
+    return ((z >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0 ** -53
+
+
+def gaussian_velocities(seed, ids, mass, temperature):
+    """Maxwell-Boltzmann velocities ``N(0, T/m)`` per component, by Box-Muller of hashed uniforms."""
+    v = np.empty((len(ids), 3))
+    for d in range(3):
+        u1 = hashed_uniform(seed, ids, 2 * d)
+        u2 = hashed_uniform(seed, ids, 2 * d + 1)
+        v[:, d] = np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    return v * np.sqrt(temperature / np.asarray(mass, dtype=np.float64))[:, None]

@@ -1,0 +1,270 @@
+"""``Simulation``: owns the state and runs the step of DESIGN.md.
+
+    integrate (half-kick, drift) -> need rebuild? (max displacement > skin/2, MAX over ranks)
+      yes: wrap periodic -> sort locals by cell -> plan halo -> cell list -> Verlet list
+      no:  halo.forward(x)
+    -> forces on locals -> half-kick -> thermostat -> thermo when due
+"""
+import os
+import sys
+import time
+
+import numba
+import numpy as np
+
+from . import setups, thermo
+from .comm import Comm, HaloPlan
+from .domain import Box, Slabs
+from .errors import UserError
+from .forces.lj import LJTables, lj_forces
+from .integrate import BussiThermostat, drift, half_kick, kinetic_energy
+from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
+from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
+from .particles import Particles
+
+
+class Simulation:
+    """A Lennard-Jones system on this communicator, built from a validated :class:`Config`."""
+
+    def __init__(self, cfg, comm=None, threads=None, out=sys.stdout):
+        self.cfg = cfg
+        self.comm = Comm(comm)
+        self.out = out if self.comm.rank == 0 else None
+        self.threads = self._set_threads(threads if threads is not None else cfg.run.threads)
+        self.lj = LJTables.from_config(cfg.lj)
+        self.skin = cfg.neighbor.skin
+        self.rlist = self.lj.cutoff + self.skin
+        self.box, x, ids, types, v = self._initial_particles(cfg)
+        self.box.check_range(self.rlist, "cutoff + skin (lj cutoff + neighbor.skin)")
+        self.slabs = Slabs(self.box, self.comm.size)
+        self.slabs.check_width(self.rlist)
+        mine = self.slabs.owner(x[:, 0]) == self.comm.rank
+        mass = np.full(int(mine.sum()), cfg.system.mass)
+        self.p = Particles.from_arrays(ids[mine], types[mine], x[mine], v[mine], mass)
+        self.natoms = len(ids)
+        self.ndof = max(3 * self.natoms - 3, 1)
+        if not cfg.system.velocities:
+            self._thermalise(cfg.system.temperature)
+        self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
+        self.thermostat = (BussiThermostat(cfg.thermostat.temperature, cfg.thermostat.tau,
+                                           cfg.thermostat.seed)
+                           if cfg.thermostat.kind == "bussi" else None)
+        self.dt = cfg.integrator.dt
+        self.step = 0
+        self.time = 0.0
+        self.timers = thermo.Timers()
+        self.nbuilds = 0
+        self._maxn = 64
+        self._ready = False
+        self.epot_local = 0.0
+        self.virial_local = 0.0
+        self.history = []  # Thermo rows of this process, for scripts and tests
+
+    # ------------------------------------------------------------------ set-up
+    def _set_threads(self, n):
+        if n <= 0:
+            n = max(1, (os.cpu_count() or 1) // self.comm.ranks_on_node())
+        n = min(n, numba.config.NUMBA_NUM_THREADS)
+        numba.set_num_threads(n)
+        return n
+
+    def _initial_particles(self, cfg):
+        s, b = cfg.system, cfg.box
+        if s.lattice == "none":
+            if b.edges is None:
+                raise UserError("box.edges is missing: with explicit system.positions the box "
+                                "must be given as box.edges = [Lx, Ly, Lz]")
+            box = Box.from_edges(b.edges, b.origin, b.periodic)
+            x = np.array(s.positions, dtype=np.float64).reshape(-1, 3)
+            setups.check_inside(x, box.lo, box.hi)
+            n = len(x)
+            types = np.array(s.types if s.types else [0] * n, dtype=np.int32)
+            v = (np.array(s.velocities, dtype=np.float64).reshape(-1, 3) if s.velocities
+                 else np.zeros((n, 3)))
+        else:
+            x, a = setups.lattice(s.lattice, s.density, s.cells, b.origin)
+            need = np.array(s.cells) * a
+            edges = need if b.edges is None else np.array(b.edges)
+            if np.any(need > edges * (1 + 1e-12)):
+                raise UserError(
+                    f"system.cells = {list(s.cells)} of a {s.lattice} lattice at density "
+                    f"{s.density:g} needs a box of {need.round(6).tolist()}, more than fits in "
+                    f"box.edges = {list(b.edges)}")
+            box = Box.from_edges(edges, b.origin, b.periodic)
+            n = len(x)
+            types = np.zeros(n, dtype=np.int32)
+            v = np.zeros((n, 3))
+        ntypes = self.cfg.lj.ntypes
+        if types.max(initial=0) >= ntypes:
+            raise UserError(f"system.types uses type {types.max()} but lj.pairs only covers "
+                            f"types 0..{ntypes - 1}")
+        ids = np.arange(n, dtype=np.int64)
+        if s.lattice != "none" or not s.velocities:
+            v = setups.gaussian_velocities(s.seed, ids, np.full(n, s.mass), s.temperature)
+        return box, x, ids, types, v
+
+    def _thermalise(self, temperature):
+        """Zero the total momentum, then scale to exactly ``temperature`` (LAMMPS ``velocity create``)."""
+        p, n = self.p, self.p.n_local
+        mom = self.comm.sum_array((p.mass[:n, None] * p.v[:n]).sum(axis=0))
+        mtot = self.comm.sum(float(p.mass[:n].sum()))
+        p.v[:n] -= mom / mtot
+        ke = self.comm.sum(kinetic_energy(p.v, p.mass, n))
+        if ke > 0 and temperature > 0:
+            p.v[:n] *= np.sqrt(temperature / (2.0 * ke / self.ndof))
+
+    # ------------------------------------------------------------------ neighbour lists
+    def _rebuild(self):
+        p, box = self.p, self.box
+        p.drop_ghosts()
+        n = p.n_local
+        box.wrap(p.x[:n])
+        out = box.outside(p.x[:n])
+        bad = self.comm.max(int(p.id[out[0]]) if len(out) else -1)
+        if bad >= 0:
+            where = p.x[out[0]].tolist() if len(out) and p.id[out[0]] == bad else None
+            raise UserError(f"particle {bad} left the non-periodic box at step {self.step}"
+                            + (f" (position {where})" if where else ""))
+        lo = np.array([self.slabs.lo(self.comm.rank), box.lo[1], box.lo[2]]) - self.rlist
+        hi = np.array([self.slabs.hi(self.comm.rank), box.hi[1], box.hi[2]]) + self.rlist
+        self._nc, width = grid_shape(lo, hi, self.rlist)
+        ncells = int(np.prod(self._nc))
+        if self.cfg.neighbor.sort:
+            cell = np.empty(n, dtype=np.int64)
+            cell_index(p.x, n, lo, width, self._nc, cell)
+            start = np.empty(ncells + 1, dtype=np.int64)
+            order = np.empty(n, dtype=np.int64)
+            sorted_cells(cell, n, ncells, start, order)
+            p.permute_locals(order)
+        with self.timers.section("comm"):
+            self.halo.build(p)
+        nt = p.n_total
+        self._cell = np.empty(nt, dtype=np.int64)
+        cell_index(p.x, nt, lo, width, self._nc, self._cell)
+        self._linked = self.cfg.neighbor.cell_list == "linked"
+        self._head = np.empty(ncells, dtype=np.int64)
+        self._next = np.empty(nt, dtype=np.int64)
+        self._start = np.empty(ncells + 1, dtype=np.int64)
+        self._order = np.empty(nt, dtype=np.int64)
+        if self._linked:
+            linked_cells(self._cell, nt, ncells, self._head, self._next)
+        else:
+            sorted_cells(self._cell, nt, ncells, self._start, self._order)
+        while True:
+            self.nbr = np.empty((n, self._maxn), dtype=np.int32)
+            self.nn = np.empty(n, dtype=np.int32)
+            most = verlet_build(p.x, n, self._cell, self._nc, self._linked, self._head,
+                                self._next, self._start, self._order, self.rlist ** 2,
+                                self.nbr, self.nn)
+            if most <= self._maxn:
+                break
+            self._maxn = int(most * 1.2) + 8  # overflow: grow and build again, never truncate
+        self.x_built = p.x[:n].copy()
+        self.nbuilds += 1
+
+    def _check_and_decide(self):
+        """One MAX reduction: the largest displacement and the id of a non-finite particle."""
+        p, n = self.p, self.p.n_local
+        k = first_nonfinite(p.x, n)
+        local = np.array([max_displacement2(p.x, self.x_built, n) if k < 0 else np.inf,
+                          float(p.id[k]) if k >= 0 else -1.0])
+        with self.timers.section("comm"):
+            d2, bad = self.comm.max_array(local)
+        if bad >= 0:
+            raise UserError(f"non-finite position of particle {int(bad)} at step {self.step} "
+                            "(the run blew up: reduce integrator.dt or check the initial overlap)")
+        return d2 > (0.5 * self.skin) ** 2
+
+    # ------------------------------------------------------------------ forces and step
+    def _forces(self):
+        t = self.lj
+        with self.timers.section("pair"):
+            self.epot_local, self.virial_local = lj_forces(
+                self.p.x, self.p.type, self.p.n_local, self.nbr, self.nn,
+                t.lj1, t.lj2, t.lj3, t.lj4, t.cutsq, t.offset, self.p.f)
+
+    def setup(self):
+        """Neighbour lists and forces at the current state (done by the first ``run``)."""
+        with self.timers.section("neigh"):
+            self._rebuild()
+        self._forces()
+        self._ready = True
+
+    def run(self, steps):
+        """Advance ``steps`` time steps, printing thermo rows on rank 0."""
+        first = not self._ready
+        if first:
+            self.setup()
+        self._emit_header()
+        self._emit(None)
+        p, dt = self.p, self.dt
+        every = self.cfg.run.thermo_every
+        self.timers = thermo.Timers()
+        self.nbuilds = 0
+        t_loop = time.perf_counter()
+        t_row, s_row = t_loop, self.step
+        for k in range(steps):
+            n = p.n_local
+            half_kick(p.v, p.f, p.mass, n, dt)
+            drift(p.x, p.v, n, dt)
+            self.step += 1
+            self.time += dt
+            if self._check_and_decide():
+                with self.timers.section("neigh"):
+                    self._rebuild()
+            else:
+                with self.timers.section("comm"):
+                    self.halo.forward(p, ("x",))
+            self._forces()
+            half_kick(p.v, p.f, p.mass, p.n_local, dt)
+            if self.thermostat is not None:
+                ke = self.comm.sum(kinetic_energy(p.v, p.mass, p.n_local))
+                p.v[: p.n_local] *= self.thermostat.scale(ke, self.ndof, dt)
+            if (every and self.step % every == 0) or k == steps - 1:
+                with self.timers.section("output"):
+                    now = time.perf_counter()
+                    self._emit((self.step - s_row) / max(now - t_row, 1e-300))
+                    t_row, s_row = now, self.step
+        loop = time.perf_counter() - t_loop
+        self.timers.loop = loop
+        self._report(loop, steps)
+        return self
+
+    # ------------------------------------------------------------------ observables
+    def observe(self):
+        """Global :class:`dd_sph.thermo.Thermo` of the current state (collective)."""
+        p, n = self.p, self.p.n_local
+        local = np.concatenate([[kinetic_energy(p.v, p.mass, n), self.epot_local,
+                                 self.virial_local], (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
+        s = self.comm.sum_array(local)
+        return thermo.Thermo.from_sums(self.step, self.time, self.natoms, s[0], s[1], s[2],
+                                       self.box.volume, s[3:])
+
+    def _emit_header(self):
+        if self.out:
+            print(thermo.header(), file=self.out, flush=True)
+
+    def _emit(self, rate):
+        t = self.observe()
+        self.history.append(t)
+        if self.out:
+            print(thermo.row(t, rate), file=self.out, flush=True)
+
+    def _report(self, loop, steps):
+        per_rank = self.comm.mpi.gather(self.timers.breakdown(), root=0)
+        loop = self.comm.max(loop)
+        if self.out:
+            print(thermo.timing_report(loop, steps, self.natoms, self.comm.size, self.threads,
+                                       per_rank), file=self.out, flush=True)
+            print(f"Neighbor list builds = {self.nbuilds}", file=self.out, flush=True)
+
+    def gather(self):
+        """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""
+        p, n = self.p, self.p.n_local
+        parts = self.comm.mpi.gather({k: getattr(p, k)[:n].copy()
+                                      for k in ("id", "type", "x", "v", "f", "mass")}, root=0)
+        if self.comm.rank != 0:
+            return None
+        allp = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}
+        order = np.argsort(allp["id"], kind="stable")
+        return {k: a[order] for k, a in allp.items()}

@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# One idempotent set-up step for dd_sph: MPI + parallel HDF5 + .venv + h5py (mpio) + package.
+#
+# Variables (all optional):
+#   PYTHON                 interpreter used to create the venv          (default: python3)
+#   VENV                   venv folder                                   (default: .venv)
+#   DD_SPH_MPI             MPI flavour on Debian: openmpi | mpich        (default: openmpi)
+#   MPICC                  MPI C compiler wrapper (cluster: the module's mpicc)
+#   HDF5_DIR               prefix of a parallel HDF5 (cluster: e.g. $HDF5_ROOT); used instead of pkg-config
+#   HDF5_PKGCONFIG_NAME    pkg-config name of the parallel HDF5           (default: hdf5-$DD_SPH_MPI)
+#   DD_SPH_SERIAL_HDF5=1   skip the parallel build: plain h5py wheel, output gathered on rank 0
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON=${PYTHON:-python3}
+VENV=${VENV:-.venv}
+FLAVOUR=${DD_SPH_MPI:-openmpi}
+say() { printf '[setup] %s\n' "$*"; }
+
+# ---- 1. system packages (Debian, as root, only when missing) ---------------------------------
+if [[ -z "${MPICC:-}" && -z "${HDF5_DIR:-}" && "${DD_SPH_SERIAL_HDF5:-0}" != 1 ]]; then
+    case "$FLAVOUR" in
+        openmpi) pkgs=(openmpi-bin libopenmpi-dev libhdf5-openmpi-dev pkg-config) ;;
+        mpich)   pkgs=(mpich libmpich-dev libhdf5-mpich-dev pkg-config) ;;
+        *) say "DD_SPH_MPI must be openmpi or mpich, not '$FLAVOUR'"; exit 2 ;;
+    esac
+    missing=()
+    for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+    if ((${#missing[@]})); then
+        if [[ $(id -u) == 0 ]] && command -v apt-get >/dev/null; then
+            say "installing ${missing[*]}"
+            apt-get update -qq
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+        else
+            say "missing system packages: ${missing[*]} (not root or no apt-get)."
+            say "Install them, or set MPICC and HDF5_DIR to your site's modules, or DD_SPH_SERIAL_HDF5=1."
+        fi
+    fi
+    MPICC=${MPICC:-$(command -v "mpicc.$FLAVOUR" || command -v mpicc || true)}
+fi
+HDF5_PKGCONFIG_NAME=${HDF5_PKGCONFIG_NAME:-hdf5-$FLAVOUR}
+
+# ---- 2. venv and the plain dependencies -------------------------------------------------------
+if [[ ! -x "$VENV/bin/python" ]]; then
+    say "creating $VENV with $PYTHON"
+    "$PYTHON" -m venv "$VENV"
+fi
+PY="$VENV/bin/python"
+"$PY" -m pip install -q --upgrade pip setuptools wheel
+"$PY" -m pip install -q numba numpy "Cython>=3" pkgconfig mpi4py
+
+# ---- 3. h5py against the parallel HDF5 (skipped when it is already there) --------------------
+have_mpio() { "$PY" -c 'import h5py, sys; sys.exit(0 if h5py.get_config().mpi else 1)' 2>/dev/null; }
+if [[ "${DD_SPH_SERIAL_HDF5:-0}" == 1 ]]; then
+    "$PY" -m pip install -q h5py
+elif ! have_mpio; then
+    if [[ -z "${MPICC:-}" ]]; then
+        say "no MPI C compiler found: set MPICC"; exit 2
+    fi
+    say "building h5py from source with CC=$MPICC (HDF5: ${HDF5_DIR:-pkg-config $HDF5_PKGCONFIG_NAME}); takes ~3 min"
+    "$PY" -m pip uninstall -q -y h5py >/dev/null 2>&1 || true
+    # --no-cache-dir: pip's wheel cache does not remember CC/HDF5_MPI and would reuse a serial build.
+    env HDF5_MPI=ON CC="$MPICC" HDF5_PKGCONFIG_NAME="$HDF5_PKGCONFIG_NAME" ${HDF5_DIR:+HDF5_DIR="$HDF5_DIR"} \
+        "$PY" -m pip install -q --no-cache-dir --no-binary=h5py --no-build-isolation h5py
+fi
+
+# ---- 4. the package itself --------------------------------------------------------------------
+"$PY" -m pip install -q -e ".[test]"
+
+# ---- 5. verify ---------------------------------------------------------------------------------
+"$PY" - <<'PYEOF'
+import h5py, mpi4py
+from mpi4py import MPI
+lib = MPI.Get_library_version().splitlines()[0]
+print(f"[setup] mpi4py {mpi4py.__version__} on {lib}")
+print(f"[setup] h5py {h5py.__version__}, HDF5 {h5py.version.hdf5_version}, mpi={h5py.get_config().mpi}")
+PYEOF
+if [[ "${DD_SPH_SERIAL_HDF5:-0}" != 1 ]] && ! have_mpio; then
+    say "ERROR: h5py was built without MPI. Check that MPICC points at the mpicc of the MPI your HDF5"
+    say "was built with, and that HDF5_DIR or HDF5_PKGCONFIG_NAME names a *parallel* HDF5; then rerun"
+    say "'make setup'. To go on without it: DD_SPH_SERIAL_HDF5=1 make setup (output gathered on rank 0)."
+    exit 1
+fi
+say "ready: $VENV"
