@@ -172,4 +172,4 @@ class HaloPlan:
 
 
 def _column(a):
-    return a.reshape(len(a), -1).astype(np.float64, copy=False)
+    return a.reshape(len(a), int(np.prod(a.shape[1:]))).astype(np.float64, copy=False)

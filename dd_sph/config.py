@@ -21,19 +21,24 @@ from .errors import ConfigError
 Vec3 = tuple[float, float, float]
 
 
+def _f(default, doc):
+    """A dataclass field with a default and the one line the configuration reference shows."""
+    return field(default=default, metadata={"doc": doc})
+
+
 @dataclass(frozen=True)
 class SystemConfig:
     """Initial particles: a lattice (``fcc``, ``bcc``, ``sc``) or explicit ``positions``."""
 
-    lattice: str = "fcc"
-    density: float = 0.8442
-    cells: tuple[int, int, int] = (10, 10, 10)
-    positions: tuple[Vec3, ...] = ()
-    velocities: tuple[Vec3, ...] = ()
-    types: tuple[int, ...] = ()
-    mass: float = 1.0
-    temperature: float = 1.0
-    seed: int = 12345
+    lattice: str = _f("fcc", "`fcc`, `bcc`, `sc`, or `none` for explicit `positions`")
+    density: float = _f(0.8442, "reduced number density of the lattice")
+    cells: tuple[int, int, int] = _f((10, 10, 10), "unit cells along x, y, z")
+    positions: tuple[Vec3, ...] = _f((), "explicit particles `[[x, y, z], ...]` (lattice = `none`)")
+    velocities: tuple[Vec3, ...] = _f((), "explicit velocities, one per position (default: seeded Gaussian)")
+    types: tuple[int, ...] = _f((), "explicit types, one per position (default: 0)")
+    mass: float = _f(1.0, "mass of every particle")
+    temperature: float = _f(1.0, "initial temperature; velocities are scaled to it exactly")
+    seed: int = _f(12345, "seed of the initial velocities (hash of seed and particle id)")
 
     def validate(self):
         _choice("system.lattice", self.lattice, ("fcc", "bcc", "sc", "none"))
@@ -59,9 +64,9 @@ class SystemConfig:
 class BoxConfig:
     """Box ``[origin, origin + edges)``; ``edges`` may be left out for a lattice (cells * a)."""
 
-    edges: Vec3 | None = None
-    origin: Vec3 = (0.0, 0.0, 0.0)
-    periodic: tuple[bool, bool, bool] = (True, True, True)
+    edges: Vec3 | None = _f(None, "box edges; default for a lattice: cells times the lattice constant")
+    origin: Vec3 = _f((0.0, 0.0, 0.0), "lower corner of the box")
+    periodic: tuple[bool, bool, bool] = _f((True, True, True), "periodic along x, y, z")
 
     def validate(self):
         if self.edges is not None:
@@ -74,18 +79,18 @@ class BoxConfig:
 class LJPair:
     """Lennard-Jones coefficients of one type pair."""
 
-    types: tuple[int, int] = (0, 0)
-    epsilon: float = 1.0
-    sigma: float = 1.0
-    cutoff: float = 2.5
+    types: tuple[int, int] = _f((0, 0), "the two particle types")
+    epsilon: float = _f(1.0, "well depth")
+    sigma: float = _f(1.0, "zero-crossing distance")
+    cutoff: float = _f(2.5, "truncation radius r_c")
 
 
 @dataclass(frozen=True)
 class LJConfig:
     """Truncated Lennard-Jones; unlisted unlike pairs mix geometrically from the like pairs."""
 
-    pairs: tuple[LJPair, ...] = (LJPair(),)
-    shift: bool = False
+    pairs: tuple[LJPair, ...] = _f((LJPair(),), "`[[lj.pairs]]` tables: types, epsilon, sigma, cutoff")
+    shift: bool = _f(False, "shift U so that U(r_c) = 0")
 
     def validate(self):
         if not self.pairs:
@@ -114,9 +119,9 @@ class LJConfig:
 class NeighborConfig:
     """Verlet list with a skin, built from a ``sorted`` or ``linked`` cell list."""
 
-    skin: float = 0.3
-    cell_list: str = "sorted"
-    sort: bool = True
+    skin: float = _f(0.3, "Verlet skin; lists are rebuilt when a particle moved more than skin/2")
+    cell_list: str = _f("sorted", "`sorted` (counting sort, CSR) or `linked` (atomic linked list)")
+    sort: bool = _f(True, "reorder particles by cell at each rebuild")
 
     def validate(self):
         _nonnegative("neighbor.skin", self.skin)
@@ -127,7 +132,7 @@ class NeighborConfig:
 class IntegratorConfig:
     """Velocity Verlet with time step ``dt``."""
 
-    dt: float = 0.005
+    dt: float = _f(0.005, "time step")
 
     def validate(self):
         _positive("integrator.dt", self.dt)
@@ -137,10 +142,10 @@ class IntegratorConfig:
 class ThermostatConfig:
     """``none`` (NVE) or ``bussi``: stochastic velocity rescaling (Bussi et al. 2007)."""
 
-    kind: str = "none"
-    temperature: float = 1.0
-    tau: float = 0.5
-    seed: int = 4711
+    kind: str = _f("none", "`none` (NVE) or `bussi` (stochastic velocity rescaling)")
+    temperature: float = _f(1.0, "target temperature")
+    tau: float = _f(0.5, "relaxation time")
+    seed: int = _f(4711, "seed of the thermostat noise")
 
     def validate(self):
         _choice("thermostat.kind", self.kind, ("none", "bussi"))
@@ -152,9 +157,9 @@ class ThermostatConfig:
 class RunConfig:
     """Length of the run, thermo interval, Numba threads per rank (0: cores / ranks)."""
 
-    steps: int = 100
-    thermo_every: int = 50
-    threads: int = 0
+    steps: int = _f(100, "time steps to run")
+    thermo_every: int = _f(50, "thermo row every N steps (0: first and last only)")
+    threads: int = _f(0, "Numba threads per rank (0: cores on the node / ranks on the node)")
 
     def validate(self):
         _nonnegative("run.steps", self.steps)
@@ -179,6 +184,48 @@ class Config:
         for f in dataclasses.fields(self):
             getattr(self, f.name).validate()
         return self
+
+
+def reference():
+    """The configuration reference as Markdown, generated from the dataclasses above."""
+    lines = []
+    for sec in dataclasses.fields(Config):
+        cls = typing.get_type_hints(Config)[sec.name]
+        lines += [f"### `[{sec.name}]`", "", (cls.__doc__ or "").strip().replace("``", "`"), "",
+                  "| key | type | default | meaning |", "| --- | --- | --- | --- |"]
+        lines += _reference_rows(cls, "")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _reference_rows(cls, prefix):
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        tp = hints[f.name]
+        args = typing.get_args(tp)
+        if args and dataclasses.is_dataclass(args[0]):
+            rows.append(f"| `{prefix}{f.name}` | list of tables | {len(default)} entry | {f.metadata['doc']} |")
+            rows += _reference_rows(args[0], f"{prefix}{f.name}[].")
+            continue
+        shown = "none" if default is None else repr(list(default) if isinstance(default, tuple) else default)
+        shown = shown.replace("True", "true").replace("False", "false").replace("'", '"')
+        rows.append(f"| `{prefix}{f.name}` | {_type_name(tp)} | `{shown}` | {f.metadata['doc']} |")
+    return rows
+
+
+def _type_name(tp):
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        return _type_name(next(a for a in args if a is not type(None))) + " (optional)"
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            inner = _type_name(args[0])
+            return f"list of [{inner}]" if typing.get_origin(args[0]) is tuple else f"list of {inner}"
+        if len(set(args)) == 1:
+            return f"{len(args)} {_type_name(args[0])}s"
+    return {float: "number", int: "integer", bool: "boolean", str: "string"}[tp]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def half_kick(v, f, mass, n, dt):
     """``v += dt/2 * f / m`` for the first ``n`` particles."""
     for i in prange(n):
@@ -20,7 +20,7 @@ def half_kick(v, f, mass, n, dt):
             v[i, d] += s * f[i, d]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def drift(x, v, n, dt):
     """``x += dt * v`` for the first ``n`` particles."""
     for i in prange(n):
@@ -28,7 +28,7 @@ def drift(x, v, n, dt):
             x[i, d] += dt * v[i, d]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def kinetic_energy(v, mass, n):
     """``sum_i m_i |v_i|^2 / 2`` over the first ``n`` particles."""
     ke = 0.0

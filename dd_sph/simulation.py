@@ -24,12 +24,15 @@ from .particles import Particles
 
 
 class Simulation:
-    """A Lennard-Jones system on this communicator, built from a validated :class:`Config`."""
+    """A Lennard-Jones system on this communicator, built from a validated :class:`Config`.
 
-    def __init__(self, cfg, comm=None, threads=None, out=sys.stdout):
+    ``out`` is where rank 0 writes thermo rows: ``"stdout"`` (the default), a file, or None.
+    """
+
+    def __init__(self, cfg, comm=None, threads=None, out="stdout"):
         self.cfg = cfg
         self.comm = Comm(comm)
-        self.out = out if self.comm.rank == 0 else None
+        self.out = (sys.stdout if out == "stdout" else out) if self.comm.rank == 0 else None
         self.threads = self._set_threads(threads if threads is not None else cfg.run.threads)
         self.lj = LJTables.from_config(cfg.lj)
         self.skin = cfg.neighbor.skin

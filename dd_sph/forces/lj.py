@@ -49,7 +49,7 @@ class LJTables:
                    rc * rc, offset, float(rc.max()))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, f):
     """Forces on the first ``nlocal`` particles from a half Verlet list.
 

@@ -27,7 +27,7 @@ def grid_shape(lo, hi, rng):
     return nc, (hi - lo) / nc
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def cell_index(x, n, lo, width, nc, cell):
     """Flat cell index ``(ix * ny + iy) * nz + iz`` of the first ``n`` positions.
 
@@ -47,7 +47,7 @@ def cell_index(x, n, lo, width, nc, cell):
         cell[i] = c
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def linked_cells(cell, n, ncells, head, nxt):
     """Fill ``head`` and ``next`` for the first ``n`` particles, in parallel."""
     for c in prange(ncells):
@@ -56,7 +56,7 @@ def linked_cells(cell, n, ncells, head, nxt):
         nxt[i] = atomic_xchg(head, cell[i], i)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sorted_cells(cell, n, ncells, start, order):
     """Counting sort of the first ``n`` particles by cell (stable: ties keep index order)."""
     start[:] = 0

@@ -27,7 +27,7 @@ def _take(i, j, x, nlocal, rlist2, nbr, count):
     return count
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def verlet_build(x, nlocal, cell, nc, linked, head, nxt, start, order, rlist2, nbr, nn):
     """Build the half list of the first ``nlocal`` particles against all of ``x``.
 
@@ -61,7 +61,7 @@ def verlet_build(x, nlocal, cell, nc, linked, head, nxt, start, order, rlist2, n
     return most
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def max_displacement2(x, x0, n):
     """Largest squared displacement of the first ``n`` particles since ``x0``."""
     d2 = np.zeros(n)
@@ -71,7 +71,7 @@ def max_displacement2(x, x0, n):
     return d2.max() if n > 0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def first_nonfinite(a, n):
     """Index of the first of ``n`` rows of ``a`` holding a NaN or infinity, else -1."""
     for i in range(n):

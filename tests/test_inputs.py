@@ -1,0 +1,116 @@
+"""Every class of bad input stops before step 0 with a message naming the problem, exit 2."""
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from dd_sph.cli import main
+
+GOOD = """
+[system]
+lattice = "fcc"
+density = 0.8442
+cells = [4, 4, 4]
+temperature = 1.0
+[lj]
+[[lj.pairs]]
+types = [0, 0]
+cutoff = 2.5
+[run]
+steps = 5
+thermo_every = 5
+"""
+
+
+def job(tmp_path, text):
+    path = tmp_path / "job.toml"
+    path.write_text(textwrap.dedent(text))
+    return str(path)
+
+
+def run_cli(capsys, argv):
+    code = main(argv)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_good_job_runs(tmp_path, capsys):
+    code, out, err = run_cli(capsys, ["run", job(tmp_path, GOOD)])
+    assert code == 0, err
+    assert "Step" in out and "Loop time" in out
+
+
+@pytest.mark.parametrize("text, override, words", [
+    (GOOD.replace("density", "densty"), [], ["unknown key 'system.densty'", "did you mean 'density'"]),
+    (GOOD, ["system.cells=[4, 4]"], ["system.cells", "list of 3 values"]),
+    (GOOD, ["system.density=\"high\""], ["system.density", "expected a number"]),
+    (GOOD, ["run.steps=2.5"], ["run.steps", "expected an integer"]),
+    (GOOD, ["system.density=-0.8"], ["system.density = -0.8", "must be > 0"]),
+    (GOOD, ["neighbor.cell_list=\"octree\""], ["neighbor.cell_list = 'octree'", "'sorted', 'linked'"]),
+    (GOOD, ["lj.pairs=[{types=[0, 0], cutoff=4.0}]"],
+     ["cutoff + skin", "4.3", "more than half the periodic box", "along x"]),
+    (GOOD, ["box.edges=[5.0, 5.0, 5.0]"], ["system.cells = [4, 4, 4]", "more than fits", "box.edges"]),
+    (GOOD, ["system.lattice=\"none\"", "system.positions=[[1.0, 1.0, 1.0], [12.0, 1.0, 1.0]]",
+            "box.edges=[10.0, 10.0, 10.0]"], ["particle 1", "[12.0, 1.0, 1.0]", "outside the box"]),
+    (GOOD, ["system.lattice=\"none\"", "system.positions=[[1.0, 1.0, 1.0]]"], ["box.edges is missing"]),
+    (GOOD, ["lj.pairs=[{types=[0, 1]}]"], ["no entry for types = [0, 0]"]),
+    (GOOD, ["runn.steps=3"], ["unknown key 'runn'", "did you mean 'run'"]),
+    (GOOD, ["steps"], ["expected section.key=value"]),
+    ("[system\n", [], ["not valid TOML"]),
+])
+def test_bad_input_is_refused_with_a_message(tmp_path, capsys, text, override, words):
+    argv = ["run", job(tmp_path, text)] + [a for o in override for a in ("--set", o)]
+    code, out, err = run_cli(capsys, argv)
+    assert code == 2
+    assert "Step" not in out  # stopped before step 0
+    for w in words:
+        assert w in err, err
+
+
+def test_missing_job_file(capsys):
+    code, _, err = run_cli(capsys, ["run", "no/such/job.toml"])
+    assert code == 2 and "does not exist" in err
+
+
+def test_override_changes_the_run(tmp_path, capsys):
+    code, out, _ = run_cli(capsys, ["run", job(tmp_path, GOOD), "--set", "run.steps=3",
+                                    "--set", "run.thermo_every=1"])
+    assert code == 0
+    assert "for 3 steps" in out
+
+
+@pytest.mark.parametrize("positions, velocities, step", [
+    ("[[2.0, 2.0, 2.0], [2.0, 2.0, 2.0]]", "[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]", 1),  # r = 0
+    ("[[2.0, 2.0, 2.0], [5.0, 5.0, 5.0]]", "[[0.0, 0.0, 0.0], [nan, 0.0, 0.0]]", 1),
+])
+def test_non_finite_position_names_particle_and_step(tmp_path, capsys, positions, velocities, step):
+    argv = ["run", job(tmp_path, GOOD), "--set", "system.lattice=\"none\"",
+            "--set", f"system.positions={positions}", "--set", f"system.velocities={velocities}",
+            "--set", "box.edges=[8.0, 8.0, 8.0]"]
+    code, out, err = run_cli(capsys, argv)
+    assert code == 2
+    assert "non-finite position of particle 1" in err or "particle 0" in err
+    assert f"at step {step}" in err
+
+
+def test_particle_leaving_a_wall_is_named(tmp_path, capsys):
+    argv = ["run", job(tmp_path, GOOD), "--set", "system.lattice=\"none\"",
+            "--set", "system.positions=[[1.0, 4.0, 4.0], [6.0, 4.0, 4.0]]",
+            "--set", "system.velocities=[[0.0, 0.0, 0.0], [40.0, 0.0, 0.0]]",
+            "--set", "box.edges=[8.0, 8.0, 8.0]", "--set", "box.periodic=[false, true, true]",
+            "--set", "run.steps=50"]
+    code, out, err = run_cli(capsys, argv)
+    assert code == 2
+    assert "particle 1 left the non-periodic box" in err
+
+
+def test_command_line_exit_status_and_no_traceback(tmp_path):
+    bad = job(tmp_path, GOOD.replace("density", "densty"))
+    script = str(Path(sys.executable).parent / "dd-sph")
+    for cmd in ([sys.executable, "-m", "dd_sph", "run", bad], [script, "run", bad]):
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2
+        assert "Traceback" not in r.stderr
+        assert "unknown key 'system.densty'" in r.stderr

@@ -1,0 +1,139 @@
+"""Cell lists and Verlet lists against an O(N^2) brute force."""
+import numba
+import numpy as np
+import pytest
+
+from dd_sph.kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
+from dd_sph.kernels.verlet import verlet_build
+from dd_sph.simulation import Simulation
+from conftest import make_config, random_positions
+
+
+def brute_half_pairs(x, nlocal, rlist):
+    """Pairs (i, j), i local, with |x_i - x_j| < rlist: local pairs once (i < j), ghosts always."""
+    d2 = ((x[:nlocal, None, :] - x[None, :, :]) ** 2).sum(-1)
+    i, j = np.nonzero(d2 < rlist ** 2)
+    keep = (i != j) & ((j >= nlocal) | (j > i))
+    return sorted(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+def list_pairs(nbr, nn, nlocal):
+    return sorted((i, int(nbr[i, k])) for i in range(nlocal) for k in range(nn[i]))
+
+
+def build(x, nlocal, rlist, layout, lo, hi, maxn=200):
+    n = len(x)
+    nc, width = grid_shape(lo, hi, rlist)
+    ncells = int(np.prod(nc))
+    cell = np.empty(n, dtype=np.int64)
+    cell_index(x, n, np.asarray(lo, float), width, nc, cell)
+    head = np.empty(ncells, dtype=np.int64)
+    nxt = np.empty(n, dtype=np.int64)
+    start = np.empty(ncells + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    if layout == "linked":
+        linked_cells(cell, n, ncells, head, nxt)
+    else:
+        sorted_cells(cell, n, ncells, start, order)
+    nbr = np.empty((nlocal, maxn), dtype=np.int32)
+    nn = np.empty(nlocal, dtype=np.int32)
+    most = verlet_build(x, nlocal, cell, nc, layout == "linked", head, nxt, start, order,
+                        rlist ** 2, nbr, nn)
+    return nbr, nn, most, cell, (head, nxt, start, order, ncells)
+
+
+@pytest.mark.parametrize("layout", ["linked", "sorted"])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_verlet_kernel_equals_brute_force(layout, seed):
+    edges = np.array([7.3, 6.1, 9.0])
+    rlist = 1.7
+    x = random_positions(600, edges, seed)
+    # particles exactly on cell faces and on the grid edges
+    _, width = grid_shape(np.zeros(3), edges, rlist)
+    x[:20] = np.floor(x[:20] / width) * width
+    x[20] = 0.0
+    x[21] = edges * (1 - 1e-16)
+    nlocal = 450  # the rest play ghosts: always paired, never paired among themselves
+    nbr, nn, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges)
+    assert most <= nbr.shape[1]
+    assert list_pairs(nbr, nn, nlocal) == brute_half_pairs(x, nlocal, rlist)
+
+
+def test_overflowing_row_reports_its_true_count():
+    x = random_positions(300, [4.0, 4.0, 4.0], 5)
+    nbr, nn, most, *_ = build(x, 300, 1.5, "sorted", np.zeros(3), np.full(3, 4.0), maxn=3)
+    full = brute_half_pairs(x, 300, 1.5)
+    counts = np.bincount([i for i, _ in full], minlength=300)
+    assert most == counts.max() > 3
+    assert np.array_equal(nn, counts)
+
+
+def test_parallel_linked_list_holds_each_particle_once_in_its_cell():
+    assert numba.config.NUMBA_NUM_THREADS >= 2
+    numba.set_num_threads(2)
+    try:
+        x = random_positions(20000, [10.0, 10.0, 10.0], 7)
+        nbr, nn, most, cell, (head, nxt, _, _, ncells) = build(
+            x, 10, 1.0, "linked", np.zeros(3), np.full(3, 10.0))
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    seen = np.zeros(len(x), dtype=int)
+    for c in range(ncells):
+        j = head[c]
+        while j >= 0:
+            assert cell[j] == c
+            seen[j] += 1
+            j = nxt[j]
+    assert np.all(seen == 1)
+
+
+def test_sorted_cells_is_a_stable_counting_sort():
+    cell = np.random.default_rng(3).integers(0, 50, 1000).astype(np.int64)
+    start = np.empty(51, dtype=np.int64)
+    order = np.empty(1000, dtype=np.int64)
+    sorted_cells(cell, 1000, 50, start, order)
+    assert np.array_equal(order, np.argsort(cell, kind="stable"))
+    assert np.array_equal(np.diff(start), np.bincount(cell, minlength=50))
+
+
+def min_image_directed_pairs(x, ids, edges, rlist):
+    d = x[:, None, :] - x[None, :, :]
+    d -= np.round(d / edges) * edges
+    i, j = np.nonzero(((d ** 2).sum(-1) < rlist ** 2) & ~np.eye(len(x), dtype=bool))
+    return sorted(zip(ids[i].tolist(), ids[j].tolist()))
+
+
+def simulation_directed_pairs(sim):
+    """Every (id_i, id_j) the lists of a Simulation hold, local pairs in both directions."""
+    p, out = sim.p, []
+    for i in range(p.n_local):
+        for k in range(sim.nn[i]):
+            j = sim.nbr[i, k]
+            out.append((int(p.id[i]), int(p.id[j])))
+            if j < p.n_local:
+                out.append((int(p.id[j]), int(p.id[i])))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("layout", ["linked", "sorted"])
+@pytest.mark.parametrize("seed", [11, 12])
+def test_periodic_lists_equal_minimum_image_brute_force(layout, seed):
+    rc, skin = 1.2, 0.3
+    L = 2 * (rc + skin) * (1 + 1e-9)  # only just larger than 2 (r_c + skin)
+    edges = np.array([L, L * 1.3, L])
+    x = random_positions(220, edges, seed)
+    x[0] = [0.0, 0.0, 0.0]  # box corner
+    x[1] = edges * (1 - 1e-15)  # just inside the far corner
+    x[2] = [edges[0] / 2, 0.0, edges[2] * (1 - 1e-15)]  # on faces
+    cfg = make_config(system={"lattice": "none", "positions": x.tolist(), "temperature": 0.0},
+                      box={"edges": edges.tolist()},
+                      lj={"pairs": [{"types": [0, 0], "cutoff": rc}]},
+                      neighbor={"skin": skin, "cell_list": layout})
+    sim = Simulation(cfg, out=None)
+    sim._maxn = 4  # force the overflow path: grown and rebuilt, never truncated
+    sim.setup()
+    assert sim._maxn > 4
+    ids = np.arange(len(x))
+    got = simulation_directed_pairs(sim)
+    assert len(got) == len(set(got))
+    assert got == min_image_directed_pairs(x, ids, edges, rc + skin)

@@ -1,0 +1,44 @@
+"""Lattices and seeded velocities."""
+import numpy as np
+import pytest
+
+from dd_sph import setups
+
+
+@pytest.mark.parametrize("kind, nbasis, nearest", [("sc", 1, 1.0), ("bcc", 2, np.sqrt(3) / 2),
+                                                    ("fcc", 4, np.sqrt(2) / 2)])
+def test_lattice_density_and_nearest_neighbour(kind, nbasis, nearest):
+    x, a = setups.lattice(kind, 0.9, (3, 4, 5))
+    assert len(x) == nbasis * 60
+    assert len(x) / np.prod(np.array([3, 4, 5]) * a) == pytest.approx(0.9, rel=1e-14)
+    d = x[:, None] - x[None]
+    L = np.array([3, 4, 5]) * a
+    d -= np.round(d / L) * L
+    r = np.sqrt((d ** 2).sum(-1))
+    assert r[r > 1e-9].min() == pytest.approx(nearest * a, rel=1e-12)
+    assert np.all((x >= 0) & (x < L))
+
+
+def test_velocities_depend_on_seed_and_id_only():
+    ids = np.arange(10000)
+    v = setups.gaussian_velocities(5, ids, np.ones(10000), 2.0)
+    sub = ids[::7][::-1]  # another rank holding other particles, in another order
+    assert np.array_equal(setups.gaussian_velocities(5, sub, np.ones(len(sub)), 2.0), v[sub])
+    assert not np.allclose(setups.gaussian_velocities(6, ids, np.ones(10000), 2.0), v)
+    # Maxwell-Boltzmann: each component N(0, T/m)
+    assert v.mean() == pytest.approx(0.0, abs=0.03)
+    assert v.var() == pytest.approx(2.0, rel=0.02)
+    kurt = ((v - v.mean()) ** 4).mean() / v.var() ** 2
+    assert kurt == pytest.approx(3.0, rel=0.05)
+
+
+def test_thermalised_start_has_zero_momentum_and_exact_temperature():
+    from conftest import make_config
+    from dd_sph.simulation import Simulation
+
+    sim = Simulation(make_config(system={"cells": [3, 3, 3], "temperature": 0.7},
+                                 lj={"pairs": [{"types": [0, 0], "cutoff": 1.5}]}), out=None)
+    sim.setup()
+    t = sim.observe()
+    assert t.temp == pytest.approx(0.7, rel=1e-13)
+    assert np.abs(t.momentum).max() < 1e-12
