@@ -12,5 +12,9 @@ setup:
 demo: setup
 	$(PY) -m dd_sph run jobs/lj_melt.toml
 
+# serial tests (they also start mpiexec themselves for 1/2/3-rank comparisons),
+# then the MPI-marked tests on 2 and on 3 ranks
 test: setup
 	$(PY) -m pytest -q
+	$(MPIEXEC) -n 2 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider
+	$(MPIEXEC) -n 3 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider

@@ -1,16 +1,22 @@
 """All communication of dd_sph: the only module that imports mpi4py.
 
-``Comm`` wraps a communicator with the reductions the step needs. ``HaloPlan``
+``Comm`` wraps a communicator with the reductions of the step. ``HaloPlan``
 makes the ghosts at a rebuild and replays the same plan between rebuilds
 (``forward``), as LAMMPS' ``Comm::borders`` / ``forward_comm`` and Cabana's
 ``Halo`` / ``Gather``: first one swap per x face with the left and right rank
-(the periodic shift is applied by the sender, ``pbc[iswap]`` in LAMMPS), then
-the y and z faces, which are swaps with itself and also image the x ghosts so
-that edge and corner images exist. On one rank every swap is with itself and a
-send is a copy.
+(the sender applies the periodic shift, ``pbc[iswap]`` in LAMMPS), then the y
+and z faces, which are swaps with itself and also image the x ghosts, so that
+edge and corner images exist. ``Migration`` hands particles that left the slab
+to the rank that owns them. On one rank every swap is with itself and a send
+is a copy.
 """
+import sys
+import traceback
+
 import numpy as np
 from mpi4py import MPI
+
+from .particles import FIELDS
 
 # message tags, one per direction, so that left == right (two ranks) works
 TAG_TO_LEFT = 11
@@ -44,6 +50,15 @@ class Comm:
         self.mpi.Allreduce(a, out, op=MPI.MAX)
         return out
 
+    def first_error(self, record):
+        """The record (a tuple starting with a particle id, or None) with the smallest id
+        over all ranks, or None: lets every rank raise the same message."""
+        found = [r for r in self.mpi.allgather(record) if r is not None]
+        return min(found) if found else None
+
+    def gather(self, obj):
+        return self.mpi.gather(obj, root=0)
+
     def ranks_on_node(self):
         """Number of ranks sharing this node (for the default thread count)."""
         node = self.mpi.Split_type(MPI.COMM_TYPE_SHARED)
@@ -51,27 +66,20 @@ class Comm:
         node.Free()
         return n
 
-    def barrier(self):
-        self.mpi.Barrier()
+    def sendrecv(self, send, dest, recv, source, tag):
+        """Send ``send`` to ``dest``, receive into ``recv`` from ``source``.
 
-    def exchange(self, send, dest, recv_shape, source, tag):
-        """Send ``send`` to ``dest`` and receive an array of ``recv_shape`` from ``source``.
-
-        ``dest``/``source`` of -1 mean no neighbour (a wall); the same rank means a copy.
+        -1 means no neighbour (a wall: nothing goes or comes); the same rank is a copy.
         """
         if dest == self.rank and source == self.rank:
-            return send.copy()
-        recv = np.empty(recv_shape, dtype=send.dtype)
+            recv[...] = send
+            return
         self.mpi.Sendrecv(send, dest=_peer(dest), sendtag=tag,
                           recvbuf=recv, source=_peer(source), recvtag=tag)
-        return recv
 
-    def exchange_count(self, n, dest, source, tag):
-        if dest == self.rank and source == self.rank:
-            return n
+    def sendrecv_count(self, n, dest, source, tag):
         out = np.zeros(1, dtype=np.int64)
-        self.mpi.Sendrecv(np.array([n], dtype=np.int64), dest=_peer(dest), sendtag=tag,
-                          recvbuf=out, source=_peer(source), recvtag=tag)
+        self.sendrecv(np.array([n], dtype=np.int64), dest, out, source, tag)
         return int(out[0])
 
 
@@ -79,24 +87,41 @@ def _peer(r):
     return MPI.PROC_NULL if r < 0 else r
 
 
-class _Swap:
-    """One exchange of the plan: rows ``src`` go to ``dest`` shifted by ``shift``;
-    ``count`` rows from ``source`` land at ``start``."""
+def install_abort_hook():
+    """On more than one rank, an uncaught exception prints its rank and traceback and
+    aborts the whole job, so that no rank is left waiting in a collective."""
+    if MPI.COMM_WORLD.Get_size() == 1 or getattr(sys.excepthook, "dd_sph", False):
+        return
+    previous = sys.excepthook
 
-    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count")
+    def hook(kind, value, tb):
+        rank = MPI.COMM_WORLD.Get_rank()
+        text = "".join(traceback.format_exception(kind, value, tb))
+        sys.stderr.write(f"[rank {rank}] {text}")
+        sys.stderr.flush()
+        try:
+            MPI.COMM_WORLD.Abort(1)
+        finally:
+            previous(kind, value, tb)
+
+    hook.dd_sph = True
+    sys.excepthook = hook
+
+
+class _Swap:
+    """One exchange of the plan: local rows ``src`` go to ``dest`` shifted by ``shift``;
+    ``count`` rows from ``source`` land at rows ``start:start + count``."""
+
+    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buf")
 
     def __init__(self, src, shift, dest, source, tag):
         self.src, self.shift, self.dest, self.source, self.tag = src, shift, dest, source, tag
-        self.start = 0
-        self.count = 0
+        self.start = self.count = 0
+        self.buf = {}  # persistent send buffers of forward(), one per field
 
 
 class HaloPlan:
-    """Ghost layer of width ``width`` around this rank's slab, planned at a rebuild."""
-
-    # per-particle fields a ghost carries when it is made
-    BUILD_FLOAT = ("x", "v", "mass")
-    BUILD_INT = ("id", "type")
+    """The ghost layer of width ``width`` around this rank's slab, planned at a rebuild."""
 
     def __init__(self, comm, slabs, width):
         self.comm = comm
@@ -111,65 +136,96 @@ class HaloPlan:
         self.swaps = []
         left, right = self.slabs.neighbours(rank)
         lo, hi = self.slabs.lo(rank), self.slabs.hi(rank)
-        L = box.edges[0]
         xs = p.x[: p.n_local, 0]
-        to_left = np.flatnonzero(xs < lo + w)
-        to_right = np.flatnonzero(xs >= hi - w)
-        # the sender applies the periodic shift when its particles cross x = box.lo / box.hi
-        shift_l = np.array([L if rank == 0 else 0.0, 0.0, 0.0])
-        shift_r = np.array([-L if rank == self.slabs.nranks - 1 else 0.0, 0.0, 0.0])
-        swaps_x = [_Swap(to_left, shift_l, left, right, TAG_TO_LEFT),
-                   _Swap(to_right, shift_r, right, left, TAG_TO_RIGHT)]
-        for s in swaps_x:
-            if s.dest < 0:
-                s.src = s.src[:0]
-            self._perform_build(p, s)
+        shift_l = np.array([box.edges[0] if rank == 0 else 0.0, 0.0, 0.0])
+        shift_r = np.array([-box.edges[0] if rank == self.slabs.nranks - 1 else 0.0, 0.0, 0.0])
+        # both x swaps select among the locals only (LAMMPS: the same atom range per dimension)
+        pair = [_Swap(np.flatnonzero(xs < lo + w) if left >= 0 else np.zeros(0, np.int64),
+                      shift_l, left, right, TAG_TO_LEFT),
+                _Swap(np.flatnonzero(xs >= hi - w) if right >= 0 else np.zeros(0, np.int64),
+                      shift_r, right, left, TAG_TO_RIGHT)]
+        for s in pair:
+            self._build_swap(p, s)
         for d in (1, 2):
             if not box.periodic[d]:
                 continue
-            n = p.n_total
-            c = p.x[:n, d]
+            c = p.x[: p.n_total, d]
             shift = np.zeros(3)
             shift[d] = box.edges[d]
-            pair = [_Swap(np.flatnonzero(c < box.lo[d] + w), shift, rank, rank, 0),
-                    _Swap(np.flatnonzero(c >= box.hi[d] - w), -shift, rank, rank, 0)]
+            pair = [_Swap(np.flatnonzero(c < box.lo[d] + w), shift, rank, rank, TAG_TO_LEFT),
+                    _Swap(np.flatnonzero(c >= box.hi[d] - w), -shift, rank, rank, TAG_TO_RIGHT)]
             for s in pair:
-                self._perform_build(p, s)
+                self._build_swap(p, s)
 
-    def _perform_build(self, p, s):
-        c = self.comm
-        s.count = c.exchange_count(len(s.src), s.dest, s.source, s.tag)
-        fl = np.concatenate([_column(getattr(p, k)[s.src]) for k in self.BUILD_FLOAT], axis=1)
-        fl[:, 0:3] += s.shift
-        it = np.stack([getattr(p, k)[s.src].astype(np.int64) for k in self.BUILD_INT], axis=1)
-        rf = c.exchange(fl, s.dest, (s.count, fl.shape[1]), s.source, s.tag)
-        ri = c.exchange(it, s.dest, (s.count, it.shape[1]), s.source, s.tag)
+    def _build_swap(self, p, s):
+        s.count = self.comm.sendrecv_count(len(s.src), s.dest, s.source, s.tag)
         s.start = p.n_total
         p.reserve(s.start + s.count)
-        sl = slice(s.start, s.start + s.count)
-        col = 0
-        for k in self.BUILD_FLOAT:
-            a = getattr(p, k)
-            width = 1 if a.ndim == 1 else a.shape[1]
-            a[sl] = rf[:, col] if a.ndim == 1 else rf[:, col:col + width]
-            col += width
-        for j, k in enumerate(self.BUILD_INT):
-            getattr(p, k)[sl] = ri[:, j]
+        for name in FIELDS:
+            if name != "f":
+                self._move(p, s, name)
         p.n_ghost += s.count
         self.swaps.append(s)
 
+    def _move(self, p, s, name):
+        a = getattr(p, name)
+        buf = s.buf.get(name)
+        if buf is None or buf.shape[0] != len(s.src):
+            buf = s.buf[name] = np.empty((len(s.src),) + a.shape[1:], dtype=a.dtype)
+        np.take(a, s.src, axis=0, out=buf)
+        if name == "x":
+            buf += s.shift
+        self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
+
     def forward(self, p, fields=("x",)):
-        """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan."""
-        c = self.comm
+        """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan.
+
+        Swaps run in plan order, so a ghost imaged again across y or z reads its
+        already refreshed x-ghost source. No allocation after the first call.
+        """
         for s in self.swaps:
-            for k in fields:
-                a = getattr(p, k)
-                buf = a[s.src]
-                if k == "x":
-                    buf += s.shift
-                a[s.start:s.start + s.count] = c.exchange(
-                    buf, s.dest, (s.count,) + a.shape[1:], s.source, s.tag)
+            for name in fields:
+                self._move(p, s, name)
 
 
-def _column(a):
-    return a.reshape(len(a), int(np.prod(a.shape[1:]))).astype(np.float64, copy=False)
+class Migration:
+    """Hands the locals that left this rank's slab to the rank that now owns them."""
+
+    def __init__(self, comm, slabs):
+        self.comm = comm
+        self.slabs = slabs
+        self.sent = 0  # particles this rank has handed on, over all exchanges
+
+    def exchange(self, p):
+        """Send leavers to the left or right neighbour, compact, append arrivals.
+
+        Positions must already be wrapped into the box. Returns the record
+        ``(id, x, owner)`` of a particle whose owner is not a neighbour (it
+        would have to cross more than one slab), or None; the caller raises.
+        """
+        rank = self.comm.rank
+        left, right = self.slabs.neighbours(rank)
+        n = p.n_local
+        owner = self.slabs.owner(p.x[:n, 0])
+        to_left = np.flatnonzero((owner != rank) & (owner == left))
+        to_right = np.flatnonzero((owner != rank) & (owner != left) & (owner == right))
+        stray = np.flatnonzero((owner != rank) & (owner != left) & (owner != right))
+        bad = None
+        if len(stray):
+            i = stray[0]
+            bad = (int(p.id[i]), p.x[i].tolist(), int(owner[i]))
+        bad = self.comm.first_error(bad)
+        if bad is not None:
+            return bad
+        out = [(p.take_locals(to_left), left, right, TAG_TO_LEFT),
+               (p.take_locals(to_right), right, left, TAG_TO_RIGHT)]
+        p.keep_locals(owner == rank)
+        self.sent += len(to_left) + len(to_right)
+        for fields, dest, source, tag in out:
+            count = self.comm.sendrecv_count(len(fields["id"]), dest, source, tag)
+            arrived = {}
+            for name, a in fields.items():
+                arrived[name] = np.empty((count,) + a.shape[1:], dtype=a.dtype)
+                self.comm.sendrecv(np.ascontiguousarray(a), dest, arrived[name], source, tag)
+            p.append_locals(arrived)
+        return None

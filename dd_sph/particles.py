@@ -72,14 +72,24 @@ class Particles:
             a = getattr(self, name)
             a[:n] = a[:n][order]
 
-    def append_ghosts(self, src, shift):
-        """Append ghosts copied from rows ``src`` with positions shifted by ``shift``."""
-        start = self.n_total
-        self.reserve(start + len(src))
-        end = start + len(src)
+    def take_locals(self, rows):
+        """Copies of every field at the local ``rows`` (a dict, for packing)."""
+        return {name: getattr(self, name)[rows] for name in FIELDS}
+
+    def keep_locals(self, mask):
+        """Compact the locals to those where ``mask`` is true, keeping their order (ghosts dropped)."""
+        self.drop_ghosts()
+        keep = np.flatnonzero(mask)
         for name in FIELDS:
             a = getattr(self, name)
-            a[start:end] = a[src]
-        self.x[start:end] += shift
-        self.n_ghost += len(src)
-        return start
+            a[: len(keep)] = a[keep]
+        self.n_local = len(keep)
+
+    def append_locals(self, fields):
+        """Append particles given as a dict of arrays (ghosts dropped)."""
+        self.drop_ghosts()
+        n = len(fields["id"])
+        self.reserve(self.n_local + n)
+        for name in FIELDS:
+            getattr(self, name)[self.n_local:self.n_local + n] = fields[name]
+        self.n_local += n

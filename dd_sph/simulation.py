@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from . import setups, thermo
-from .comm import Comm, HaloPlan
+from .comm import Comm, HaloPlan, Migration, install_abort_hook
 from .domain import Box, Slabs
 from .errors import UserError
 from .forces.lj import LJTables, lj_forces
@@ -32,6 +32,7 @@ class Simulation:
     def __init__(self, cfg, comm=None, threads=None, out="stdout"):
         self.cfg = cfg
         self.comm = Comm(comm)
+        install_abort_hook()
         self.out = (sys.stdout if out == "stdout" else out) if self.comm.rank == 0 else None
         self.threads = self._set_threads(threads if threads is not None else cfg.run.threads)
         self.lj = LJTables.from_config(cfg.lj)
@@ -49,6 +50,10 @@ class Simulation:
         if not cfg.system.velocities:
             self._thermalise(cfg.system.temperature)
         self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
+        self.migration = Migration(self.comm, self.slabs)
+        self.x_built = None
+        self.built_step = 0
+        self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.thermostat = (BussiThermostat(cfg.thermostat.temperature, cfg.thermostat.tau,
                                            cfg.thermostat.seed)
                            if cfg.thermostat.kind == "bussi" else None)
@@ -118,16 +123,24 @@ class Simulation:
 
     # ------------------------------------------------------------------ neighbour lists
     def _rebuild(self):
-        p, box = self.p, self.box
+        p, box, comm = self.p, self.box, self.comm
         p.drop_ghosts()
         n = p.n_local
+        if self.x_built is not None:
+            self._check_jumps()
         box.wrap(p.x[:n])
         out = box.outside(p.x[:n])
-        bad = self.comm.max(int(p.id[out[0]]) if len(out) else -1)
-        if bad >= 0:
-            where = p.x[out[0]].tolist() if len(out) and p.id[out[0]] == bad else None
-            raise UserError(f"particle {bad} left the non-periodic box at step {self.step}"
-                            + (f" (position {where})" if where else ""))
+        bad = comm.first_error((int(p.id[out[0]]), p.x[out[0]].tolist()) if len(out) else None)
+        if bad is not None:
+            raise UserError(f"particle {bad[0]} left the non-periodic box at step {self.step} "
+                            f"(position {bad[1]})")
+        with self.timers.section("comm"):
+            bad = self.migration.exchange(p)
+        if bad is not None:
+            raise UserError(f"particle {bad[0]} at {bad[1]} would have to cross more than one "
+                            f"slab to reach rank {bad[2]} at step {self.step}: reduce "
+                            "integrator.dt or use fewer ranks")
+        n = p.n_local
         lo = np.array([self.slabs.lo(self.comm.rank), box.lo[1], box.lo[2]]) - self.rlist
         hi = np.array([self.slabs.hi(self.comm.rank), box.hi[1], box.hi[2]]) + self.rlist
         self._nc, width = grid_shape(lo, hi, self.rlist)
@@ -163,7 +176,24 @@ class Simulation:
                 break
             self._maxn = int(most * 1.2) + 8  # overflow: grow and build again, never truncate
         self.x_built = p.x[:n].copy()
+        self.built_step = self.step
         self.nbuilds += 1
+        for hook in self.on_rebuild:
+            hook(self)
+
+    def _check_jumps(self):
+        """A particle that moved farther along x than the narrowest slab since the last
+        build could skip a rank: stop with its id instead of losing it."""
+        p, n = self.p, self.p.n_local
+        dx = np.abs(p.x[:n, 0] - self.x_built[:, 0])
+        limit = float(np.min(np.diff(self.slabs.bounds)))
+        far = np.flatnonzero(dx > limit)
+        bad = self.comm.first_error((int(p.id[far[0]]), p.x[far[0]].tolist())
+                                    if len(far) else None)
+        if bad is not None:
+            raise UserError(f"particle {bad[0]} moved farther than one slab ({limit:g}) along x "
+                            f"within {self.step - self.built_step} steps, to {bad[1]}, at step "
+                            f"{self.step}: reduce integrator.dt")
 
     def _check_and_decide(self):
         """One MAX reduction: the largest displacement and the id of a non-finite particle."""
@@ -254,7 +284,7 @@ class Simulation:
             print(thermo.row(t, rate), file=self.out, flush=True)
 
     def _report(self, loop, steps):
-        per_rank = self.comm.mpi.gather(self.timers.breakdown(), root=0)
+        per_rank = self.comm.gather(self.timers.breakdown())
         loop = self.comm.max(loop)
         if self.out:
             print(thermo.timing_report(loop, steps, self.natoms, self.comm.size, self.threads,
@@ -264,8 +294,8 @@ class Simulation:
     def gather(self):
         """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""
         p, n = self.p, self.p.n_local
-        parts = self.comm.mpi.gather({k: getattr(p, k)[:n].copy()
-                                      for k in ("id", "type", "x", "v", "f", "mass")}, root=0)
+        parts = self.comm.gather({k: getattr(p, k)[:n].copy()
+                                  for k in ("id", "type", "x", "v", "f", "mass")})
         if self.comm.rank != 0:
             return None
         allp = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}

@@ -1,0 +1,43 @@
+"""Run a job on however many ranks mpiexec gives, checking the id set at every rebuild.
+
+usage: run_and_dump.py CONFIG.json OUT.npz STEPS [raise-on-rank R]
+Writes, on rank 0: ids, forces at step 0, positions and velocities after STEPS,
+the number of rebuilds and of migrated particles.
+"""
+import json
+import sys
+
+import numpy as np
+
+from dd_sph import config
+from dd_sph.simulation import Simulation
+
+cfg = config.from_dict(json.load(open(sys.argv[1])))
+out, steps = sys.argv[2], int(sys.argv[3])
+sim = Simulation(cfg, out=None)
+if len(sys.argv) > 5 and sys.argv[4] == "raise-on-rank" and sim.comm.rank == int(sys.argv[5]):
+    raise RuntimeError(f"deliberate failure on rank {sim.comm.rank}")
+
+
+def check_ids(s):
+    """Every id exactly once over all ranks, each local inside its own slab."""
+    n = s.p.n_local
+    x = s.p.x[:n, 0]
+    lo, hi = s.slabs.lo(s.comm.rank), s.slabs.hi(s.comm.rank)
+    assert np.all((x >= lo) & (x < hi)), f"rank {s.comm.rank} holds a particle outside its slab"
+    ids = s.comm.gather(s.p.id[:n].copy())
+    if s.comm.rank == 0:
+        ids = np.sort(np.concatenate(ids))
+        assert np.array_equal(ids, np.arange(s.natoms)), f"id set broken at step {s.step}"
+
+
+sim.on_rebuild.append(check_ids)
+sim.setup()
+first = sim.gather()
+sim.run(steps)
+last = sim.gather()
+sent = sim.comm.sum(sim.migration.sent)
+if sim.comm.rank == 0:
+    np.savez(out, id=first["id"], f0=first["f"], x=last["x"], v=last["v"], f=last["f"],
+             builds=sim.nbuilds, sent=sent, natoms=sim.natoms,
+             edges=sim.box.edges, epair=np.array([t.epair for t in sim.history]))

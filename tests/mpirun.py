@@ -1,0 +1,23 @@
+"""Start ``mpiexec`` from a serial test with a timeout (PySPH's ``run_parallel_script``)."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPTS = Path(__file__).parent / "mpi_scripts"
+
+
+def mpiexec():
+    for name in (os.environ.get("DD_SPH_MPIEXEC"), "mpiexec.openmpi", "mpiexec"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    raise RuntimeError("no mpiexec found: set DD_SPH_MPIEXEC")
+
+
+def run_parallel(script, args, nranks, timeout=300):
+    """Run ``tests/mpi_scripts/<script>`` on ``nranks`` ranks; returns the CompletedProcess."""
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+    cmd = [mpiexec(), "-n", str(nranks), sys.executable, str(SCRIPTS / script), *map(str, args)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)

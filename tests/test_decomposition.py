@@ -1,0 +1,82 @@
+"""The same job on 1, 2 and 3 ranks: same particles by id; ids conserved; abort on error."""
+import json
+import time
+
+import numpy as np
+import pytest
+
+from mpirun import run_parallel
+
+LJ = {"system": {"lattice": "fcc", "density": 0.8442, "cells": [8, 5, 5], "temperature": 1.44,
+                 "seed": 9},
+      "lj": {"pairs": [{"types": [0, 0], "cutoff": 2.5}]},
+      "neighbor": {"skin": 0.3}, "integrator": {"dt": 0.005}}
+
+HOT_GAS = {"system": {"lattice": "bcc", "density": 0.2, "cells": [6, 3, 3], "temperature": 8.0,
+                      "seed": 5},
+           "lj": {"pairs": [{"types": [0, 0], "cutoff": 2.5}]},
+           "neighbor": {"skin": 0.3}, "integrator": {"dt": 0.004}}
+
+
+def run(tmp_path, cfg, nranks, steps, extra=()):
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps(cfg))
+    out = tmp_path / f"out{nranks}.npz"
+    r = run_parallel("run_and_dump.py", [job, out, steps, *extra], nranks)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return dict(np.load(out))
+
+
+def min_image(d, edges):
+    return d - np.round(d / edges) * edges
+
+
+@pytest.fixture(scope="module")
+def lj_runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lj")
+    return {n: run(tmp, LJ, n, 100) for n in (1, 2, 3)}
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_forces_at_a_rebuild_do_not_depend_on_rank_count(lj_runs, nranks):
+    ref, got = lj_runs[1], lj_runs[nranks]
+    assert np.array_equal(ref["id"], got["id"])
+    err = np.linalg.norm(got["f0"] - ref["f0"], axis=1)
+    assert np.all(err <= 1e-12 * np.linalg.norm(ref["f0"], axis=1) + 1e-14)
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_positions_after_100_steps_do_not_depend_on_rank_count(lj_runs, nranks):
+    ref, got = lj_runs[1], lj_runs[nranks]
+    assert ref["builds"] > 2  # the run went through several rebuilds and migrations
+    assert np.abs(min_image(got["x"] - ref["x"], ref["edges"])).max() < 1e-9
+    assert np.abs(got["v"] - ref["v"]).max() < 1e-9
+    assert np.allclose(got["epair"], ref["epair"], rtol=1e-10, atol=0)
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_hot_gas_conserves_the_id_set_across_many_crossings(tmp_path, nranks):
+    got = run(tmp_path, HOT_GAS, nranks, 1000)  # the script checks the id set at each rebuild
+    assert got["builds"] > 50
+    assert got["sent"] > 100, got["sent"]  # many slab crossings happened
+    assert np.array_equal(np.sort(got["id"]), np.arange(got["natoms"]))
+
+
+def test_an_exception_on_one_rank_ends_the_whole_job(tmp_path):
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps(LJ))
+    t0 = time.monotonic()
+    r = run_parallel("run_and_dump.py", [job, tmp_path / "x.npz", 100, "raise-on-rank", 1], 2,
+                     timeout=60)
+    assert time.monotonic() - t0 < 30
+    assert r.returncode != 0
+    assert "[rank 1]" in r.stderr and "deliberate failure on rank 1" in r.stderr
+
+
+def test_a_slab_narrower_than_the_ghost_width_names_the_largest_rank_count(tmp_path):
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps(LJ))
+    r = run_parallel("run_and_dump.py", [job, tmp_path / "x.npz", 10], 5, timeout=120)
+    assert r.returncode != 0
+    assert "narrower than the ghost width 2.8" in r.stderr
+    assert "at most 4 ranks" in r.stderr
