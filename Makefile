@@ -1,6 +1,6 @@
 # dd_sph: `make demo` runs the main job, `make test` runs the tests; both set up first.
 PY      := .venv/bin/python
-MPIEXEC ?= mpiexec.openmpi
+MPIEXEC ?= $(shell command -v mpiexec.openmpi || command -v mpiexec.mpich || echo .venv/bin/mpiexec)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1

@@ -50,13 +50,23 @@ PY="$VENV/bin/python"
 "$PY" -m pip install -q numba numpy "Cython>=3" pkgconfig mpi4py
 
 # ---- 3. h5py against the parallel HDF5 (skipped when it is already there) --------------------
-have_mpio() { "$PY" -c 'import h5py, sys; sys.exit(0 if h5py.get_config().mpi else 1)' 2>/dev/null; }
+parallel=1
 if [[ "${DD_SPH_SERIAL_HDF5:-0}" == 1 ]]; then
+    parallel=0; why="DD_SPH_SERIAL_HDF5=1"
+elif [[ -z "${MPICC:-}" ]]; then
+    parallel=0; why="no MPI C compiler (set MPICC)"
+elif [[ -z "${HDF5_DIR:-}" ]] && ! pkg-config --exists "$HDF5_PKGCONFIG_NAME" 2>/dev/null; then
+    parallel=0; why="no parallel HDF5 (pkg-config $HDF5_PKGCONFIG_NAME; set HDF5_DIR)"
+fi
+have_mpio() { "$PY" -c 'import h5py, sys; sys.exit(0 if h5py.get_config().mpi else 1)' 2>/dev/null; }
+if ((parallel == 0)); then
+    say "$why: installing the plain h5py wheel; output will be gathered on rank 0"
     "$PY" -m pip install -q h5py
-elif ! have_mpio; then
-    if [[ -z "${MPICC:-}" ]]; then
-        say "no MPI C compiler found: set MPICC"; exit 2
+    if ! "$PY" -c 'from mpi4py import MPI' 2>/dev/null; then
+        say "no MPI library found: installing MPICH from PyPI (mpiexec is $VENV/bin/mpiexec)"
+        "$PY" -m pip install -q mpich
     fi
+elif ! have_mpio; then
     say "building h5py from source with CC=$MPICC (HDF5: ${HDF5_DIR:-pkg-config $HDF5_PKGCONFIG_NAME}); takes ~3 min"
     "$PY" -m pip uninstall -q -y h5py >/dev/null 2>&1 || true
     # --no-cache-dir: pip's wheel cache does not remember CC/HDF5_MPI and would reuse a serial build.
@@ -75,7 +85,7 @@ lib = MPI.Get_library_version().splitlines()[0]
 print(f"[setup] mpi4py {mpi4py.__version__} on {lib}")
 print(f"[setup] h5py {h5py.__version__}, HDF5 {h5py.version.hdf5_version}, mpi={h5py.get_config().mpi}")
 PYEOF
-if [[ "${DD_SPH_SERIAL_HDF5:-0}" != 1 ]] && ! have_mpio; then
+if ((parallel == 1)) && ! have_mpio; then
     say "ERROR: h5py was built without MPI. Check that MPICC points at the mpicc of the MPI your HDF5"
     say "was built with, and that HDF5_DIR or HDF5_PKGCONFIG_NAME names a *parallel* HDF5; then rerun"
     say "'make setup'. To go on without it: DD_SPH_SERIAL_HDF5=1 make setup (output gathered on rank 0)."

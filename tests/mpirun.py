@@ -9,15 +9,23 @@ SCRIPTS = Path(__file__).parent / "mpi_scripts"
 
 
 def mpiexec():
-    for name in (os.environ.get("DD_SPH_MPIEXEC"), "mpiexec.openmpi", "mpiexec"):
+    venv = str(Path(sys.executable).parent / "mpiexec")
+    for name in (os.environ.get("DD_SPH_MPIEXEC"), "mpiexec.openmpi", "mpiexec.mpich", venv, "mpiexec"):
         if name and shutil.which(name):
             return shutil.which(name)
     raise RuntimeError("no mpiexec found: set DD_SPH_MPIEXEC")
 
 
-def run_parallel(script, args, nranks, timeout=300):
-    """Run ``tests/mpi_scripts/<script>`` on ``nranks`` ranks; returns the CompletedProcess."""
+def run_python(args, nranks, timeout=300, **env_extra):
+    """``mpiexec -n nranks python *args``, one Numba thread per rank unless ``env_extra``
+    says otherwise; returns the CompletedProcess."""
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
-    cmd = [mpiexec(), "-n", str(nranks), sys.executable, str(SCRIPTS / script), *map(str, args)]
+    env.update(env_extra)
+    cmd = [mpiexec(), "-n", str(nranks), sys.executable, *map(str, args)]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def run_parallel(script, args, nranks, timeout=300):
+    """Run ``script`` (a path, or a name in tests/mpi_scripts) on ``nranks`` ranks."""
+    return run_python([SCRIPTS / script, *args], nranks, timeout)

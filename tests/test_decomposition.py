@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from mpirun import run_parallel
+from mpirun import run_parallel, run_python
 
 LJ = {"system": {"lattice": "fcc", "density": 0.8442, "cells": [8, 5, 5], "temperature": 1.44,
                  "seed": 9},
@@ -80,3 +80,59 @@ def test_a_slab_narrower_than_the_ghost_width_names_the_largest_rank_count(tmp_p
     assert r.returncode != 0
     assert "narrower than the ghost width 2.8" in r.stderr
     assert "at most 4 ranks" in r.stderr
+
+
+@pytest.mark.parametrize("nranks", [1, 2])
+def test_a_particle_jumping_a_slab_stops_the_run_on_every_rank(tmp_path, nranks):
+    (tmp_path / "job.toml").write_text("""
+[system]
+lattice = "none"
+positions = [[1.0, 3.0, 3.0], [7.0, 3.0, 3.0], [10.0, 3.0, 3.0]]
+velocities = [[4000.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+[box]
+edges = [13.0, 6.0, 6.0]
+[run]
+steps = 5
+""")
+    r = run_python(["-m", "dd_sph", "run", tmp_path / "job.toml"], nranks, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "particle 0 moved farther than one slab" in r.stderr
+    assert "at step 1" in r.stderr
+    assert r.stderr.count("ERROR") == 1  # rank 0 speaks for all
+
+
+def test_library_script_runs_the_same_on_one_and_two_ranks():
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / "examples" / "lj_script.py"
+    outs = []
+    for n in (1, 2):
+        r = run_parallel(script, [], n)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outs.append([line for line in r.stdout.splitlines() if line.startswith(("T =", "first"))])
+    assert outs[0] == outs[1] and len(outs[0]) == 2
+
+
+THREADS = """
+import numba
+from dd_sph import config
+from dd_sph.simulation import Simulation
+cfg = config.from_dict({"system": {"cells": [8, 4, 4]}, "run": {"threads": %d}})
+sim = Simulation(cfg, threads=%s, out=None)
+counts = sim.comm.gather(numba.get_num_threads())
+if sim.comm.rank == 0:
+    print("threads", *counts)
+"""
+
+
+@pytest.mark.parametrize("nranks, job, cli, expect", [
+    (1, 0, None, 2), (2, 0, None, 1),  # default: the node's cores divided by its ranks
+    (2, 2, None, 2), (1, 2, 1, 1),     # the job file, and the command line over it
+])
+def test_threads_per_rank(nranks, job, cli, expect):
+    import os
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("needs 2 cores")
+    r = run_python(["-c", THREADS % (job, cli)], nranks, NUMBA_NUM_THREADS="2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = [line for line in r.stdout.splitlines() if line.startswith("threads")]
+    assert got == ["threads" + f" {expect}" * nranks]
