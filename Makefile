@@ -5,7 +5,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 
-.PHONY: setup demo test
+.PHONY: setup demo test readme
 setup:
 	bash scripts/setup.sh
 
@@ -18,3 +18,6 @@ test: setup
 	$(PY) -m pytest -q
 	$(MPIEXEC) -n 2 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider
 	$(MPIEXEC) -n 3 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider
+
+readme:
+	$(PY) scripts/update_readme.py

@@ -16,7 +16,6 @@ import traceback
 import numpy as np
 from mpi4py import MPI
 
-from .particles import FIELDS
 
 # message tags, one per direction, so that left == right (two ranks) works
 TAG_TO_LEFT = 11
@@ -161,7 +160,7 @@ class HaloPlan:
         s.count = self.comm.sendrecv_count(len(s.src), s.dest, s.source, s.tag)
         s.start = p.n_total
         p.reserve(s.start + s.count)
-        for name in FIELDS:
+        for name in p.fields:
             if name != "f":
                 self._move(p, s, name)
         p.n_ghost += s.count

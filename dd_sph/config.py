@@ -116,26 +116,97 @@ class LJConfig:
 
 
 @dataclass(frozen=True)
+class SPHConfig:
+    """Weakly compressible SPH (Müller et al. 2003): poly6 density, spiky pressure, viscosity Laplacian."""
+
+    rho0: float = _f(1000.0, "rest density (kg/m^3)")
+    k: float = _f(400.0, "stiffness of p = k (rho - rho0) (m^2/s^2); sound speed c = sqrt(k)")
+    mu: float = _f(0.001, "dynamic viscosity (Pa s)")
+    h_over_dx: float = _f(2.0, "support radius h of the smoothing functions over the particle spacing")
+    eos: str = _f("linear", "`linear` p = k (rho - rho0), or `tait` p = rho0 k / 7 ((rho/rho0)^7 - 1)")
+    clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
+    gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
+
+    def validate(self):
+        _positive("sph.rho0", self.rho0)
+        _positive("sph.k", self.k)
+        _nonnegative("sph.mu", self.mu)
+        if not self.h_over_dx >= 1.0:
+            raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be >= 1 (a particle needs neighbours)")
+        _choice("sph.eos", self.eos, ("linear", "tait"))
+
+
+@dataclass(frozen=True)
+class Block:
+    """An axis-aligned box ``[lo, hi)``."""
+
+    lo: Vec3 = _f((0.0, 0.0, 0.0), "lower corner")
+    hi: Vec3 = _f((1.0, 1.0, 1.0), "upper corner")
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    """SPH fluid: blocks filled with a simple-cubic lattice of spacing `dx` (first layer dx/2 from a face)."""
+
+    dx: float = _f(0.01, "particle spacing (m); the mass makes the lattice's summation density rho0")
+    blocks: tuple[Block, ...] = _f((), "`[[fluid.blocks]]` tables: lo, hi")
+
+    def validate(self):
+        _positive("fluid.dx", self.dx)
+        if not self.blocks:
+            raise ConfigError("fluid.blocks is empty: give at least one [[fluid.blocks]] with lo and hi")
+        for k, b in enumerate(self.blocks):
+            if any(h - l < self.dx for l, h in zip(b.lo, b.hi)):
+                raise ConfigError(f"fluid.blocks[{k}] = {list(b.lo)}..{list(b.hi)}: each edge must be "
+                                  f"at least fluid.dx = {self.dx:g}")
+
+
+@dataclass(frozen=True)
+class WallsConfig:
+    """Fixed boundary particles closing every non-periodic face (but `open`), and box obstacles."""
+
+    layers: int = _f(3, "layers of wall particles (at least h / dx)")
+    open: tuple[str, ...] = _f((), "faces without a wall, e.g. [\"y+\"]: a particle leaving one stops the run")
+    obstacles: tuple[Block, ...] = _f((), "`[[walls.obstacles]]` boxes filled with wall particles: lo, hi")
+
+    def validate(self):
+        if self.layers < 1:
+            raise ConfigError(f"walls.layers = {self.layers}: must be >= 1")
+        for face in self.open:
+            _choice("walls.open", face, FACES)
+
+
+FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+
+@dataclass(frozen=True)
 class NeighborConfig:
     """Verlet list with a skin, built from a ``sorted`` or ``linked`` cell list."""
 
-    skin: float = _f(0.3, "Verlet skin; lists are rebuilt when a particle moved more than skin/2")
+    skin: float | None = _f(None, "Verlet skin (default 0.3 for LJ, 0.2 h for SPH); rebuilt when a particle moved skin/2")
     cell_list: str = _f("sorted", "`sorted` (counting sort, CSR) or `linked` (atomic linked list)")
     sort: bool = _f(True, "reorder particles by cell at each rebuild")
 
     def validate(self):
-        _nonnegative("neighbor.skin", self.skin)
+        if self.skin is not None:
+            _nonnegative("neighbor.skin", self.skin)
         _choice("neighbor.cell_list", self.cell_list, ("sorted", "linked"))
 
 
 @dataclass(frozen=True)
 class IntegratorConfig:
-    """Velocity Verlet with time step ``dt``."""
+    """Velocity Verlet (MD) or symplectic Euler (SPH); SPH steps adapt to CFL, viscous and force limits."""
 
-    dt: float = _f(0.005, "time step")
+    dt: float | None = _f(None, "time step; default 0.005 for MD, adaptive for SPH (then a fixed dt)")
+    cfl: float = _f(0.25, "SPH: dt <= cfl h / (c + v_max)")
+    viscous: float = _f(0.125, "SPH: dt <= viscous h^2 rho0 / mu")
+    force: float = _f(0.25, "SPH: dt <= force sqrt(h / a_max)")
 
     def validate(self):
-        _positive("integrator.dt", self.dt)
+        if self.dt is not None:
+            _positive("integrator.dt", self.dt)
+        for key in ("cfl", "viscous", "force"):
+            _positive(f"integrator.{key}", getattr(self, key))
 
 
 @dataclass(frozen=True)
@@ -169,21 +240,63 @@ class RunConfig:
 
 
 @dataclass(frozen=True)
-class Config:
-    """A whole job."""
+class OutputConfig:
+    """Files of a run, in `dir` (none when empty)."""
 
-    system: SystemConfig = field(default_factory=SystemConfig)
+    dir: str = _f("", "output folder; thermo rows go to `thermo.csv` there")
+    front_column_width: float = _f(0.0, "SPH dam break: column width a; > 0 writes `front.csv` and "
+                                        "`front.png` against Martin & Moyce (1952)")
+
+    def validate(self):
+        _nonnegative("output.front_column_width", self.front_column_width)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A whole job: `lj` with `system` (MD), or `sph` with `fluid` and `walls`."""
+
+    system: SystemConfig | None = None
     box: BoxConfig = field(default_factory=BoxConfig)
-    lj: LJConfig = field(default_factory=LJConfig)
+    lj: LJConfig | None = None
+    sph: SPHConfig | None = None
+    fluid: FluidConfig | None = None
+    walls: WallsConfig | None = None
     neighbor: NeighborConfig = field(default_factory=NeighborConfig)
     integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
     thermostat: ThermostatConfig = field(default_factory=ThermostatConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+    @property
+    def law(self):
+        """The force law's name: ``lj`` or ``sph``."""
+        return "sph" if self.sph is not None else "lj"
 
     def validate(self):
-        for f in dataclasses.fields(self):
-            getattr(self, f.name).validate()
-        return self
+        if self.lj is not None and self.sph is not None:
+            raise ConfigError("both [lj] and [sph] are given: a job has one force law")
+        if self.sph is not None:
+            if self.system is not None:
+                raise ConfigError("[system] is for MD jobs; an SPH job places particles with [fluid] "
+                                  "and [walls]")
+            if self.fluid is None:
+                raise ConfigError("[sph] needs [fluid] with dx and [[fluid.blocks]]")
+            if self.box.edges is None:
+                raise ConfigError("box.edges is missing: an SPH job needs the tank's inner size")
+            if self.thermostat.kind != "none":
+                raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: SPH runs have no thermostat")
+            cfg = self if self.walls is not None else dataclasses.replace(self, walls=WallsConfig())
+        else:
+            for sec in ("fluid", "walls"):
+                if getattr(self, sec) is not None:
+                    raise ConfigError(f"[{sec}] belongs to SPH jobs; this job has no [sph] section")
+            cfg = dataclasses.replace(self, system=self.system or SystemConfig(),
+                                      lj=self.lj or LJConfig())
+        for f in dataclasses.fields(cfg):
+            sec = getattr(cfg, f.name)
+            if sec is not None:
+                sec.validate()
+        return cfg
 
 
 def reference():
@@ -191,6 +304,8 @@ def reference():
     lines = []
     for sec in dataclasses.fields(Config):
         cls = typing.get_type_hints(Config)[sec.name]
+        if typing.get_origin(cls) in (typing.Union, types.UnionType):
+            cls = next(a for a in typing.get_args(cls) if a is not type(None))
         lines += [f"### `[{sec.name}]`", "", (cls.__doc__ or "").strip().replace("``", "`"), "",
                   "| key | type | default | meaning |", "| --- | --- | --- | --- |"]
         lines += _reference_rows(cls, "")

@@ -68,3 +68,15 @@ class BussiThermostat:
                   + 2.0 * r1 * math.sqrt(c * (1.0 - c) * kt / (ndof * ke)))
         sign = -1.0 if r1 + math.sqrt(c * ndof * ke / ((1.0 - c) * kt)) < 0.0 else 1.0
         return sign * math.sqrt(alpha2)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def euler_step(x, v, f, mass, fixed, n, dt):
+    """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles."""
+    for i in prange(n):
+        if fixed[i]:
+            continue
+        s = dt / mass[i]
+        for d in range(3):
+            v[i, d] += s * f[i, d]
+            x[i, d] += dt * v[i, d]

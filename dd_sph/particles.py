@@ -2,13 +2,14 @@
 
 Every per-particle field is one contiguous array with a capacity of at least
 ``n_local + n_ghost`` rows; capacity grows geometrically so that steady runs
-allocate nothing. Ghosts are always the tail and are dropped before locals are
-reordered, migrated or compacted.
+allocate nothing. The base fields below are always there; a force law adds
+its own (SPH: ``rho``, ``p``, ``fixed``). Ghosts are always the tail and are
+dropped before locals are reordered, migrated or compacted.
 """
 import numpy as np
 
 # name -> (dtype, trailing shape)
-FIELDS = {
+BASE_FIELDS = {
     "id": (np.int64, ()),
     "type": (np.int32, ()),
     "x": (np.float64, (3,)),
@@ -21,24 +22,28 @@ FIELDS = {
 class Particles:
     """Locals followed by ghosts; ``self.<field>[:n_local]`` are the owned particles."""
 
-    def __init__(self, capacity=0):
+    def __init__(self, capacity=0, extra_fields=None):
+        self.fields = {**BASE_FIELDS, **(extra_fields or {})}
         self.n_local = 0
         self.n_ghost = 0
         self._cap = 0
-        for name, (dtype, shape) in FIELDS.items():
+        for name, (dtype, shape) in self.fields.items():
             setattr(self, name, np.zeros((0,) + shape, dtype=dtype))
         self.reserve(capacity)
 
     @classmethod
-    def from_arrays(cls, ids, types, x, v, mass):
-        p = cls(len(ids))
+    def from_arrays(cls, ids, types, x, v, mass, extra_fields=None, **extra):
+        """Locals from arrays; ``extra`` gives initial values of extra fields (else zero)."""
         n = len(ids)
+        p = cls(n, extra_fields)
         p.n_local = n
         p.id[:n] = ids
         p.type[:n] = types
         p.x[:n] = x
         p.v[:n] = v
         p.mass[:n] = mass
+        for name, values in extra.items():
+            getattr(p, name)[:n] = values
         return p
 
     @property
@@ -54,7 +59,7 @@ class Particles:
         if n <= self._cap:
             return
         cap = max(n, int(1.5 * self._cap) + 16)
-        for name, (dtype, shape) in FIELDS.items():
+        for name, (dtype, shape) in self.fields.items():
             old = getattr(self, name)
             new = np.zeros((cap,) + shape, dtype=dtype)
             new[: self.n_total] = old[: self.n_total]
@@ -68,19 +73,19 @@ class Particles:
         """Reorder the locals so that new row ``k`` is old row ``order[k]`` (ghosts dropped)."""
         self.drop_ghosts()
         n = self.n_local
-        for name in FIELDS:
+        for name in self.fields:
             a = getattr(self, name)
             a[:n] = a[:n][order]
 
     def take_locals(self, rows):
         """Copies of every field at the local ``rows`` (a dict, for packing)."""
-        return {name: getattr(self, name)[rows] for name in FIELDS}
+        return {name: getattr(self, name)[rows] for name in self.fields}
 
     def keep_locals(self, mask):
         """Compact the locals to those where ``mask`` is true, keeping their order (ghosts dropped)."""
         self.drop_ghosts()
         keep = np.flatnonzero(mask)
-        for name in FIELDS:
+        for name in self.fields:
             a = getattr(self, name)
             a[: len(keep)] = a[keep]
         self.n_local = len(keep)
@@ -90,6 +95,6 @@ class Particles:
         self.drop_ghosts()
         n = len(fields["id"])
         self.reserve(self.n_local + n)
-        for name in FIELDS:
+        for name in self.fields:
             getattr(self, name)[self.n_local:self.n_local + n] = fields[name]
         self.n_local += n

@@ -64,3 +64,38 @@ def gaussian_velocities(seed, ids, mass, temperature):
         u2 = hashed_uniform(seed, ids, 2 * d + 1)
         v[:, d] = np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
     return v * np.sqrt(temperature / np.asarray(mass, dtype=np.float64))[:, None]
+
+
+def cubic_block(lo, hi, dx):
+    """Simple-cubic lattice of spacing ``dx`` filling ``[lo, hi)``, first layer dx/2 inside."""
+    axes = []
+    for a, b in zip(lo, hi):
+        n = int(np.floor((b - a) / dx + 1e-9))
+        axes.append(a + (np.arange(n) + 0.5) * dx)
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([c.ravel() for c in g], axis=1)
+
+
+def wall_layers(lo, hi, periodic, open_faces, layers, dx):
+    """Fixed particles in ``layers`` lattice layers outside every closed non-periodic face of
+    the tank ``[lo, hi)``, on the same lattice as :func:`cubic_block` (so a wall sits dx from
+    the first fluid layer), corners and edges filled. Returns positions and the outer box."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    closed = [[not periodic[d] and f"{'xyz'[d]}{s}" not in open_faces for s in "-+"]
+              for d in range(3)]
+    outer_lo = lo - np.array([layers * dx if closed[d][0] else 0.0 for d in range(3)])
+    outer_hi = hi + np.array([layers * dx if closed[d][1] else 0.0 for d in range(3)])
+    x = cubic_block(outer_lo, outer_hi, dx)
+    inside = np.all((x > lo) & (x < hi), axis=1)
+    return x[~inside], outer_lo, outer_hi
+
+
+def check_outside_blocks(x, blocks, what):
+    """Refuse particles inside any of ``blocks`` (e.g. fluid placed in an obstacle)."""
+    for k, b in enumerate(blocks):
+        inside = np.flatnonzero(np.all((x > np.array(b.lo)) & (x < np.array(b.hi)), axis=1))
+        if len(inside):
+            i = inside[0]
+            raise UserError(f"{what} particle {i} at {x[i].tolist()} lies inside obstacle {k} "
+                            f"{list(b.lo)}..{list(b.hi)}: move the fluid block or the obstacle")

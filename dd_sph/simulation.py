@@ -1,9 +1,12 @@
 """``Simulation``: owns the state and runs the step of DESIGN.md.
 
-    integrate (half-kick, drift) -> need rebuild? (max displacement > skin/2, MAX over ranks)
-      yes: wrap periodic -> sort locals by cell -> plan halo -> cell list -> Verlet list
-      no:  halo.forward(x)
-    -> forces on locals -> half-kick -> thermostat -> thermo when due
+    integrate (MD: half-kick, drift; SPH: symplectic Euler)
+    -> need rebuild? (max displacement > skin/2, MAX over ranks)
+         yes: wrap periodic -> migrate -> sort locals by cell -> plan halo -> cells -> Verlet list
+         no:  halo.forward(x[, v])
+    -> forces on locals (SPH: density -> EOS -> halo.forward(rho, p) -> forces)
+    -> MD: half-kick, thermostat; SPH: dt from CFL/viscous/force limits (MIN over ranks)
+    -> thermo rows when due
 """
 import os
 import sys
@@ -16,15 +19,17 @@ from . import setups, thermo
 from .comm import Comm, HaloPlan, Migration, install_abort_hook
 from .domain import Box, Slabs
 from .errors import UserError
-from .forces.lj import LJTables, lj_forces
-from .integrate import BussiThermostat, drift, half_kick, kinetic_energy
+from .forces import make_law
+from .forces.sph import lattice_mass
+from .integrate import BussiThermostat, drift, euler_step, half_kick, kinetic_energy
 from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
 from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
+from .io.observables import ThermoCSV
 from .particles import Particles
 
 
 class Simulation:
-    """A Lennard-Jones system on this communicator, built from a validated :class:`Config`.
+    """A system on this communicator, built from a validated :class:`Config`.
 
     ``out`` is where rank 0 writes thermo rows: ``"stdout"`` (the default), a file, or None.
     """
@@ -35,38 +40,48 @@ class Simulation:
         install_abort_hook()
         self.out = (sys.stdout if out == "stdout" else out) if self.comm.rank == 0 else None
         self.threads = self._set_threads(threads if threads is not None else cfg.run.threads)
-        self.lj = LJTables.from_config(cfg.lj)
-        self.skin = cfg.neighbor.skin
-        self.rlist = self.lj.cutoff + self.skin
-        self.box, x, ids, types, v = self._initial_particles(cfg)
-        self.box.check_range(self.rlist, "cutoff + skin (lj cutoff + neighbor.skin)")
+        self.law = make_law(cfg)
+        self.skin = cfg.neighbor.skin if cfg.neighbor.skin is not None else self.law.default_skin
+        self.rlist = self.law.cutoff + self.skin
+        if cfg.law == "sph":
+            self.box, self.interior, x, v, mass, extra = self._sph_particles(cfg)
+            types = np.zeros(len(x), dtype=np.int32)
+        else:
+            self.box, x, types, v = self._md_particles(cfg)
+            self.interior = self.box
+            mass = np.full(len(x), cfg.system.mass)
+            extra = {}
+        self.box.check_range(self.rlist, "cutoff + skin (interaction range + neighbor.skin)")
         self.slabs = Slabs(self.box, self.comm.size)
         self.slabs.check_width(self.rlist)
+        ids = np.arange(len(x), dtype=np.int64)
         mine = self.slabs.owner(x[:, 0]) == self.comm.rank
-        mass = np.full(int(mine.sum()), cfg.system.mass)
-        self.p = Particles.from_arrays(ids[mine], types[mine], x[mine], v[mine], mass)
+        self.p = Particles.from_arrays(ids[mine], types[mine], x[mine], v[mine], mass[mine],
+                                       self.law.extra_fields,
+                                       **{k: a[mine] for k, a in extra.items()})
         self.natoms = len(ids)
         self.ndof = max(3 * self.natoms - 3, 1)
-        if not cfg.system.velocities:
+        if cfg.law == "lj" and not cfg.system.velocities:
             self._thermalise(cfg.system.temperature)
         self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
         self.migration = Migration(self.comm, self.slabs)
-        self.x_built = None
-        self.built_step = 0
-        self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.thermostat = (BussiThermostat(cfg.thermostat.temperature, cfg.thermostat.tau,
                                            cfg.thermostat.seed)
                            if cfg.thermostat.kind == "bussi" else None)
-        self.dt = cfg.integrator.dt
+        self.adaptive = self.law.integrator == "euler" and cfg.integrator.dt is None
+        self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else 0.005
         self.step = 0
         self.time = 0.0
         self.timers = thermo.Timers()
         self.nbuilds = 0
         self._maxn = 64
         self._ready = False
-        self.epot_local = 0.0
-        self.virial_local = 0.0
-        self.history = []  # Thermo rows of this process, for scripts and tests
+        self.result = {}
+        self.x_built = None
+        self.built_step = 0
+        self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
+        self.history = []  # Thermo rows, the same on every rank, for scripts and tests
+        self.writers = [ThermoCSV(cfg.output.dir)] if cfg.output.dir and self.comm.rank == 0 else []
 
     # ------------------------------------------------------------------ set-up
     def _set_threads(self, n):
@@ -76,7 +91,7 @@ class Simulation:
         numba.set_num_threads(n)
         return n
 
-    def _initial_particles(self, cfg):
+    def _md_particles(self, cfg):
         s, b = cfg.system, cfg.box
         if s.lattice == "none":
             if b.edges is None:
@@ -87,8 +102,6 @@ class Simulation:
             setups.check_inside(x, box.lo, box.hi)
             n = len(x)
             types = np.array(s.types if s.types else [0] * n, dtype=np.int32)
-            v = (np.array(s.velocities, dtype=np.float64).reshape(-1, 3) if s.velocities
-                 else np.zeros((n, 3)))
         else:
             x, a = setups.lattice(s.lattice, s.density, s.cells, b.origin)
             need = np.array(s.cells) * a
@@ -101,15 +114,34 @@ class Simulation:
             box = Box.from_edges(edges, b.origin, b.periodic)
             n = len(x)
             types = np.zeros(n, dtype=np.int32)
-            v = np.zeros((n, 3))
-        ntypes = self.cfg.lj.ntypes
-        if types.max(initial=0) >= ntypes:
+        if types.max(initial=0) >= self.law.ntypes:
             raise UserError(f"system.types uses type {types.max()} but lj.pairs only covers "
-                            f"types 0..{ntypes - 1}")
-        ids = np.arange(n, dtype=np.int64)
-        if s.lattice != "none" or not s.velocities:
-            v = setups.gaussian_velocities(s.seed, ids, np.full(n, s.mass), s.temperature)
-        return box, x, ids, types, v
+                            f"types 0..{self.law.ntypes - 1}")
+        if s.velocities:
+            v = np.array(s.velocities, dtype=np.float64).reshape(-1, 3)
+        else:
+            v = setups.gaussian_velocities(s.seed, np.arange(n), np.full(n, s.mass), s.temperature)
+        return box, x, types, v
+
+    def _sph_particles(self, cfg):
+        """Fluid blocks and wall layers; ids: fluid first (block order), then walls."""
+        f, w, b = cfg.fluid, cfg.walls, cfg.box
+        tank = Box.from_edges(b.edges, b.origin, b.periodic)
+        fluid = np.vstack([setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks])
+        setups.check_inside(fluid, tank.lo, tank.hi)
+        setups.check_outside_blocks(fluid, w.obstacles, "fluid")
+        walls, lo, hi = setups.wall_layers(tank.lo, tank.hi, tank.periodic, w.open, w.layers, f.dx)
+        if w.layers * f.dx < self.law.h * (1 - 1e-12):
+            raise UserError(f"walls.layers = {w.layers} of spacing {f.dx:g} are thinner than the "
+                            f"support h = {self.law.h:g}: use at least "
+                            f"{int(np.ceil(self.law.h / f.dx - 1e-9))} layers")
+        walls = np.vstack([walls] + [setups.cubic_block(o.lo, o.hi, f.dx) for o in w.obstacles])
+        x = np.vstack([fluid, walls])
+        fixed = np.r_[np.zeros(len(fluid), np.int8), np.ones(len(walls), np.int8)]
+        mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.law.h))
+        self.n_fluid = len(fluid)
+        box = Box(lo, hi, tank.periodic)
+        return box, tank, x, np.zeros_like(x), mass, {"fixed": fixed, "rho": np.full(len(x), cfg.sph.rho0)}
 
     def _thermalise(self, temperature):
         """Zero the total momentum, then scale to exactly ``temperature`` (LAMMPS ``velocity create``)."""
@@ -125,15 +157,10 @@ class Simulation:
     def _rebuild(self):
         p, box, comm = self.p, self.box, self.comm
         p.drop_ghosts()
-        n = p.n_local
         if self.x_built is not None:
             self._check_jumps()
-        box.wrap(p.x[:n])
-        out = box.outside(p.x[:n])
-        bad = comm.first_error((int(p.id[out[0]]), p.x[out[0]].tolist()) if len(out) else None)
-        if bad is not None:
-            raise UserError(f"particle {bad[0]} left the non-periodic box at step {self.step} "
-                            f"(position {bad[1]})")
+        box.wrap(p.x[:p.n_local])
+        self._check_escape()
         with self.timers.section("comm"):
             bad = self.migration.exchange(p)
         if bad is not None:
@@ -141,8 +168,8 @@ class Simulation:
                             f"slab to reach rank {bad[2]} at step {self.step}: reduce "
                             "integrator.dt or use fewer ranks")
         n = p.n_local
-        lo = np.array([self.slabs.lo(self.comm.rank), box.lo[1], box.lo[2]]) - self.rlist
-        hi = np.array([self.slabs.hi(self.comm.rank), box.hi[1], box.hi[2]]) + self.rlist
+        lo = np.array([self.slabs.lo(comm.rank), box.lo[1], box.lo[2]]) - self.rlist
+        hi = np.array([self.slabs.hi(comm.rank), box.hi[1], box.hi[2]]) + self.rlist
         self._nc, width = grid_shape(lo, hi, self.rlist)
         ncells = int(np.prod(self._nc))
         if self.cfg.neighbor.sort:
@@ -181,6 +208,18 @@ class Simulation:
         for hook in self.on_rebuild:
             hook(self)
 
+    def _check_escape(self):
+        """A mobile particle outside the box (or, for SPH, through a wall) stops the run."""
+        p, n = self.p, self.p.n_local
+        x = p.x[:n]
+        out = self.interior.outside(x)
+        if "fixed" in p.fields:
+            out = out[p.fixed[out] == 0]
+        bad = self.comm.first_error((int(p.id[out[0]]), x[out[0]].tolist()) if len(out) else None)
+        if bad is not None:
+            what = "crossed a wall" if self.cfg.law == "sph" else "left the non-periodic box"
+            raise UserError(f"particle {bad[0]} {what} at step {self.step} (position {bad[1]})")
+
     def _check_jumps(self):
         """A particle that moved farther along x than the narrowest slab since the last
         build could skip a rank: stop with its id instead of losing it."""
@@ -209,12 +248,18 @@ class Simulation:
         return d2 > (0.5 * self.skin) ** 2
 
     # ------------------------------------------------------------------ forces and step
+    def _forward(self, fields):
+        with self.timers.section("comm"):
+            self.halo.forward(self.p, fields)
+
     def _forces(self):
-        t = self.lj
         with self.timers.section("pair"):
-            self.epot_local, self.virial_local = lj_forces(
-                self.p.x, self.p.type, self.p.n_local, self.nbr, self.nn,
-                t.lj1, t.lj2, t.lj3, t.lj4, t.cutsq, t.offset, self.p.f)
+            self.result = self.law.compute(self.p, self.nbr, self.nn, self._forward)
+        if self.adaptive:
+            with self.timers.section("comm"):
+                amax = self.comm.max(self.result["amax"])
+                vmax = self.comm.max(self.result["vmax"])
+            self.dt = self.law.time_step(amax, vmax)
 
     def setup(self):
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
@@ -223,36 +268,48 @@ class Simulation:
         self._forces()
         self._ready = True
 
+    def _neighbours(self):
+        if self._check_and_decide():
+            with self.timers.section("neigh"):
+                self._rebuild()
+        else:
+            self._forward(self.law.forward_fields)
+
+    def _step_verlet(self):
+        p, dt = self.p, self.dt
+        half_kick(p.v, p.f, p.mass, p.n_local, dt)
+        drift(p.x, p.v, p.n_local, dt)
+        self.step += 1
+        self.time += dt
+        self._neighbours()
+        self._forces()
+        half_kick(p.v, p.f, p.mass, p.n_local, dt)
+        if self.thermostat is not None:
+            ke = self.comm.sum(kinetic_energy(p.v, p.mass, p.n_local))
+            p.v[: p.n_local] *= self.thermostat.scale(ke, self.ndof, dt)
+
+    def _step_euler(self):
+        p, dt = self.p, self.dt
+        euler_step(p.x, p.v, p.f, p.mass, p.fixed, p.n_local, dt)
+        self.step += 1
+        self.time += dt
+        self._neighbours()
+        self._forces()  # and, when adaptive, the next dt
+
     def run(self, steps):
         """Advance ``steps`` time steps, printing thermo rows on rank 0."""
-        first = not self._ready
-        if first:
+        if not self._ready:
             self.setup()
         self._emit_header()
         self._emit(None)
-        p, dt = self.p, self.dt
         every = self.cfg.run.thermo_every
+        advance = self._step_euler if self.law.integrator == "euler" else self._step_verlet
         self.timers = thermo.Timers()
         self.nbuilds = 0
         t_loop = time.perf_counter()
         t_row, s_row = t_loop, self.step
         for k in range(steps):
-            n = p.n_local
-            half_kick(p.v, p.f, p.mass, n, dt)
-            drift(p.x, p.v, n, dt)
-            self.step += 1
-            self.time += dt
-            if self._check_and_decide():
-                with self.timers.section("neigh"):
-                    self._rebuild()
-            else:
-                with self.timers.section("comm"):
-                    self.halo.forward(p, ("x",))
-            self._forces()
-            half_kick(p.v, p.f, p.mass, p.n_local, dt)
-            if self.thermostat is not None:
-                ke = self.comm.sum(kinetic_energy(p.v, p.mass, p.n_local))
-                p.v[: p.n_local] *= self.thermostat.scale(ke, self.ndof, dt)
+            advance()
             if (every and self.step % every == 0) or k == steps - 1:
                 with self.timers.section("output"):
                     now = time.perf_counter()
@@ -267,21 +324,34 @@ class Simulation:
     def observe(self):
         """Global :class:`dd_sph.thermo.Thermo` of the current state (collective)."""
         p, n = self.p, self.p.n_local
-        local = np.concatenate([[kinetic_energy(p.v, p.mass, n), self.epot_local,
-                                 self.virial_local], (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
+        ke_local = kinetic_energy(p.v, p.mass, n)
+        if self.cfg.law == "sph":
+            mobile = p.fixed[:n] == 0
+            xmax = p.x[:n, 0][mobile].max(initial=-np.inf)
+            local = np.array([xmax, p.rho[:n][mobile].max(initial=0.0),
+                              p.p[:n][mobile].max(initial=0.0)])
+            xmax, rho_max, p_max = self.comm.max_array(local)
+            ke = self.comm.sum(ke_local)
+            front = xmax + 0.5 * self.cfg.fluid.dx - self.interior.lo[0]
+            return thermo.Thermo.sph(self.step, self.time, self.dt, self.natoms, ke, front,
+                                     rho_max / self.law.rho0, p_max)
+        local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
+                                (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)
-        return thermo.Thermo.from_sums(self.step, self.time, self.natoms, s[0], s[1], s[2],
-                                       self.box.volume, s[3:])
+        return thermo.Thermo.md(self.step, self.time, self.natoms, s[0], s[1], s[2],
+                                self.box.volume, s[3:])
 
     def _emit_header(self):
         if self.out:
-            print(thermo.header(), file=self.out, flush=True)
+            print(thermo.header(self.cfg.law), file=self.out, flush=True)
 
     def _emit(self, rate):
         t = self.observe()
         self.history.append(t)
         if self.out:
             print(thermo.row(t, rate), file=self.out, flush=True)
+        for w in self.writers:
+            w.write(t)
 
     def _report(self, loop, steps):
         per_rank = self.comm.gather(self.timers.breakdown())
@@ -294,8 +364,7 @@ class Simulation:
     def gather(self):
         """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""
         p, n = self.p, self.p.n_local
-        parts = self.comm.gather({k: getattr(p, k)[:n].copy()
-                                  for k in ("id", "type", "x", "v", "f", "mass")})
+        parts = self.comm.gather({k: getattr(p, k)[:n].copy() for k in p.fields})
         if self.comm.rank != 0:
             return None
         allp = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}

@@ -1,48 +1,59 @@
 """Observables reduced over ranks, LAMMPS-style thermo rows and the timing breakdown."""
 import time
-from dataclasses import dataclass
 
-COLUMNS = ("Step", "Time", "Temp", "E_pair", "KinEng", "TotEng", "Press", "Atoms", "S/s")
+# law -> columns: (attribute, header, format)
+COLUMNS = {
+    "lj": (("step", "Step", "d"), ("time", "Time", ".6g"), ("temp", "Temp", ".8g"),
+           ("epair", "E_pair", ".8g"), ("ke", "KinEng", ".8g"), ("etotal", "TotEng", ".8g"),
+           ("press", "Press", ".8g"), ("natoms", "Atoms", "d")),
+    "sph": (("step", "Step", "d"), ("time", "Time", ".6g"), ("dt", "Dt", ".4g"),
+            ("ke", "KinEng", ".8g"), ("front", "Front", ".6g"), ("rho_max", "RhoMax/rho0", ".6g"),
+            ("p_max", "Pmax", ".6g"), ("natoms", "Atoms", "d")),
+}
 
 
-@dataclass(frozen=True)
 class Thermo:
-    """Global observables; energies are per particle (LAMMPS ``thermo_modify norm yes``).
+    """One row of global observables (the same on every rank); fields are attributes.
 
+    MD (``Thermo.md``): energies per particle (LAMMPS ``thermo_modify norm yes``),
     ``T = 2 K / N_f`` with ``N_f = 3N - 3`` (momentum conserved), and the virial
     pressure ``P = (N_f T + W) / (3 V)`` with ``W = sum_pairs r_ij . F_ij``.
+    SPH (``Thermo.sph``): total kinetic energy (J), surge front (m), largest
+    density over rho0 and largest pressure (Pa) of the fluid, the time step.
     """
 
-    step: int
-    time: float
-    natoms: int
-    temp: float
-    epair: float
-    ke: float
-    press: float
-    momentum: tuple
+    def __init__(self, law, **values):
+        self.law = law
+        self.values = values
 
-    @property
-    def etotal(self):
-        return self.epair + self.ke
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["values"][name]
+        except KeyError:
+            raise AttributeError(name) from None
 
     @classmethod
-    def from_sums(cls, step, time_, natoms, ke, epot, virial, volume, momentum):
+    def md(cls, step, time_, natoms, ke, epot, virial, volume, momentum):
         ndof = max(3 * natoms - 3, 1)
         temp = 2.0 * ke / ndof
-        press = (ndof * temp + virial) / (3.0 * volume)
         n = max(natoms, 1)
-        return cls(step, time_, natoms, temp, epot / n, ke / n, press, tuple(momentum))
+        return cls("lj", step=step, time=time_, natoms=natoms, temp=temp, epair=epot / n,
+                   ke=ke / n, etotal=(epot + ke) / n, press=(ndof * temp + virial) / (3.0 * volume),
+                   momentum=tuple(momentum))
+
+    @classmethod
+    def sph(cls, step, time_, dt, natoms, ke, front, rho_max, p_max):
+        return cls("sph", step=step, time=time_, dt=dt, natoms=natoms, ke=ke, front=front,
+                   rho_max=rho_max, p_max=p_max)
 
 
-def header():
-    return "".join(f"{c:>14}" for c in COLUMNS)
+def header(law):
+    return "".join(f"{c[1]:>14}" for c in COLUMNS[law]) + f"{'S/s':>14}"
 
 
 def row(t, steps_per_s):
     rate = f"{steps_per_s:14.4g}" if steps_per_s is not None else f"{'-':>14}"
-    return (f"{t.step:14d}{t.time:14.6g}{t.temp:14.8g}{t.epair:14.8g}{t.ke:14.8g}"
-            f"{t.etotal:14.8g}{t.press:14.8g}{t.natoms:14d}{rate}")
+    return "".join(f"{getattr(t, k):14{fmt}}" for k, _, fmt in COLUMNS[t.law]) + rate
 
 
 SECTIONS = ("pair", "neigh", "comm", "output", "other")

@@ -1,1 +1,15 @@
-"""Force laws: one file per family, each a parameter set, its cutoff and its kernels."""
+"""Force laws: one file per family, each a parameter set, its cutoff and its kernels.
+
+A law class has ``cutoff``, ``default_skin``, ``integrator`` (``verlet`` or
+``euler``), ``extra_fields`` (per-particle arrays it needs), ``forward_fields``
+(what the halo refreshes every step) and ``compute(p, nbr, nn, forward)``.
+Adding a law is its own file and one line here.
+"""
+from .lj import LJ
+from .sph import SPH
+
+REGISTRY = {"lj": LJ, "sph": SPH}
+
+
+def make_law(cfg):
+    return REGISTRY[cfg.law](cfg)

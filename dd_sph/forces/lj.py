@@ -97,3 +97,24 @@ def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, f):
         f[i, 1] += fy
         f[i, 2] += fz
     return epot, vir
+
+
+class LJ:
+    """The Lennard-Jones law as the simulation uses it: cutoff, fields, one compute."""
+
+    integrator = "verlet"
+    extra_fields = {}
+    forward_fields = ("x",)  # ghosts need positions only
+    default_skin = 0.3
+
+    def __init__(self, cfg):
+        self.tables = LJTables.from_config(cfg.lj)
+        self.cutoff = self.tables.cutoff
+        self.ntypes = cfg.lj.ntypes
+
+    def compute(self, p, nbr, nn, forward):
+        """Forces on the locals; returns this rank's potential energy and virial."""
+        t = self.tables
+        epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, nn,
+                                 t.lj1, t.lj2, t.lj3, t.lj4, t.cutsq, t.offset, p.f)
+        return {"epot": epot, "virial": virial}

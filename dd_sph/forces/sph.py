@@ -1,0 +1,191 @@
+"""Weakly compressible SPH after Müller, Charypar & Gross (2003) and Harada et al. (2007).
+
+Smoothing functions with support h (zero for r >= h):
+
+    poly6        W(r)      = 315 / (64 pi h^9) (h^2 - r^2)^3            (density)
+    spiky        grad W(r) = -45 / (pi h^6) (h - r)^2 r_vec / r          (pressure)
+    viscosity    lap W(r)  =  45 / (pi h^6) (h - r)                      (viscosity)
+
+Density by summation including the particle itself, rho_i = sum_j m_j W(r_ij);
+pressure from the equation of state p = k (rho - rho0) (``eos = "linear"``, c = sqrt(k))
+or Tait's p = rho0 c^2 / 7 ((rho / rho0)^7 - 1) (``eos = "tait"``), negative pressure
+optionally clamped to zero. Force densities (Müller eqs. 10 and 14)
+
+    f_i^p = -sum_j m_j (p_i + p_j) / (2 rho_j) grad W(x_i - x_j)
+    f_i^v =  mu sum_j m_j (v_j - v_i) / rho_j lap W(r_ij)
+
+give the acceleration a_i = f_i / rho_i + g. The kernels return the force
+F_i = m_i a_i, whose pair terms m_i m_j (...) / (rho_i rho_j) are antisymmetric,
+so each local pair is visited once (Newton's third law) and momentum is conserved.
+Fixed (wall) particles take part in density and pressure; they feel no gravity and
+the integrator does not move them.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+EOS_KINDS = ("linear", "tait")
+
+
+@njit(cache=True, error_model="numpy")
+def poly6(r2, h):
+    h2 = h * h
+    if r2 >= h2:
+        return 0.0
+    return 315.0 / (64.0 * math.pi * h ** 9) * (h2 - r2) ** 3
+
+
+@njit(cache=True, error_model="numpy")
+def spiky_gradient_factor(r, h):
+    """grad W = factor * r_vec, i.e. factor = -45 / (pi h^6) (h - r)^2 / r."""
+    if r >= h or r <= 0.0:
+        return 0.0
+    return -45.0 / (math.pi * h ** 6) * (h - r) ** 2 / r
+
+
+@njit(cache=True, error_model="numpy")
+def viscosity_laplacian(r, h):
+    if r >= h:
+        return 0.0
+    return 45.0 / (math.pi * h ** 6) * (h - r)
+
+
+@njit(cache=True, error_model="numpy")
+def sph_density(x, mass, nlocal, nbr, nn, h, rho):
+    """rho_i = m_i W(0) + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half list)."""
+    h2 = h * h
+    c = 315.0 / (64.0 * math.pi * h ** 9)
+    for i in range(nlocal):
+        rho[i] = mass[i] * c * h2 * h2 * h2
+    for i in range(nlocal):
+        acc = 0.0
+        for k in range(nn[i]):
+            j = nbr[i, k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2:
+                w = c * (h2 - r2) ** 3
+                acc += mass[j] * w
+                if j < nlocal:
+                    rho[j] += mass[i] * w
+        rho[i] += acc
+
+
+@njit(cache=True, error_model="numpy")
+def sph_pressure(rho, n, rho0, k, tait, clamp, p):
+    """Equation of state for the first ``n`` particles: linear k (rho - rho0) or Tait."""
+    for i in range(n):
+        if tait:
+            val = rho0 * k / 7.0 * ((rho[i] / rho0) ** 7 - 1.0)
+        else:
+            val = k * (rho[i] - rho0)
+        p[i] = max(val, 0.0) if clamp else val
+
+
+@njit(cache=True, error_model="numpy")
+def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, f):
+    """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles.
+
+    Returns the largest |a| and |v| of the mobile locals (for the time step).
+    """
+    h2 = h * h
+    cg = 45.0 / (math.pi * h ** 6)
+    for i in range(nlocal):
+        for d in range(3):
+            f[i, d] = 0.0 if fixed[i] else mass[i] * gravity[d]
+    for i in range(nlocal):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for k in range(nn[i]):
+            j = nbr[i, k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2 and r2 > 0.0:
+                r = math.sqrt(r2)
+                q = h - r
+                mm = mass[i] * mass[j] / (rho[i] * rho[j])
+                fp = mm * 0.5 * (p[i] + p[j]) * cg * q * q / r  # along x_i - x_j
+                fv = mu * mm * cg * q  # along v_j - v_i
+                gx = fp * dx + fv * (v[j, 0] - v[i, 0])
+                gy = fp * dy + fv * (v[j, 1] - v[i, 1])
+                gz = fp * dz + fv * (v[j, 2] - v[i, 2])
+                fx += gx
+                fy += gy
+                fz += gz
+                if j < nlocal:
+                    f[j, 0] -= gx
+                    f[j, 1] -= gy
+                    f[j, 2] -= gz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+    amax = 0.0
+    vmax = 0.0
+    for i in range(nlocal):
+        if not fixed[i]:
+            a2 = (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2
+            v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+            amax = max(amax, math.sqrt(a2))
+            vmax = max(vmax, math.sqrt(v2))
+    return amax, vmax
+
+
+def lattice_mass(rho0, dx, h):
+    """Particle mass that makes the summation density of a simple-cubic lattice of
+    spacing ``dx`` exactly ``rho0`` (m = rho0 / sum_j W(r_j)); for h = 2 dx it is
+    0.99 rho0 dx^3, so the fluid starts at rest instead of 1 % compressed."""
+    n = int(np.ceil(h / dx)) + 1
+    g = np.arange(-n, n + 1) * dx
+    r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
+    r2 = r2[r2 < h * h]
+    return rho0 / float(np.sum(315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3))
+
+
+def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
+    """dt = min(cfl h / (c + vmax), visc h^2 rho0 / mu, force sqrt(h / amax))
+    (Monaghan 1992 and Morris et al. 1997, with h the support radius)."""
+    dt = cfl * h / (c + vmax)
+    if mu > 0.0:
+        dt = min(dt, visc * h * h * rho0 / mu)
+    if amax > 0.0:
+        dt = min(dt, force * math.sqrt(h / amax))
+    return dt
+
+
+class SPH:
+    """The SPH law as the simulation uses it: density -> EOS -> halo forward(rho, p) -> forces."""
+
+    integrator = "euler"
+    extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ())}
+    forward_fields = ("x", "v")  # the viscous term needs the ghosts' velocities
+
+    def __init__(self, cfg):
+        s = cfg.sph
+        self.rho0, self.k, self.mu = s.rho0, s.k, s.mu
+        self.h = s.h_over_dx * cfg.fluid.dx
+        self.cutoff = self.h
+        self.default_skin = 0.2 * self.h
+        self.c = math.sqrt(s.k)  # dp/drho at rho0 for both equations of state
+        self.tait = s.eos == "tait"
+        self.clamp = s.clamp_negative
+        self.gravity = np.array(s.gravity, dtype=np.float64)
+        self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
+
+    def compute(self, p, nbr, nn, forward):
+        """The SPH stage sequence; returns this rank's largest |a| and |v| (mobile particles)."""
+        n = p.n_local
+        sph_density(p.x, p.mass, n, nbr, nn, self.h, p.rho)
+        sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
+        forward(("rho", "p"))
+        amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, p.fixed, n, nbr, nn, self.h,
+                                self.mu, self.gravity, p.f)
+        return {"amax": amax, "vmax": vmax}
+
+    def time_step(self, amax, vmax):
+        return time_step(self.h, self.c, self.mu, self.rho0, amax, vmax, *self.dt_factors)

@@ -1,0 +1,1 @@
+"""Writers of a run's files (rank 0 or all ranks together)."""

@@ -1,0 +1,98 @@
+"""SPH smoothing functions and the antisymmetry of the pair forces."""
+import numpy as np
+import pytest
+
+from dd_sph.forces.sph import (lattice_mass, poly6, sph_density, sph_forces,
+                               spiky_gradient_factor, viscosity_laplacian)
+from test_neighbour_lists import build
+
+
+def radial_integral(fn, h):
+    """int_0^h 4 pi r^2 fn(r) dr by 60-point Gauss-Legendre (exact for these polynomials)."""
+    t, w = np.polynomial.legendre.leggauss(60)
+    r = 0.5 * h * (t + 1)
+    return 0.5 * h * sum(wk * 4 * np.pi * rk * rk * fn(rk) for rk, wk in zip(r, w))
+
+
+@pytest.mark.parametrize("h", [0.3, 1.0, 2.5])
+def test_poly6_integrates_to_one(h):
+    val = radial_integral(lambda r: poly6(r * r, h), h)
+    assert val == pytest.approx(1.0, rel=1e-10)
+    assert poly6(h * h, h) == 0.0 and poly6(1.1 * h * h, h) == 0.0
+
+
+def spiky(r, h):
+    return 15.0 / (np.pi * h ** 6) * (h - r) ** 3 if r < h else 0.0
+
+
+def viscosity_kernel(r, h):
+    return (15.0 / (2 * np.pi * h ** 3) * (-r ** 3 / (2 * h ** 3) + r * r / h ** 2 + h / (2 * r) - 1)
+            if r < h else 0.0)
+
+
+@pytest.mark.parametrize("h", [0.5, 1.0])
+def test_spiky_gradient_and_viscosity_laplacian_by_numerical_differentiation(h):
+    val = radial_integral(lambda r: spiky(r, h), h)
+    assert val == pytest.approx(1.0, rel=1e-10)  # the kernel whose gradient we use is normalised
+    e = 1e-5 * h
+    for r in np.linspace(0.05, 0.95, 7) * h:
+        dW = (spiky(r + e, h) - spiky(r - e, h)) / (2 * e)  # radial derivative
+        assert spiky_gradient_factor(r, h) * r == pytest.approx(dW, rel=1e-7)
+        W = viscosity_kernel
+        lap = ((W(r + e, h) - 2 * W(r, h) + W(r - e, h)) / e ** 2
+               + 2 / r * (W(r + e, h) - W(r - e, h)) / (2 * e))
+        assert viscosity_laplacian(r, h) == pytest.approx(lap, rel=1e-5)
+    assert spiky_gradient_factor(h, h) == 0.0 and viscosity_laplacian(1.01 * h, h) == 0.0
+
+
+def random_fluid(n=500, seed=1):
+    rng = np.random.default_rng(seed)
+    x = rng.random((n, 3)) * 2.0
+    v = rng.normal(size=(n, 3))
+    mass = rng.uniform(0.5, 1.5, n)
+    return x, v, mass
+
+
+def test_density_equals_brute_force_sum():
+    x, v, mass = random_fluid()
+    h = 0.35
+    nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
+    rho = np.empty(len(x))
+    sph_density(x, mass, len(x), nbr, nn, h, rho)
+    r2 = ((x[:, None] - x[None]) ** 2).sum(-1)
+    expect = (mass[None, :] * np.vectorize(poly6)(r2, h)).sum(1)
+    assert np.allclose(rho, expect, rtol=1e-13)
+
+
+def test_pair_forces_are_antisymmetric_momentum_conserved():
+    x, v, mass = random_fluid()
+    h = 0.35
+    nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
+    rho = np.empty(len(x))
+    sph_density(x, mass, len(x), nbr, nn, h, rho)
+    p = 30.0 * (rho - rho.mean()) + np.random.default_rng(2).normal(0, 5, len(x))
+    f = np.empty_like(x)
+    sph_forces(x, v, mass, rho, p, np.zeros(len(x), np.int8), len(x), nbr, nn, h, 0.7,
+               np.zeros(3), f)
+    assert np.abs(f).max() > 1.0
+    assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
+    # and the pressure part pushes a compressed pair apart, the viscous part drags them together
+    x2 = np.array([[0.0, 0, 0], [0.1, 0, 0]])
+    f2 = np.empty_like(x2)
+    one = np.ones(2)
+    nbr2 = np.array([[1], [0]], dtype=np.int32)
+    nn2 = np.array([1, 0], dtype=np.int32)
+    sph_forces(x2, np.zeros((2, 3)), one, one, one, np.zeros(2, np.int8), 2, nbr2, nn2, 0.3, 0.0,
+               np.zeros(3), f2)
+    assert f2[0, 0] < 0 < f2[1, 0]
+    sph_forces(x2, np.array([[1.0, 0, 0], [0, 0, 0]]), one, one, 0 * one, np.zeros(2, np.int8), 2,
+               nbr2, nn2, 0.3, 1.0, np.zeros(3), f2)
+    assert f2[0, 0] < 0 < f2[1, 0]
+
+
+def test_lattice_mass_gives_rest_density_on_the_lattice():
+    dx, h, rho0 = 0.01, 0.02, 1000.0
+    m = lattice_mass(rho0, dx, h)
+    g = np.arange(-3, 4) * dx
+    r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
+    assert m * sum(poly6(r, h) for r in r2) == pytest.approx(rho0, rel=1e-12)
