@@ -16,8 +16,8 @@ demo: setup
 # then the MPI-marked tests on 2 and on 3 ranks
 test: setup
 	$(PY) -m pytest -q
-	$(MPIEXEC) -n 2 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider
-	$(MPIEXEC) -n 3 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider
+	$(MPIEXEC) -n 2 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider -o timeout=120
+	$(MPIEXEC) -n 3 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider -o timeout=120
 
 readme:
 	$(PY) scripts/update_readme.py

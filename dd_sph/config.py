@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import re
 import tomllib
 import types
 import typing
@@ -56,8 +58,13 @@ class SystemConfig:
             _positive("system.density", self.density)
             if any(c < 1 for c in self.cells):
                 raise ConfigError(f"system.cells = {list(self.cells)}: each count must be >= 1")
+            for key in ("positions", "velocities", "types"):
+                if getattr(self, key):
+                    raise ConfigError(f"system.{key} is given but system.lattice = {self.lattice!r} "
+                                      "places the particles: set system.lattice = \"none\" to give them")
         _positive("system.mass", self.mass)
         _nonnegative("system.temperature", self.temperature)
+        _seed("system.seed", self.seed)
 
 
 @dataclass(frozen=True)
@@ -103,7 +110,10 @@ class LJConfig:
             _positive(f"{key}.epsilon", p.epsilon)
             _positive(f"{key}.sigma", p.sigma)
             _positive(f"{key}.cutoff", p.cutoff)
-            given.add(tuple(sorted(p.types)))
+            pair = tuple(sorted(p.types))
+            if pair in given:
+                raise ConfigError(f"{key}.types = {list(p.types)}: this pair is already given above")
+            given.add(pair)
         ntypes = 1 + max(max(p.types) for p in self.pairs)
         for t in range(ntypes):
             if (t, t) not in given:
@@ -124,6 +134,9 @@ class SPHConfig:
     mu: float = _f(0.001, "dynamic viscosity (Pa s)")
     h_over_dx: float = _f(2.0, "support radius h of the smoothing functions over the particle spacing")
     eos: str = _f("linear", "`linear` p = k (rho - rho0), or `tait` p = rho0 k / 7 ((rho/rho0)^7 - 1)")
+    pressure: str = _f("monaghan", "pair pressure force: `monaghan` (p_i/rho_i^2 + p_j/rho_j^2, consistent) "
+                                   "or `muller` ((p_i + p_j)/(2 rho_i rho_j): half of -grad p)")
+    alpha: float = _f(0.5, "Monaghan artificial viscosity; damps the energy the spiky/poly6 mismatch injects")
     clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
 
@@ -131,9 +144,11 @@ class SPHConfig:
         _positive("sph.rho0", self.rho0)
         _positive("sph.k", self.k)
         _nonnegative("sph.mu", self.mu)
+        _nonnegative("sph.alpha", self.alpha)
         if not self.h_over_dx >= 1.0:
             raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be >= 1 (a particle needs neighbours)")
         _choice("sph.eos", self.eos, ("linear", "tait"))
+        _choice("sph.pressure", self.pressure, ("monaghan", "muller"))
 
 
 @dataclass(frozen=True)
@@ -222,6 +237,7 @@ class ThermostatConfig:
         _choice("thermostat.kind", self.kind, ("none", "bussi"))
         _positive("thermostat.temperature", self.temperature)
         _positive("thermostat.tau", self.tau)
+        _seed("thermostat.seed", self.seed)
 
 
 @dataclass(frozen=True)
@@ -374,11 +390,31 @@ def apply_override(raw, item):
     except tomllib.TOMLDecodeError:
         value = text.strip()
     table = raw
-    for p in parts[:-1]:
-        table = table.setdefault(p, {})
+    for part in parts[:-1]:
+        name, index = _indexed(part, item)
+        table = table.setdefault(name, {} if index is None else [])
+        if index is not None:
+            if not isinstance(table, list) or index >= len(table):
+                have = len(table) if isinstance(table, list) else 0
+                raise ConfigError(f"--set {item!r}: {name} has {have} entries, no [{index}]")
+            table = table[index]
         if not isinstance(table, dict):
-            raise ConfigError(f"--set {item!r}: {p} is not a table")
-    table[parts[-1]] = value
+            raise ConfigError(f"--set {item!r}: {part} is not a table")
+    name, index = _indexed(parts[-1], item)
+    if index is None:
+        table[name] = value
+    else:
+        if not isinstance(table.get(name), list) or index >= len(table[name]):
+            raise ConfigError(f"--set {item!r}: {name} has no entry [{index}]")
+        table[name][index] = value
+
+
+def _indexed(part, item):
+    """``name`` or ``name[k]`` -> (name, k or None)."""
+    m = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", part)
+    if not m:
+        raise ConfigError(f"--set {item!r}: {part!r} is not a key (use name or name[index])")
+    return m.group(1), (int(m.group(2)) if m.group(2) is not None else None)
 
 
 def _build(cls, table, prefix):
@@ -417,6 +453,8 @@ def _convert(tp, value, where):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} = {value!r}: expected a number")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}: expected a finite number")
         return float(value)
     if tp is int or tp is bool or tp is str:
         if type(value) is not tp:
@@ -431,6 +469,11 @@ _NAMES = {int: "an integer", bool: "true or false", str: "a string"}
 def _choice(key, value, allowed):
     if value not in allowed:
         raise ConfigError(f"{key} = {value!r}: allowed values are {', '.join(map(repr, allowed))}")
+
+
+def _seed(key, value):
+    if not 0 <= value < 2 ** 63:
+        raise ConfigError(f"{key} = {value}: a seed is an integer in 0 .. 2^63 - 1")
 
 
 def _positive(key, value):

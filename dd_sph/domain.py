@@ -39,8 +39,9 @@ class Box:
             if self.periodic[d]:
                 L = self.edges[d]
                 x[:, d] -= np.floor((x[:, d] - self.lo[d]) / L) * L
-                # round-off can leave lo + L exactly: fold it back onto lo
-                x[x[:, d] >= self.hi[d], d] = self.lo[d]
+                # round-off can leave hi exactly or a hair below lo: fold onto lo
+                c = x[:, d]
+                c[(c >= self.hi[d]) | (c < self.lo[d])] = self.lo[d]
 
     def outside(self, x):
         """Indices of positions outside ``[lo, hi)`` along any non-periodic axis."""
@@ -87,10 +88,22 @@ class Slabs:
         return left, right
 
     def check_width(self, width):
-        """Every slab must be at least the ghost width wide (one swap per face)."""
-        narrowest = float(np.min(np.diff(self.bounds)))
-        if narrowest < width:
-            most = max(1, int(np.floor(self.box.edges[0] / width)))
+        """Every slab must be at least the ghost width wide (one swap per face).
+
+        One rank with a wall in x has no x swap, so any width does. Round-off of the
+        bounds (1e-9 relative) is forgiven: it eats into the skin, never into the cutoff.
+        """
+        if self.nranks == 1 and not self.box.periodic[0]:
+            return
+        need = width * (1.0 - 1e-9)
+        if _narrowest(self.box, self.nranks) < need:
+            most = next((n for n in range(self.nranks - 1, 0, -1)
+                         if _narrowest(self.box, n) >= need), 1)
             raise UserError(
-                f"slabs of {narrowest:g} along x are narrower than the ghost width {width:g} "
-                f"(cutoff + skin) on {self.nranks} ranks: this box allows at most {most} ranks")
+                f"slabs of {_narrowest(self.box, self.nranks):g} along x are narrower than the "
+                f"ghost width {width:g} (cutoff + skin) on {self.nranks} ranks: this box allows "
+                f"at most {most} rank{'s' if most > 1 else ''}")
+
+
+def _narrowest(box, n):
+    return float(np.min(np.diff(np.linspace(box.lo[0], box.hi[0], n + 1))))

@@ -61,6 +61,8 @@ class BussiThermostat:
         if ke <= 0.0 or ndof < 1:
             return 1.0
         c = math.exp(-dt / self.tau)
+        if c >= 1.0:  # tau so long that the thermostat does nothing within a step
+            return 1.0
         kt = 0.5 * ndof * self.temperature
         r1 = self.rng.standard_normal()
         s = self.rng.chisquare(ndof - 1) if ndof > 1 else 0.0

@@ -34,7 +34,7 @@ def lattice(kind, density, cells, origin=(0.0, 0.0, 0.0)):
 
 def check_inside(x, lo, hi):
     """Refuse initial positions outside ``[lo, hi)``, naming the first offender."""
-    bad = np.flatnonzero(np.any((x < lo) | (x >= hi), axis=1))
+    bad = np.flatnonzero(~np.all((x >= lo) & (x < hi), axis=1))  # NaN is outside too
     if len(bad):
         i = bad[0]
         raise UserError(f"particle {i} at {x[i].tolist()} is outside the box "

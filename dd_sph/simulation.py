@@ -28,6 +28,14 @@ from .io.observables import ThermoCSV
 from .particles import Particles
 
 
+def default_threads(ranks_on_node):
+    """Cores per rank: the cores this process is bound to when the launcher bound it
+    (mpirun --bind-to, Slurm --cpus-per-task), else the node's cores over its ranks."""
+    cores = os.cpu_count() or 1
+    bound = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
+    return max(1, bound if bound < cores else cores // ranks_on_node)
+
+
 class Simulation:
     """A system on this communicator, built from a validated :class:`Config`.
 
@@ -61,7 +69,7 @@ class Simulation:
                                        **{k: a[mine] for k, a in extra.items()})
         self.natoms = len(ids)
         self.ndof = max(3 * self.natoms - 3, 1)
-        if cfg.law == "lj" and not cfg.system.velocities:
+        if cfg.law == "lj" and not cfg.system.velocities:  # generated: thermalise exactly
             self._thermalise(cfg.system.temperature)
         self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
         self.migration = Migration(self.comm, self.slabs)
@@ -77,6 +85,8 @@ class Simulation:
         self._maxn = 64
         self._ready = False
         self.result = {}
+        self._bad_force = -1.0
+        self.force_step = 0
         self.x_built = None
         self.built_step = 0
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
@@ -86,7 +96,7 @@ class Simulation:
     # ------------------------------------------------------------------ set-up
     def _set_threads(self, n):
         if n <= 0:
-            n = max(1, (os.cpu_count() or 1) // self.comm.ranks_on_node())
+            n = default_threads(self.comm.ranks_on_node())
         n = min(n, numba.config.NUMBA_NUM_THREADS)
         numba.set_num_threads(n)
         return n
@@ -235,17 +245,23 @@ class Simulation:
                             f"{self.step}: reduce integrator.dt")
 
     def _check_and_decide(self):
-        """One MAX reduction: the largest displacement and the id of a non-finite particle."""
+        """One MAX reduction: the largest displacement, and the ids of a particle with a
+        non-finite force (from the last force computation) or position."""
         p, n = self.p, self.p.n_local
         k = first_nonfinite(p.x, n)
         local = np.array([max_displacement2(p.x, self.x_built, n) if k < 0 else np.inf,
-                          float(p.id[k]) if k >= 0 else -1.0])
+                          self._bad_force, float(p.id[k]) if k >= 0 else -1.0])
         with self.timers.section("comm"):
-            d2, bad = self.comm.max_array(local)
-        if bad >= 0:
-            raise UserError(f"non-finite position of particle {int(bad)} at step {self.step} "
-                            "(the run blew up: reduce integrator.dt or check the initial overlap)")
+            d2, bad_f, bad_x = self.comm.max_array(local)
+        self._raise_nonfinite(bad_f, bad_x)
         return d2 > (0.5 * self.skin) ** 2
+
+    def _raise_nonfinite(self, bad_f, bad_x):
+        hint = "(the run blew up: reduce integrator.dt or check for overlapping particles)"
+        if bad_f >= 0:
+            raise UserError(f"non-finite force on particle {int(bad_f)} at step {self.force_step} {hint}")
+        if bad_x >= 0:
+            raise UserError(f"non-finite position of particle {int(bad_x)} at step {self.step} {hint}")
 
     # ------------------------------------------------------------------ forces and step
     def _forward(self, fields):
@@ -253,8 +269,12 @@ class Simulation:
             self.halo.forward(self.p, fields)
 
     def _forces(self):
+        p = self.p
         with self.timers.section("pair"):
-            self.result = self.law.compute(self.p, self.nbr, self.nn, self._forward)
+            self.result = self.law.compute(p, self.nbr, self.nn, self._forward)
+        k = first_nonfinite(p.f, p.n_local)
+        self._bad_force = float(p.id[k]) if k >= 0 else -1.0
+        self.force_step = self.step
         if self.adaptive:
             with self.timers.section("comm"):
                 amax = self.comm.max(self.result["amax"])
@@ -266,6 +286,7 @@ class Simulation:
         with self.timers.section("neigh"):
             self._rebuild()
         self._forces()
+        self._raise_nonfinite(self.comm.max(self._bad_force), -1.0)
         self._ready = True
 
     def _neighbours(self):

@@ -13,5 +13,5 @@ sim.run(200)
 last = sim.history[-1]                 # Thermo rows (global, the same on every rank)
 particles = sim.gather()               # all particles sorted by id on rank 0, None elsewhere
 if particles is not None:
-    print(f"T = {last.temp:.4f}, E_pair/N = {last.epair:.4f}, P = {last.press:.4f}")
+    print(f"T = {last.temp:.12f}, E_pair/N = {last.epair:.12f}, P = {last.press:.12f}")
     print("first particle:", particles["id"][0], particles["x"][0])

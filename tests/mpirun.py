@@ -16,13 +16,13 @@ def mpiexec():
     raise RuntimeError("no mpiexec found: set DD_SPH_MPIEXEC")
 
 
-def run_python(args, nranks, timeout=300, **env_extra):
+def run_python(args, nranks, timeout=300, mpiexec_args=(), **env_extra):
     """``mpiexec -n nranks python *args``, one Numba thread per rank unless ``env_extra``
     says otherwise; returns the CompletedProcess."""
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
     env.update(env_extra)
-    cmd = [mpiexec(), "-n", str(nranks), sys.executable, *map(str, args)]
+    cmd = [mpiexec(), "-n", str(nranks), *mpiexec_args, sys.executable, *map(str, args)]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
 

@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from mpirun import run_parallel, run_python
+from mpirun import mpiexec, run_parallel, run_python
 
 LJ = {"system": {"lattice": "fcc", "density": 0.8442, "cells": [8, 5, 5], "temperature": 1.44,
                  "seed": 9},
@@ -109,6 +109,7 @@ def test_library_script_runs_the_same_on_one_and_two_ranks():
         r = run_parallel(script, [], n)
         assert r.returncode == 0, r.stderr[-2000:]
         outs.append([line for line in r.stdout.splitlines() if line.startswith(("T =", "first"))])
+        assert r.stdout.count("Step") == 1  # thermo printed by rank 0 only
     assert outs[0] == outs[1] and len(outs[0]) == 2
 
 
@@ -132,7 +133,35 @@ def test_threads_per_rank(nranks, job, cli, expect):
     import os
     if (os.cpu_count() or 1) < 2:
         pytest.skip("needs 2 cores")
-    r = run_python(["-c", THREADS % (job, cli)], nranks, NUMBA_NUM_THREADS="2")
+    r = run_python(["-c", THREADS % (job, cli)], nranks, NUMBA_NUM_THREADS="2",
+                   mpiexec_args=["--bind-to", "none"] if "openmpi" in mpiexec() else [])
     assert r.returncode == 0, r.stderr[-2000:]
     got = [line for line in r.stdout.splitlines() if line.startswith("threads")]
     assert got == ["threads" + f" {expect}" * nranks]
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_leaving_through_a_wall_stops_every_rank_with_one_message(tmp_path, nranks):
+    (tmp_path / "job.toml").write_text("""
+[system]
+lattice = "none"
+positions = [[1.0, 3.0, 3.0], [5.0, 3.0, 3.0], [9.0, 3.0, 3.0]]
+velocities = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [60.0, 0.0, 0.0]]
+[box]
+edges = [10.0, 6.0, 6.0]
+periodic = [false, true, true]
+[lj]
+[[lj.pairs]]
+types = [0, 0]
+cutoff = 1.2
+[neighbor]
+skin = 0.3
+[run]
+steps = 20
+thermo_every = 1
+""")
+    r = run_python(["-m", "dd_sph", "run", tmp_path / "job.toml"], nranks, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "particle 2 left the non-periodic box at step" in r.stderr
+    assert r.stderr.count("ERROR") == 1
+    assert r.stdout.count("Step") == 1  # thermo header from rank 0 only

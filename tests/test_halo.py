@@ -23,15 +23,15 @@ def global_particles(box, slabs, seed=1):
     x = rng.random((300, 3)) * EDGES
     special = []
     for r in range(slabs.nranks):
-        special += [[slabs.lo(r), 3.0, 3.0], [slabs.hi(r) - 1e-9, 3.0, 3.0]]
+        special += [[slabs.lo(r), 3.0, 3.0], [np.nextafter(slabs.hi(r), -np.inf), 3.0, 3.0]]
     special += [[0.0, 0.0, 0.0], (EDGES * (1 - 1e-12)).tolist(), [0.1, 6.4, 0.05]]
     return np.vstack([x, special])
 
 
 def local_store(comm, slabs, x):
     mine = np.flatnonzero(slabs.owner(x[:, 0]) == comm.rank)
-    return Particles.from_arrays(mine, np.zeros(len(mine)), x[mine], np.zeros((len(mine), 3)),
-                                 np.ones(len(mine)))
+    v = np.sin(np.arange(len(x)))[:, None] * np.array([1.0, 2.0, 3.0])
+    return Particles.from_arrays(mine, np.zeros(len(mine)), x[mine], v[mine], np.ones(len(mine)))
 
 
 def expected_ghosts(box, slabs, rank, x):
@@ -67,8 +67,11 @@ def check_halo(mpi_comm, periodic_x):
     shift = p.x[p.n_local:p.n_total] - x[p.id[p.n_local:p.n_total]]
     moved = x + np.random.default_rng(2).normal(0, 0.05, x.shape)
     p.x[:p.n_local] = moved[p.id[:p.n_local]]
-    halo.forward(p, ("x",))
-    assert np.abs(p.x[p.n_local:p.n_total] - (moved[p.id[p.n_local:p.n_total]] + shift)).max() < 1e-13
+    p.v[:p.n_local] *= -2.0
+    halo.forward(p, ("x", "v"))
+    g = slice(p.n_local, p.n_total)
+    assert np.abs(p.x[g] - (moved[p.id[g]] + shift)).max() < 1e-13
+    assert np.array_equal(p.v[g], -2.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0]))
     # the corner particle has all 7 images on one rank; with more ranks, the x images sit
     # on the neighbours: count them over all ranks
     corner = len(x) - 3
@@ -112,8 +115,34 @@ def test_migration_mpi():
     check_migration(MPI.COMM_WORLD)
 
 
-def test_wrap_keeps_positions_in_the_half_open_box():
-    box = Box.from_edges(EDGES)
-    x = np.array([[-1e-18, 7.0, 13.0], [7.0 * (1 - 1e-17), -6.5, -1e-300]])
+@pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (0.1, -3.3, 1e-3)])
+def test_wrap_keeps_positions_in_the_half_open_box(origin):
+    box = Box.from_edges(EDGES, origin)
+    rng = np.random.default_rng(4)
+    x = box.lo + rng.uniform(-3, 4, (20000, 3)) * EDGES
+    x[:4] = [box.lo - 5e-324, box.hi, box.lo - EDGES, np.nextafter(box.lo, -np.inf)]
+    x[4:8] = box.lo + np.array([-6.9, 7.0 * 3, -1e-17, 1e-17])[:, None]
     box.wrap(x)
-    assert np.all((x >= 0) & (x < EDGES))
+    assert np.all((x >= box.lo) & (x < box.hi))
+
+
+def test_slab_width_check():
+    from dd_sph.errors import UserError
+    narrow = Box.from_edges([2.0, 9.0, 9.0], periodic=(False, True, True))
+    Slabs(narrow, 1).check_width(2.8)  # one rank and walls in x: no x swap at all
+    exact = Box.from_edges([14.0, 9.0, 9.0])
+    Slabs(exact, 5).check_width(2.8)  # 14 / 5 = 2.8 exactly, whatever linspace rounds to
+    with pytest.raises(UserError, match="at most 5 ranks"):
+        Slabs(exact, 6).check_width(2.8)
+
+
+@pytest.mark.mpi(min_size=3)
+def test_a_particle_that_would_skip_a_slab_is_named_on_every_rank():
+    comm = Comm(MPI.COMM_WORLD)
+    box = Box.from_edges(EDGES * np.array([2, 1, 1]), periodic=(False, True, True))
+    slabs = Slabs(box, comm.size)
+    x = np.array([[0.5 * (slabs.lo(r) + slabs.hi(r)), 3.0, 3.0] for r in range(comm.size)])
+    p = local_store(comm, slabs, x)
+    if comm.rank == 0:
+        p.x[0, 0] = slabs.lo(2) + 0.1  # two slabs away, and rank 2 is not rank 0's neighbour
+    assert Migration(comm, slabs).exchange(p) == (0, [slabs.lo(2) + 0.1, 3.0, 3.0], 2)

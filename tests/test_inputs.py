@@ -4,6 +4,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dd_sph.cli import main
@@ -58,6 +59,14 @@ def test_good_job_runs(tmp_path, capsys):
     (GOOD, ["lj.pairs=[{types=[0, 1]}]"], ["no entry for types = [0, 0]"]),
     (GOOD, ["runn.steps=3"], ["unknown key 'runn'", "did you mean 'run'"]),
     (GOOD, ["steps"], ["expected section.key=value"]),
+    (GOOD, ["system.velocities=[[1.0, 0.0, 0.0]]"], ["system.velocities is given", "lattice = \"none\""]),
+    (GOOD, ["system.seed=-1"], ["system.seed = -1", "0 .. 2^63 - 1"]),
+    (GOOD, ["thermostat.seed=-5"], ["thermostat.seed = -5"]),
+    (GOOD, ["integrator.dt=inf"], ["integrator.dt = inf", "finite"]),
+    (GOOD, ["system.temperature=nan"], ["system.temperature = nan", "finite"]),
+    (GOOD, ["lj.pairs[0].cutoff=-1.0"], ["lj.pairs[0].cutoff = -1.0", "must be > 0"]),
+    (GOOD, ["lj.pairs[3].cutoff=2.0"], ["pairs has 1 entries, no [3]"]),
+    (GOOD, ["lj.pairs=[{types=[0, 0]}, {types=[0, 0]}]"], ["already given"]),
     ("[system\n", [], ["not valid TOML"]),
 ])
 def test_bad_input_is_refused_with_a_message(tmp_path, capsys, text, override, words):
@@ -74,6 +83,26 @@ def test_missing_job_file(capsys):
     assert code == 2 and "does not exist" in err
 
 
+def test_override_reaches_into_arrays_of_tables(tmp_path, capsys):
+    code, out, err = run_cli(capsys, ["run", job(tmp_path, GOOD), "--set", "lj.pairs[0].cutoff=1.5",
+                                      "--set", "run.steps=1"])
+    assert code == 0, err
+    from dd_sph import config
+    cfg = config.load(job(tmp_path, GOOD), ["lj.pairs[0].cutoff=1.5"])
+    assert cfg.lj.pairs[0].cutoff == 1.5
+
+
+def test_a_very_long_thermostat_time_is_harmless(tmp_path, capsys):
+    code, out, err = run_cli(capsys, ["run", job(tmp_path, GOOD), "--set", "thermostat.kind=\"bussi\"",
+                                      "--set", "thermostat.tau=1e300"])
+    assert code == 0, err
+
+
+def test_threads_option_on_the_command_line(tmp_path, capsys):
+    code, out, _ = run_cli(capsys, ["run", job(tmp_path, GOOD), "--threads", "1"])
+    assert code == 0 and "1 procs x 1 threads" in out
+
+
 def test_override_changes_the_run(tmp_path, capsys):
     code, out, _ = run_cli(capsys, ["run", job(tmp_path, GOOD), "--set", "run.steps=3",
                                     "--set", "run.thermo_every=1"])
@@ -81,18 +110,26 @@ def test_override_changes_the_run(tmp_path, capsys):
     assert "for 3 steps" in out
 
 
-@pytest.mark.parametrize("positions, velocities, step", [
-    ("[[2.0, 2.0, 2.0], [2.0, 2.0, 2.0]]", "[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]", 1),  # r = 0
-    ("[[2.0, 2.0, 2.0], [5.0, 5.0, 5.0]]", "[[0.0, 0.0, 0.0], [nan, 0.0, 0.0]]", 1),
-])
-def test_non_finite_position_names_particle_and_step(tmp_path, capsys, positions, velocities, step):
+def test_overlapping_particles_stop_at_step_0_with_the_force(tmp_path, capsys):
     argv = ["run", job(tmp_path, GOOD), "--set", "system.lattice=\"none\"",
-            "--set", f"system.positions={positions}", "--set", f"system.velocities={velocities}",
+            "--set", "system.positions=[[2.0, 2.0, 2.0], [5.0, 5.0, 5.0], [2.0, 2.0, 2.0]]",
             "--set", "box.edges=[8.0, 8.0, 8.0]"]
     code, out, err = run_cli(capsys, argv)
     assert code == 2
-    assert "non-finite position of particle 1" in err or "particle 0" in err
-    assert f"at step {step}" in err
+    assert "non-finite force on particle 0 at step 0" in err
+    assert "Step" not in out
+
+
+def test_a_blow_up_during_the_run_names_particle_and_step():
+    from conftest import make_config
+    from dd_sph.errors import UserError
+    from dd_sph.simulation import Simulation
+
+    sim = Simulation(make_config(system={"cells": [4, 4, 4]}), out=None)
+    sim.run(3)
+    sim.p.v[5] = np.nan  # as if a force had overflowed
+    with pytest.raises(UserError, match=f"non-finite position of particle {sim.p.id[5]} at step 4"):
+        sim.run(1)
 
 
 def test_particle_leaving_a_wall_is_named(tmp_path, capsys):

@@ -69,7 +69,8 @@ def test_overflowing_row_reports_its_true_count():
 
 
 def test_parallel_linked_list_holds_each_particle_once_in_its_cell():
-    assert numba.config.NUMBA_NUM_THREADS >= 2
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 Numba threads")
     numba.set_num_threads(2)
     try:
         x = random_positions(20000, [10.0, 10.0, 10.0], 7)

@@ -104,7 +104,7 @@ class LJ:
 
     integrator = "verlet"
     extra_fields = {}
-    forward_fields = ("x",)  # ghosts need positions only
+    forward_fields = ("x", "v")  # positions for the forces, velocities for what reads ghosts
     default_skin = 0.3
 
     def __init__(self, cfg):

@@ -17,6 +17,23 @@ optionally clamped to zero. Force densities (Müller eqs. 10 and 14)
 give the acceleration a_i = f_i / rho_i + g. The kernels return the force
 F_i = m_i a_i, whose pair terms m_i m_j (...) / (rho_i rho_j) are antisymmetric,
 so each local pair is visited once (Newton's third law) and momentum is conserved.
+
+Müller's arithmetic mean (p_i + p_j) / 2 makes the interior pressure force half of
+-grad p: with sum_j V_j grad W_ij = 0 and sum_j V_j p_j grad W_ij = grad p, it is
+-(0 + grad p) / 2, so a resting column carries 2 rho0 g depth. The default
+(``pressure = "monaghan"``) is therefore Monaghan's (1992) symmetric form
+a_i = -sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad W, which equals Müller's
+pair term times two at uniform density and gives -grad p / rho; ``"muller"`` keeps
+the lecture's form.
+
+Stabilisation (``alpha``): the spiky gradient is not the gradient of the poly6
+kernel that sums the density, so the pressure force is not the gradient of the
+fluid's internal energy and it feeds energy into particle-scale noise (a periodic
+lattice with 0.2 m/s noise at c = 20 m/s reaches tens of m/s within 0.1 s, while
+the same scheme with the poly6 gradient conserves energy to 1e-8). Monaghan's
+(1992) artificial viscosity Pi_ij = -alpha c mu_ij / rho_bar_ij,
+mu_ij = h_s v_ij . r_ij / (r_ij^2 + 0.01 h_s^2), h_s = h / 2, for approaching pairs,
+removes it.
 Fixed (wall) particles take part in density and pressure; they feel no gravity and
 the integrator does not move them.
 """
@@ -86,12 +103,16 @@ def sph_pressure(rho, n, rho0, k, tait, clamp, p):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, f):
+def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, muller, alpha, c, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles.
 
-    Returns the largest |a| and |v| of the mobile locals (for the time step).
+    ``muller``: the pair pressure term m_i m_j (p_i + p_j) / (2 rho_i rho_j) of Müller's
+    eq. (10); else Monaghan's m_i m_j (p_i / rho_i^2 + p_j / rho_j^2). Returns the largest
+    |a| and |v| of the mobile locals (for the time step). ``alpha`` > 0 adds Monaghan's
+    artificial viscosity Pi_ij to the pair pressure term of approaching pairs.
     """
     h2 = h * h
+    hs = 0.5 * h  # smoothing length: half the support
     cg = 45.0 / (math.pi * h ** 6)
     for i in range(nlocal):
         for d in range(3):
@@ -110,7 +131,17 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, f):
                 r = math.sqrt(r2)
                 q = h - r
                 mm = mass[i] * mass[j] / (rho[i] * rho[j])
-                fp = mm * 0.5 * (p[i] + p[j]) * cg * q * q / r  # along x_i - x_j
+                if muller:
+                    pij = 0.5 * (p[i] + p[j])
+                else:
+                    pij = p[i] * rho[j] / rho[i] + p[j] * rho[i] / rho[j]
+                vr = ((v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy
+                      + (v[i, 2] - v[j, 2]) * dz)
+                if alpha > 0.0 and vr < 0.0:
+                    # Pi_ij rho_i rho_j, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992)
+                    mu_ij = hs * vr / (r2 + 0.01 * hs * hs)
+                    pij -= alpha * c * mu_ij * rho[i] * rho[j] / (0.5 * (rho[i] + rho[j]))
+                fp = mm * pij * cg * q * q / r  # along x_i - x_j
                 fv = mu * mm * cg * q  # along v_j - v_i
                 gx = fp * dx + fv * (v[j, 0] - v[i, 0])
                 gy = fp * dy + fv * (v[j, 1] - v[i, 1])
@@ -174,6 +205,8 @@ class SPH:
         self.c = math.sqrt(s.k)  # dp/drho at rho0 for both equations of state
         self.tait = s.eos == "tait"
         self.clamp = s.clamp_negative
+        self.muller = s.pressure == "muller"
+        self.alpha = s.alpha
         self.gravity = np.array(s.gravity, dtype=np.float64)
         self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
 
@@ -184,7 +217,7 @@ class SPH:
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         forward(("rho", "p"))
         amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, p.fixed, n, nbr, nn, self.h,
-                                self.mu, self.gravity, p.f)
+                                self.mu, self.gravity, self.muller, self.alpha, self.c, p.f)
         return {"amax": amax, "vmax": vmax}
 
     def time_step(self, amax, vmax):
