@@ -29,7 +29,7 @@ def main(argv=None):
         from .simulation import Simulation  # after validation: a typo costs no JIT start-up
 
         sim = Simulation(cfg, threads=args.threads)
-        sim.run(cfg.run.steps)
+        sim.run_job()
     except UserError as e:
         _rank0_print(f"ERROR: {e}")
         return 2

@@ -136,15 +136,18 @@ class SPHConfig:
     eos: str = _f("linear", "`linear` p = k (rho - rho0), or `tait` p = rho0 k / 7 ((rho/rho0)^7 - 1)")
     pressure: str = _f("monaghan", "pair pressure force: `monaghan` (p_i/rho_i^2 + p_j/rho_j^2, consistent) "
                                    "or `muller` ((p_i + p_j)/(2 rho_i rho_j): half of -grad p)")
-    alpha: float = _f(0.5, "Monaghan artificial viscosity; damps the energy the spiky/poly6 mismatch injects")
+    alpha: float = _f(0.3, "Monaghan artificial viscosity; damps the energy the spiky/poly6 mismatch injects")
+    gradient_correction: bool = _f(True, "correct the pressure gradient per particle (Bonet & Lok 1999)")
     clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
+    gravity_ramp: float = _f(0.0, "seconds over which gravity is switched on smoothly (0: at once)")
 
     def validate(self):
         _positive("sph.rho0", self.rho0)
         _positive("sph.k", self.k)
         _nonnegative("sph.mu", self.mu)
         _nonnegative("sph.alpha", self.alpha)
+        _nonnegative("sph.gravity_ramp", self.gravity_ramp)
         if not self.h_over_dx >= 1.0:
             raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be >= 1 (a particle needs neighbours)")
         _choice("sph.eos", self.eos, ("linear", "tait"))
@@ -244,12 +247,14 @@ class ThermostatConfig:
 class RunConfig:
     """Length of the run, thermo interval, Numba threads per rank (0: cores / ranks)."""
 
-    steps: int = _f(100, "time steps to run")
+    steps: int = _f(100, "time steps to run (unless `time` is given)")
+    time: float = _f(0.0, "if > 0: run until this simulated time instead of a number of steps")
     thermo_every: int = _f(50, "thermo row every N steps (0: first and last only)")
     threads: int = _f(0, "Numba threads per rank (0: cores on the node / ranks on the node)")
 
     def validate(self):
         _nonnegative("run.steps", self.steps)
+        _nonnegative("run.time", self.time)
         if self.thermo_every < 0:
             raise ConfigError(f"run.thermo_every = {self.thermo_every}: must be >= 0 (0: first and last step only)")
         _nonnegative("run.threads", self.threads)

@@ -219,16 +219,28 @@ class Simulation:
             hook(self)
 
     def _check_escape(self):
-        """A mobile particle outside the box (or, for SPH, through a wall) stops the run."""
+        """A mobile particle outside the box (SPH: the tank inside its walls) stops the run."""
         p, n = self.p, self.p.n_local
         x = p.x[:n]
         out = self.interior.outside(x)
         if "fixed" in p.fields:
             out = out[p.fixed[out] == 0]
         bad = self.comm.first_error((int(p.id[out[0]]), x[out[0]].tolist()) if len(out) else None)
-        if bad is not None:
-            what = "crossed a wall" if self.cfg.law == "sph" else "left the non-periodic box"
-            raise UserError(f"particle {bad[0]} {what} at step {self.step} (position {bad[1]})")
+        if bad is None:
+            return
+        face = self._face_crossed(np.array(bad[1]))
+        if self.cfg.law == "sph" and face not in self.cfg.walls.open:
+            what = f"crossed the wall at {face}"
+        else:
+            what = f"left the non-periodic box through {face}"
+        raise UserError(f"particle {bad[0]} {what} at step {self.step} (position {bad[1]})")
+
+    def _face_crossed(self, x):
+        b = self.interior
+        for d in range(3):
+            if not b.periodic[d] and not (b.lo[d] <= x[d] < b.hi[d]):
+                return f"{'xyz'[d]}{'-' if x[d] < b.lo[d] else '+'}"
+        return "?"
 
     def _check_jumps(self):
         """A particle that moved farther along x than the narrowest slab since the last
@@ -271,7 +283,7 @@ class Simulation:
     def _forces(self):
         p = self.p
         with self.timers.section("pair"):
-            self.result = self.law.compute(p, self.nbr, self.nn, self._forward)
+            self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time)
         k = first_nonfinite(p.f, p.n_local)
         self._bad_force = float(p.id[k]) if k >= 0 else -1.0
         self.force_step = self.step
@@ -317,8 +329,14 @@ class Simulation:
         self._neighbours()
         self._forces()  # and, when adaptive, the next dt
 
-    def run(self, steps):
-        """Advance ``steps`` time steps, printing thermo rows on rank 0."""
+    def run_job(self):
+        """Run as the job file says: ``run.time`` of simulated time, else ``run.steps``."""
+        if self.cfg.run.time > 0:
+            return self.run(None, until=self.cfg.run.time)
+        return self.run(self.cfg.run.steps)
+
+    def run(self, steps, until=None):
+        """Advance ``steps`` time steps (or until the time ``until``), thermo rows on rank 0."""
         if not self._ready:
             self.setup()
         self._emit_header()
@@ -329,17 +347,37 @@ class Simulation:
         self.nbuilds = 0
         t_loop = time.perf_counter()
         t_row, s_row = t_loop, self.step
-        for k in range(steps):
+        first = self.step
+        while (self.time < until * (1 - 1e-12)) if until is not None else (self.step - first < steps):
             advance()
-            if (every and self.step % every == 0) or k == steps - 1:
+            last = (self.time >= until * (1 - 1e-12)) if until is not None else (self.step - first == steps)
+            if (every and self.step % every == 0) or last:
                 with self.timers.section("output"):
                     now = time.perf_counter()
                     self._emit((self.step - s_row) / max(now - t_row, 1e-300))
                     t_row, s_row = now, self.step
         loop = time.perf_counter() - t_loop
         self.timers.loop = loop
-        self._report(loop, steps)
+        self._report(loop, self.step - first)
+        self._finish()
         return self
+
+    def _finish(self):
+        """Files made from the whole run (rank 0): the dam-break front against the experiment."""
+        a = self.cfg.output.front_column_width
+        if a > 0 and self.cfg.output.dir and self.comm.rank == 0:
+            from .dam_break import write_front
+
+            t = np.array([r.time for r in self.history])
+            x = np.array([r.front for r in self.history])
+            g = float(np.linalg.norm(self.law.gravity))
+            table = write_front(self.cfg.output.dir, t, x, a, g)
+            if self.out:
+                print("Surge front against Martin & Moyce (1952):  T   Z_exp   Z_sim   error",
+                      file=self.out)
+                for T, ze, zs, err in table:
+                    print(f"{'':44}{T:5.3f} {ze:6.3f} {zs:6.3f} {100 * err:+6.1f}%", file=self.out)
+                print(f"wrote {self.cfg.output.dir}/front.csv and front.png", file=self.out, flush=True)
 
     # ------------------------------------------------------------------ observables
     def observe(self):

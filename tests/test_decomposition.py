@@ -162,6 +162,6 @@ thermo_every = 1
 """)
     r = run_python(["-m", "dd_sph", "run", tmp_path / "job.toml"], nranks, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert "particle 2 left the non-periodic box at step" in r.stderr
+    assert "particle 2 left the non-periodic box through x+ at step" in r.stderr
     assert r.stderr.count("ERROR") == 1
     assert r.stdout.count("Step") == 1  # thermo header from rank 0 only

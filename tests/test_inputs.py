@@ -140,7 +140,7 @@ def test_particle_leaving_a_wall_is_named(tmp_path, capsys):
             "--set", "run.steps=50"]
     code, out, err = run_cli(capsys, argv)
     assert code == 2
-    assert "particle 1 left the non-periodic box" in err
+    assert "particle 1 left the non-periodic box through x+" in err
 
 
 def test_command_line_exit_status_and_no_traceback(tmp_path):

@@ -74,7 +74,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     f = np.empty_like(x)
     for muller in (True, False):
         sph_forces(x, v, mass, rho, p, np.zeros(len(x), np.int8), len(x), nbr, nn, h, 0.7,
-                   np.zeros(3), muller, 0.3, 10.0, f)
+                   np.zeros(3), muller, 0.3, 10.0, False, np.zeros((1, 9)), f)
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
     # and the pressure part pushes a compressed pair apart, the viscous part drags them together
@@ -84,10 +84,10 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nbr2 = np.array([[1], [0]], dtype=np.int32)
     nn2 = np.array([1, 0], dtype=np.int32)
     sph_forces(x2, np.zeros((2, 3)), one, one, one, np.zeros(2, np.int8), 2, nbr2, nn2, 0.3, 0.0,
-               np.zeros(3), False, 0.0, 1.0, f2)
+               np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
     sph_forces(x2, np.array([[1.0, 0, 0], [0, 0, 0]]), one, one, 0 * one, np.zeros(2, np.int8), 2,
-               nbr2, nn2, 0.3, 1.0, np.zeros(3), False, 0.0, 1.0, f2)
+               nbr2, nn2, 0.3, 1.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
 
 

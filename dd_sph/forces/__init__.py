@@ -2,7 +2,7 @@
 
 A law class has ``cutoff``, ``default_skin``, ``integrator`` (``verlet`` or
 ``euler``), ``extra_fields`` (per-particle arrays it needs), ``forward_fields``
-(what the halo refreshes every step) and ``compute(p, nbr, nn, forward)``.
+(what the halo refreshes every step) and ``compute(p, nbr, nn, forward, t)``.
 Adding a law is its own file and one line here.
 """
 from .lj import LJ

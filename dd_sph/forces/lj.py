@@ -112,7 +112,7 @@ class LJ:
         self.cutoff = self.tables.cutoff
         self.ntypes = cfg.lj.ntypes
 
-    def compute(self, p, nbr, nn, forward):
+    def compute(self, p, nbr, nn, forward, t=0.0):
         """Forces on the locals; returns this rank's potential energy and virial."""
         t = self.tables
         epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, nn,

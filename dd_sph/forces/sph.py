@@ -103,13 +103,61 @@ def sph_pressure(rho, n, rho0, k, tait, clamp, p):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, muller, alpha, c, f):
+def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
+    """Kernel gradient correction (Bonet & Lok 1999): L_i = A_i^-1 with
+    A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, so that
+    sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
+    singular (det < 0.1: the free surface) and for fixed particles, L_i = I."""
+    h2 = h * h
+    cg = 45.0 / (math.pi * h ** 6)
+    A = np.zeros((nlocal, 3, 3))
+    for i in range(nlocal):
+        for k in range(nn[i]):
+            j = nbr[i, k]
+            d0 = x[i, 0] - x[j, 0]
+            d1 = x[i, 1] - x[j, 1]
+            d2 = x[i, 2] - x[j, 2]
+            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            if r2 < h2 and r2 > 0.0:
+                r = math.sqrt(r2)
+                s = cg * (h - r) ** 2 / r  # -grad W = s d, so (x_j - x_i) (x) grad W = s d (x) d
+                d = (d0, d1, d2)
+                for a in range(3):
+                    for b in range(3):
+                        A[i, a, b] += mass[j] / rho[j] * s * d[a] * d[b]
+                        if j < nlocal:
+                            A[j, a, b] += mass[i] / rho[i] * s * d[a] * d[b]
+    for i in range(nlocal):
+        a = A[i]
+        det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+               - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+               + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+        if fixed[i] or det < 0.1:
+            for m in range(9):
+                L[i, m] = 1.0 if m % 4 == 0 else 0.0
+            continue
+        # inverse by cofactors: L = adj(A) / det(A)
+        L[i, 0] = (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) / det
+        L[i, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
+        L[i, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
+        L[i, 3] = (a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]) / det
+        L[i, 4] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
+        L[i, 5] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
+        L[i, 6] = (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]) / det
+        L[i, 7] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
+        L[i, 8] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+
+
+@njit(cache=True, error_model="numpy")
+def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, muller, alpha, c,
+               correct, L, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles.
 
     ``muller``: the pair pressure term m_i m_j (p_i + p_j) / (2 rho_i rho_j) of Müller's
     eq. (10); else Monaghan's m_i m_j (p_i / rho_i^2 + p_j / rho_j^2). Returns the largest
     |a| and |v| of the mobile locals (for the time step). ``alpha`` > 0 adds Monaghan's
-    artificial viscosity Pi_ij to the pair pressure term of approaching pairs.
+    artificial viscosity Pi_ij to the pair pressure term of approaching pairs. ``correct``
+    applies (L_i + L_j) / 2 to the pressure gradient (antisymmetric, so momentum is kept).
     """
     h2 = h * h
     hs = 0.5 * h  # smoothing length: half the support
@@ -143,9 +191,17 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, mulle
                     pij -= alpha * c * mu_ij * rho[i] * rho[j] / (0.5 * (rho[i] + rho[j]))
                 fp = mm * pij * cg * q * q / r  # along x_i - x_j
                 fv = mu * mm * cg * q  # along v_j - v_i
-                gx = fp * dx + fv * (v[j, 0] - v[i, 0])
-                gy = fp * dy + fv * (v[j, 1] - v[i, 1])
-                gz = fp * dz + fv * (v[j, 2] - v[i, 2])
+                ex, ey, ez = dx, dy, dz
+                if correct:
+                    ex = 0.5 * ((L[i, 0] + L[j, 0]) * dx + (L[i, 1] + L[j, 1]) * dy
+                                + (L[i, 2] + L[j, 2]) * dz)
+                    ey = 0.5 * ((L[i, 3] + L[j, 3]) * dx + (L[i, 4] + L[j, 4]) * dy
+                                + (L[i, 5] + L[j, 5]) * dz)
+                    ez = 0.5 * ((L[i, 6] + L[j, 6]) * dx + (L[i, 7] + L[j, 7]) * dy
+                                + (L[i, 8] + L[j, 8]) * dz)
+                gx = fp * ex + fv * (v[j, 0] - v[i, 0])
+                gy = fp * ey + fv * (v[j, 1] - v[i, 1])
+                gz = fp * ez + fv * (v[j, 2] - v[i, 2])
                 fx += gx
                 fy += gy
                 fz += gz
@@ -193,7 +249,8 @@ class SPH:
     """The SPH law as the simulation uses it: density -> EOS -> halo forward(rho, p) -> forces."""
 
     integrator = "euler"
-    extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ())}
+    extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ()),
+                    "L": (np.float64, (9,))}
     forward_fields = ("x", "v")  # the viscous term needs the ghosts' velocities
 
     def __init__(self, cfg):
@@ -207,17 +264,32 @@ class SPH:
         self.clamp = s.clamp_negative
         self.muller = s.pressure == "muller"
         self.alpha = s.alpha
+        self.correct = s.gradient_correction
+        self.gravity_ramp = s.gravity_ramp
         self.gravity = np.array(s.gravity, dtype=np.float64)
         self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
 
-    def compute(self, p, nbr, nn, forward):
+    def gravity_at(self, t):
+        """Body force at time t: ramped up smoothly over ``gravity_ramp`` seconds
+        (Adami, Hu & Adams 2012), g (sin((t/t_r - 1/2) pi) + 1) / 2, so a tank settles
+        without the shock of switching gravity on at once."""
+        tr = self.gravity_ramp
+        if tr <= 0.0 or t >= tr:
+            return self.gravity
+        return self.gravity * 0.5 * (math.sin((t / tr - 0.5) * math.pi) + 1.0)
+
+    def compute(self, p, nbr, nn, forward, t=0.0):
         """The SPH stage sequence; returns this rank's largest |a| and |v| (mobile particles)."""
         n = p.n_local
         sph_density(p.x, p.mass, n, nbr, nn, self.h, p.rho)
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         forward(("rho", "p"))
+        if self.correct:
+            sph_gradient_correction(p.x, p.mass, p.rho, p.fixed, n, nbr, nn, self.h, p.L)
+            forward(("L",))
         amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, p.fixed, n, nbr, nn, self.h,
-                                self.mu, self.gravity, self.muller, self.alpha, self.c, p.f)
+                                self.mu, self.gravity_at(t), self.muller, self.alpha, self.c,
+                                self.correct, p.L, p.f)
         return {"amax": amax, "vmax": vmax}
 
     def time_step(self, amax, vmax):

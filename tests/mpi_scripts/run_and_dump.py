@@ -40,4 +40,5 @@ sent = sim.comm.sum(sim.migration.sent)
 if sim.comm.rank == 0:
     np.savez(out, id=first["id"], f0=first["f"], x=last["x"], v=last["v"], f=last["f"],
              builds=sim.nbuilds, sent=sent, natoms=sim.natoms,
-             edges=sim.box.edges, epair=np.array([t.epair for t in sim.history]))
+             edges=sim.box.edges,
+             epair=np.array([t.epair if t.law == "lj" else t.ke for t in sim.history]))

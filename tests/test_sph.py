@@ -1,0 +1,129 @@
+"""SPH as a fluid solver: gradient correction, hydrostatic tank, dam break, ranks, walls."""
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dd_sph import config
+from dd_sph.dam_break import experiment
+from dd_sph.forces.sph import sph_density, sph_gradient_correction, spiky_gradient_factor
+from dd_sph.simulation import Simulation
+from mpirun import run_parallel, run_python
+from test_neighbour_lists import build
+
+JOBS = Path(__file__).resolve().parents[1] / "jobs"
+COARSE_DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
+              "box.edges=[0.28575, 0.142875, 0.0142875]", "run.thermo_every=50"]
+
+
+def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles():
+    rng = np.random.default_rng(3)
+    x = rng.random((2000, 3))
+    mass = np.full(len(x), 1.0 / len(x))
+    h = 0.2
+    nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.ones(3), maxn=400)
+    rho = np.empty(len(x))
+    sph_density(x, mass, len(x), nbr, nn, h, rho)
+    L = np.empty((len(x), 9))
+    sph_gradient_correction(x, mass, rho, np.zeros(len(x), np.int8), len(x), nbr, nn, h, L)
+    grad = np.array([0.3, -1.7, 2.2])
+    fval = x @ grad
+    d = x[:, None, :] - x[None, :, :]
+    r = np.linalg.norm(d, axis=-1)
+    for i in np.flatnonzero(np.all((x > h) & (x < 1 - h), axis=1))[:50]:
+        js = np.flatnonzero((r[i] < h) & (r[i] > 0))
+        gW = np.array([spiky_gradient_factor(r[i, j], h) * d[i, j] for j in js])
+        plain = ((mass[js] / rho[js] * (fval[js] - fval[i]))[:, None] * gW).sum(0)
+        corrected = L[i].reshape(3, 3) @ plain
+        assert np.allclose(corrected, grad, rtol=1e-10)
+        assert not np.allclose(plain, grad, rtol=0.02)  # uncorrected it is off by several %
+
+
+def test_hydrostatic_tank_pressure_and_density():
+    cfg = config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""])
+    sim = Simulation(cfg, out=None)
+    sim.run(None, until=1.0)  # gravity is on fully from 0.5 s
+    dx, h, rho0, g = cfg.fluid.dx, sim.law.h, cfg.sph.rho0, 9.81
+    ratios, spread = [], []
+    for _ in range(20):  # average the acoustic ringing over 0.5 s
+        sim.run(None, until=sim.time + 0.025)
+        p = sim.gather()
+        fl = p["fixed"] == 0
+        y, pres, rho = p["x"][fl, 1], p["p"][fl], p["rho"][fl]
+        top = np.sort(y)[-len(y) // 20:].mean() + dx / 2  # the free surface: top layer
+        bottom = y < dx
+        ratios.append(pres[bottom].mean() / (rho0 * g * (top - y[bottom])).mean())
+        deep = y < top - h  # below the surface layer the summation has full support
+        spread.append((rho[deep].max() - rho[deep].min()) / rho0)
+    assert abs(np.mean(ratios) - 1.0) < 0.05, np.mean(ratios)
+    assert np.mean(spread) < 0.03, np.mean(spread)
+
+
+def test_dam_break_front_follows_martin_and_moyce(tmp_path):
+    out = tmp_path / "dam"
+    sets = [a for s in COARSE_DAM + [f"output.dir=\"{out}\""] for a in ("--set", s)]
+    r = run_python(["-m", "dd_sph", "run", JOBS / "dam_break.toml", *sets], 2, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = list(csv.DictReader(open(out / "front.csv")))
+    T = np.array([float(row["T"]) for row in rows])
+    Z = np.array([float(row["Z"]) for row in rows])
+    assert T.max() > 3.9 and abs(Z[0] - 1.0) < 1e-9
+    Te, Ze = experiment("a_2.25in")
+    window = (Te >= 1.0) & (Te <= 3.0)
+    err = np.interp(Te[window], T, Z) / Ze[window] - 1.0
+    assert window.sum() == 3 and np.all(np.abs(err) < 0.15), err
+    assert (out / "front.png").stat().st_size > 10000
+    assert "Surge front against Martin & Moyce" in r.stdout
+
+
+def test_sph_run_does_not_depend_on_rank_count(tmp_path):
+    raw = {"sph": {"k": 400.0, "mu": 0.001},
+           "fluid": {"dx": 0.0028575, "blocks": [{"lo": [0, 0, 0], "hi": [0.05715, 0.1143, 0.0142875]}]},
+           "box": {"edges": [0.28575, 0.142875, 0.0142875], "periodic": [False, False, True]}}
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps(raw))
+    got = {}
+    for n in (1, 2):
+        out = tmp_path / f"out{n}.npz"
+        r = run_parallel("run_and_dump.py", [job, out, 50], n)
+        assert r.returncode == 0, r.stderr[-3000:]
+        got[n] = dict(np.load(out))
+    assert np.array_equal(got[1]["id"], got[2]["id"])
+    assert np.abs(got[1]["x"] - got[2]["x"]).max() < 1e-9
+    assert np.abs(got[1]["v"] - got[2]["v"]).max() < 1e-9
+    moved = np.abs(got[1]["v"]).max()
+    assert moved > 1e-3  # the column has started to fall
+
+
+def test_a_fluid_particle_through_a_wall_stops_the_run_with_its_id(tmp_path, capsys):
+    from dd_sph.cli import main
+    job = JOBS / "hydrostatic_tank.toml"
+    argv = ["run", str(job), "--set", "output.dir=\"\"", "--set", "sph.k=0.01",
+            "--set", "sph.gravity=[-2000.0, 0.0, 0.0]", "--set", "sph.gravity_ramp=0.0",
+            "--set", "run.time=0.5"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "crossed the wall at x-" in err and "particle " in err and "at step" in err
+
+
+def test_fluid_placed_outside_the_tank_is_refused(capsys):
+    from dd_sph.cli import main
+    argv = ["run", str(JOBS / "hydrostatic_tank.toml"), "--set",
+            "fluid.blocks=[{lo=[0.0, 0.0, 0.0], hi=[0.3, 0.2, 0.05]}]"]
+    assert main(argv) == 2
+    assert "outside the box" in capsys.readouterr().err
+
+
+def test_an_obstacle_is_filled_with_wall_particles_and_fluid_may_not_enter_it(capsys):
+    from dd_sph.cli import main
+    base = config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""])
+    n0 = Simulation(base, out=None).gather()["fixed"].sum()
+    block = ["walls.obstacles=[{lo=[0.1, 0.25, 0.0], hi=[0.15, 0.28, 0.05]}]"]
+    sim = Simulation(config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""] + block), out=None)
+    assert sim.gather()["fixed"].sum() - n0 == 5 * 3 * 5
+    argv = ["run", str(JOBS / "hydrostatic_tank.toml"), "--set",
+            "walls.obstacles=[{lo=[0.1, 0.1, 0.0], hi=[0.15, 0.15, 0.05]}]"]
+    assert main(argv) == 2
+    assert "inside obstacle 0" in capsys.readouterr().err
