@@ -58,6 +58,9 @@ class Comm:
     def gather(self, obj):
         return self.mpi.gather(obj, root=0)
 
+    def barrier(self):
+        self.mpi.Barrier()
+
     def ranks_on_node(self):
         """Number of ranks sharing this node (for the default thread count)."""
         node = self.mpi.Split_type(MPI.COMM_TYPE_SHARED)
@@ -228,3 +231,36 @@ class Migration:
                 self.comm.sendrecv(np.ascontiguousarray(a), dest, arrived[name], source, tag)
             p.append_locals(arrived)
         return None
+
+
+def id_blocks(natoms, nranks):
+    """Bounds of the contiguous id blocks, block r = ids [b[r], b[r + 1])."""
+    return np.array([r * natoms // nranks for r in range(nranks + 1)], dtype=np.int64)
+
+
+def to_id_blocks(comm, fields, natoms):
+    """Redistribute particles so that rank r holds the id block r, sorted by id.
+
+    ``fields`` maps names to local arrays (``"id"`` among them). One all-to-all of
+    counts, then one Alltoallv per field. Returns the block's arrays and its first id.
+    """
+    bounds = id_blocks(natoms, comm.size)
+    dest = np.searchsorted(bounds, fields["id"], side="right") - 1
+    order = np.argsort(dest, kind="stable")
+    send_counts = np.bincount(dest, minlength=comm.size).astype(np.int64)
+    recv_counts = np.empty(comm.size, dtype=np.int64)
+    comm.mpi.Alltoall(send_counts, recv_counts)
+    out = {}
+    for name, a in fields.items():
+        a = np.ascontiguousarray(a[order])
+        width = int(np.prod(a.shape[1:]))
+        recv = np.empty((int(recv_counts.sum()),) + a.shape[1:], dtype=a.dtype)
+        sc, rc = send_counts * width, recv_counts * width
+        comm.mpi.Alltoallv([a, (sc, _displs(sc))], [recv, (rc, _displs(rc))])
+        out[name] = recv
+    order = np.argsort(out["id"], kind="stable")
+    return {k: v[order] for k, v in out.items()}, int(bounds[comm.rank])
+
+
+def _displs(counts):
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)

@@ -262,14 +262,26 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class OutputConfig:
-    """Files of a run, in `dir` (none when empty)."""
+    """Files of a run, in `dir` (none when empty): thermo.csv, H5MD trajectory + XDMF, checkpoints."""
 
     dir: str = _f("", "output folder; thermo rows go to `thermo.csv` there")
+    every: int = _f(0, "trajectory frame every N steps (and at the last step); 0: no trajectory")
     front_column_width: float = _f(0.0, "SPH dam break: column width a; > 0 writes `front.csv` and "
                                         "`front.png` against Martin & Moyce (1952)")
 
     def validate(self):
         _nonnegative("output.front_column_width", self.front_column_width)
+        _nonnegative("output.every", self.every)
+
+
+@dataclass(frozen=True)
+class CheckpointConfig:
+    """Checkpoints in `output.dir`: `checkpoint.h5` every N steps and at the end; on an error `checkpoint_error.h5`."""
+
+    every: int = _f(0, "checkpoint every N steps (0: only at the end); needs output.dir")
+
+    def validate(self):
+        _nonnegative("checkpoint.every", self.every)
 
 
 @dataclass(frozen=True)
@@ -287,6 +299,7 @@ class Config:
     thermostat: ThermostatConfig = field(default_factory=ThermostatConfig)
     run: RunConfig = field(default_factory=RunConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
 
     @property
     def law(self):
@@ -318,6 +331,40 @@ class Config:
             if sec is not None:
                 sec.validate()
         return cfg
+
+
+def to_toml(cfg):
+    """The configuration as TOML text that :func:`from_dict` reads back to the same Config."""
+    lines = []
+    for sec in dataclasses.fields(cfg):
+        obj = getattr(cfg, sec.name)
+        if obj is None:
+            continue
+        lines.append(f"[{sec.name}]")
+        tables = []
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if value is None:
+                continue
+            if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
+                tables += [(f"{sec.name}.{f.name}", item) for item in value]
+                continue
+            lines.append(f"{f.name} = {_toml_value(value)}")
+        for name, item in tables:
+            lines.append(f"[[{name}]]")
+            lines += [f"{g.name} = {_toml_value(getattr(item, g.name))}" for g in dataclasses.fields(item)]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return "[" + ", ".join(_toml_value(x) for x in v) + "]"
 
 
 def reference():

@@ -8,9 +8,11 @@
     -> MD: half-kick, thermostat; SPH: dt from CFL/viscous/force limits (MIN over ranks)
     -> thermo rows when due
 """
+import json
 import os
 import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -24,8 +26,21 @@ from .forces.sph import lattice_mass
 from .integrate import BussiThermostat, drift, euler_step, half_kick, kinetic_energy
 from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
 from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
+from . import config
+from .io.checkpoint import read_checkpoint, write_checkpoint
+from .io.h5md import TrajectoryWriter, parallel_hdf5
 from .io.observables import ThermoCSV
+from .io.xdmf import write_xdmf
 from .particles import Particles
+
+
+def observables_of(t):
+    """The H5MD observables of a thermo row."""
+    if t.law == "sph":
+        return {"kinetic_energy": t.ke, "surge_front": t.front, "density_max": t.rho_max,
+                "pressure_max": t.p_max}
+    return {"kinetic_energy": t.ke, "potential_energy": t.epair, "total_energy": t.etotal,
+            "temperature": t.temp, "pressure": t.press}
 
 
 def default_threads(ranks_on_node):
@@ -42,7 +57,7 @@ class Simulation:
     ``out`` is where rank 0 writes thermo rows: ``"stdout"`` (the default), a file, or None.
     """
 
-    def __init__(self, cfg, comm=None, threads=None, out="stdout"):
+    def __init__(self, cfg, comm=None, threads=None, out="stdout", restart=None):
         self.cfg = cfg
         self.comm = Comm(comm)
         install_abort_hook()
@@ -53,7 +68,7 @@ class Simulation:
         self.rlist = self.law.cutoff + self.skin
         if cfg.law == "sph":
             self.box, self.interior, x, v, mass, extra = self._sph_particles(cfg)
-            types = np.zeros(len(x), dtype=np.int32)
+            types = extra["fixed"].astype(np.int32)  # species: 0 fluid, 1 wall
         else:
             self.box, x, types, v = self._md_particles(cfg)
             self.interior = self.box
@@ -62,6 +77,16 @@ class Simulation:
         self.box.check_range(self.rlist, "cutoff + skin (interaction range + neighbor.skin)")
         self.slabs = Slabs(self.box, self.comm.size)
         self.slabs.check_width(self.rlist)
+        state = read_checkpoint(restart, cfg.law, self.law.extra_fields) if restart else None
+        if state is not None:
+            if int(state["natoms"]) != len(x):
+                raise UserError(f"checkpoint {restart} holds {int(state['natoms'])} particles but "
+                                f"this job makes {len(x)}: restart with the job that wrote it")
+            if state["bounds"] is not None and len(state["bounds"]) == self.comm.size + 1:
+                self.slabs.bounds = np.array(state["bounds"], dtype=np.float64)
+            arrays = state["particles"]
+            x, v, types, mass = arrays["x"], arrays["v"], arrays["type"], arrays["mass"]
+            extra = {k: arrays[k] for k in self.law.extra_fields}
         ids = np.arange(len(x), dtype=np.int64)
         mine = self.slabs.owner(x[:, 0]) == self.comm.rank
         self.p = Particles.from_arrays(ids[mine], types[mine], x[mine], v[mine], mass[mine],
@@ -69,8 +94,8 @@ class Simulation:
                                        **{k: a[mine] for k, a in extra.items()})
         self.natoms = len(ids)
         self.ndof = max(3 * self.natoms - 3, 1)
-        if cfg.law == "lj" and not cfg.system.velocities:  # generated: thermalise exactly
-            self._thermalise(cfg.system.temperature)
+        if state is None and cfg.law == "lj" and not cfg.system.velocities:
+            self._thermalise(cfg.system.temperature)  # generated velocities: exactly T
         self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
         self.migration = Migration(self.comm, self.slabs)
         self.thermostat = (BussiThermostat(cfg.thermostat.temperature, cfg.thermostat.tau,
@@ -91,7 +116,35 @@ class Simulation:
         self.built_step = 0
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.history = []  # Thermo rows, the same on every rank, for scripts and tests
-        self.writers = [ThermoCSV(cfg.output.dir)] if cfg.output.dir and self.comm.rank == 0 else []
+        self.restarted = state is not None
+        self._last_row = self._last_frame = -1
+        segment = 0
+        if state is not None:
+            self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
+            segment = int(state["segment"])
+            self._last_row = self._last_frame = self.step  # written before the checkpoint
+            if self.thermostat is not None and state["thermostat"]:
+                self.thermostat.rng.bit_generator.state = state["thermostat"]
+        self._setup_output(segment)
+
+    def _setup_output(self, segment):
+        out = self.cfg.output
+        self.folder = Path(out.dir) if out.dir else None
+        self.writers, self.trajectory = [], None
+        if self.folder is None:
+            return
+        if self.comm.rank == 0:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self.writers.append(ThermoCSV(self.folder, append=self.restarted))
+        self.comm.barrier()
+        if out.every > 0:
+            fields = [k for k in self.p.fields if k not in ("f", "L", "fixed")]
+            self.trajectory = TrajectoryWriter(self.comm, self.folder, fields, self.natoms,
+                                               self.box, config.to_toml(self.cfg),
+                                               si_units=self.cfg.law != "lj", segment=segment)
+            if not parallel_hdf5() and self.comm.size > 1 and self.comm.rank == 0:
+                print("WARNING: h5py has no MPI support: trajectory and checkpoints are gathered "
+                      "on rank 0 and written there", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------------ set-up
     def _set_threads(self, n):
@@ -330,10 +383,11 @@ class Simulation:
         self._forces()  # and, when adaptive, the next dt
 
     def run_job(self):
-        """Run as the job file says: ``run.time`` of simulated time, else ``run.steps``."""
+        """Run as the job file says, to ``run.time`` of simulated time or to step ``run.steps``
+        (a restarted job continues to the same end)."""
         if self.cfg.run.time > 0:
             return self.run(None, until=self.cfg.run.time)
-        return self.run(self.cfg.run.steps)
+        return self.run(max(self.cfg.run.steps - self.step, 0))
 
     def run(self, steps, until=None):
         """Advance ``steps`` time steps (or until the time ``until``), thermo rows on rank 0."""
@@ -341,6 +395,7 @@ class Simulation:
             self.setup()
         self._emit_header()
         self._emit(None)
+        self._frame()
         every = self.cfg.run.thermo_every
         advance = self._step_euler if self.law.integrator == "euler" else self._step_verlet
         self.timers = thermo.Timers()
@@ -348,19 +403,60 @@ class Simulation:
         t_loop = time.perf_counter()
         t_row, s_row = t_loop, self.step
         first = self.step
-        while (self.time < until * (1 - 1e-12)) if until is not None else (self.step - first < steps):
-            advance()
-            last = (self.time >= until * (1 - 1e-12)) if until is not None else (self.step - first == steps)
-            if (every and self.step % every == 0) or last:
-                with self.timers.section("output"):
-                    now = time.perf_counter()
-                    self._emit((self.step - s_row) / max(now - t_row, 1e-300))
-                    t_row, s_row = now, self.step
+        try:
+            while (self.time < until * (1 - 1e-12)) if until is not None else (self.step - first < steps):
+                advance()
+                last = (self.time >= until * (1 - 1e-12)) if until is not None else (self.step - first == steps)
+                if (every and self.step % every == 0) or last:
+                    with self.timers.section("output"):
+                        now = time.perf_counter()
+                        self._emit((self.step - s_row) / max(now - t_row, 1e-300))
+                        t_row, s_row = now, self.step
+                self._outputs(last)
+        except UserError:
+            if self.folder is not None:  # collective: every rank raised the same error
+                self._checkpoint(self.folder / "checkpoint_error.h5")
+            raise
         loop = time.perf_counter() - t_loop
         self.timers.loop = loop
         self._report(loop, self.step - first)
         self._finish()
         return self
+
+    def _outputs(self, last):
+        """Trajectory frames and checkpoints when their triggers fire (collective)."""
+        if self.folder is None:
+            return
+        with self.timers.section("output"):
+            fe, ce = self.cfg.output.every, self.cfg.checkpoint.every
+            if self.trajectory is not None and (self.step % fe == 0 or last):
+                self._frame()
+            if (ce and self.step % ce == 0) or last:
+                if self.trajectory is not None:
+                    self.trajectory.close_segment()
+                self._checkpoint(self.folder / "checkpoint.h5")
+                if self.trajectory is not None and self.comm.rank == 0:
+                    write_xdmf(self.folder, self.trajectory.segment)
+
+    def _frame(self):
+        if self.trajectory is None or self.step == self._last_frame:
+            return
+        self._last_frame = self.step
+        p, n = self.p, self.p.n_local
+        t = self.history[-1] if self.history and self.history[-1].step == self.step else self.observe()
+        local = {k: getattr(p, k)[:n] for k in self.trajectory.fields}
+        self.trajectory.write(self.step, self.time, local, observables_of(t))
+
+    def _checkpoint(self, path):
+        p, n = self.p, self.p.n_local
+        fields = {k: getattr(p, k)[:n] for k in p.fields}
+        rng = (json.dumps(self.thermostat.rng.bit_generator.state)
+               if self.thermostat is not None else "")
+        attrs = {"step": self.step, "time": self.time, "dt": self.dt, "natoms": self.natoms,
+                 "law": self.cfg.law, "nranks": self.comm.size, "config": config.to_toml(self.cfg),
+                 "thermostat": rng,
+                 "segment": self.trajectory.segment if self.trajectory is not None else 0}
+        write_checkpoint(self.comm, path, fields, self.natoms, attrs, self.slabs.bounds)
 
     def _finish(self):
         """Files made from the whole run (rank 0): the dam-break front against the experiment."""
@@ -409,8 +505,10 @@ class Simulation:
         self.history.append(t)
         if self.out:
             print(thermo.row(t, rate), file=self.out, flush=True)
-        for w in self.writers:
-            w.write(t)
+        if self.step != self._last_row:
+            self._last_row = self.step
+            for w in self.writers:
+                w.write(t)
 
     def _report(self, loop, steps):
         per_rank = self.comm.gather(self.timers.breakdown())

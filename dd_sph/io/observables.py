@@ -7,15 +7,16 @@ from ..thermo import COLUMNS
 class ThermoCSV:
     """``<dir>/thermo.csv``: one line per thermo row, header first, flushed each row."""
 
-    def __init__(self, folder):
+    def __init__(self, folder, append=False):
         self.path = Path(folder) / "thermo.csv"
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.append = append and self.path.exists()
         self.file = None
 
     def write(self, t):
         keys = [k for k, _, _ in COLUMNS[t.law]]
         if self.file is None:
-            self.file = open(self.path, "w")
-            self.file.write(",".join(keys) + "\n")
+            self.file = open(self.path, "a" if self.append else "w")
+            if not self.append:
+                self.file.write(",".join(keys) + "\n")
         self.file.write(",".join(repr(getattr(t, k)) for k in keys) + "\n")
         self.file.flush()

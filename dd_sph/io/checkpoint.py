@@ -1,0 +1,106 @@
+"""Checkpoints: the whole state in one HDF5 file that is either complete or absent.
+
+    /particles/<field>   every per-particle field, rows ordered by id
+    attrs                step, time, dt, natoms, law, nranks, segment (of the trajectory),
+                         config (TOML text), thermostat (RNG state as JSON), format
+    /slabs/bounds        the slab bounds when it was written
+
+All ranks write their id block into ``NAME.tmp``; rank 0 renames it onto ``NAME``
+only after every rank has closed it, so the previous checkpoint survives a crash
+at any moment (``os.replace`` is atomic on POSIX file systems). Reading checks
+every piece and names what is missing or inconsistent.
+"""
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..comm import to_id_blocks
+from ..errors import UserError
+from .h5md import parallel_hdf5
+
+FORMAT = "dd_sph checkpoint 1"
+
+
+def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
+    """Collective: write the state to ``path`` atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    parallel = parallel_hdf5() and comm.size > 1
+    if parallel:
+        block, first = to_id_blocks(comm, fields, natoms)
+        f = h5py.File(tmp, "w", driver="mpio", comm=comm.mpi)
+    else:
+        parts = comm.gather(fields)
+        f = None
+        if comm.rank == 0:
+            merged = {k: np.concatenate([d[k] for d in parts]) for k in fields}
+            order = np.argsort(merged["id"], kind="stable")
+            block, first = {k: a[order] for k, a in merged.items()}, 0
+            f = h5py.File(tmp, "w")
+    if f is not None:
+        with f:
+            for k, a in fields.items():
+                ds = f.create_dataset(f"particles/{k}", (natoms,) + a.shape[1:], dtype=a.dtype)
+                if len(block[k]):
+                    ds[first:first + len(block[k])] = block[k]
+            f.create_dataset("slabs/bounds", data=bounds)
+            f.attrs["format"] = np.bytes_(FORMAT)
+            for k, v in attrs.items():
+                f.attrs[k] = np.bytes_(v) if isinstance(v, str) else v
+    comm.barrier()
+    if comm.rank == 0:
+        os.replace(tmp, path)
+    comm.barrier()
+
+
+def read_checkpoint(path, law, extra_fields):
+    """The state of a checkpoint (every rank reads it whole), checked piece by piece."""
+    path = Path(path)
+    try:
+        f = h5py.File(path, "r")
+    except FileNotFoundError:
+        raise UserError(f"checkpoint {path} does not exist") from None
+    except OSError as e:
+        raise UserError(f"checkpoint {path} is not a readable HDF5 file ({e}): it may be "
+                        "truncated; use the previous checkpoint") from None
+    with f:
+        if _text(f.attrs.get("format")) != FORMAT:
+            raise UserError(f"{path} is not a dd_sph checkpoint (no format attribute {FORMAT!r})")
+        for key in ("step", "time", "dt", "natoms", "law", "segment", "config"):
+            if key not in f.attrs:
+                raise UserError(f"checkpoint {path} is corrupt: attribute {key!r} is missing")
+        if _text(f.attrs["law"]) != law:
+            raise UserError(f"checkpoint {path} holds a {f.attrs['law']} system, but this job "
+                            f"is {law}")
+        natoms = int(f.attrs["natoms"])
+        need = ["id", "type", "x", "v", "f", "mass", *extra_fields]
+        arrays = {}
+        for k in need:
+            if f"particles/{k}" not in f:
+                raise UserError(f"checkpoint {path} is corrupt: /particles/{k} is missing")
+            try:
+                arrays[k] = f[f"particles/{k}"][...]
+            except OSError as e:
+                raise UserError(f"checkpoint {path} is corrupt: cannot read /particles/{k} ({e})") from None
+            if len(arrays[k]) != natoms:
+                raise UserError(f"checkpoint {path} is corrupt: /particles/{k} has "
+                                f"{len(arrays[k])} rows for {natoms} particles")
+        if not np.array_equal(arrays["id"], np.arange(natoms)):
+            raise UserError(f"checkpoint {path} is corrupt: the ids are not 0 .. {natoms - 1}")
+        for k in ("x", "v"):
+            bad = np.flatnonzero(~np.all(np.isfinite(arrays[k]), axis=1))
+            if len(bad):
+                raise UserError(f"checkpoint {path} holds a non-finite {k} of particle {bad[0]}: "
+                                "it was written when the run failed; restart from an earlier one")
+        state = {k: _text(f.attrs[k]) for k in f.attrs}
+        state["thermostat"] = json.loads(state["thermostat"]) if state.get("thermostat") else None
+        state["bounds"] = f["slabs/bounds"][...] if "slabs/bounds" in f else None
+        state["particles"] = arrays
+    return state
+
+
+def _text(v):
+    return v.decode() if isinstance(v, bytes) else v
