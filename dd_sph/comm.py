@@ -61,6 +61,9 @@ class Comm:
     def barrier(self):
         self.mpi.Barrier()
 
+    def bcast(self, obj):
+        return self.mpi.bcast(obj, root=0)
+
     def ranks_on_node(self):
         """Number of ranks sharing this node (for the default thread count)."""
         node = self.mpi.Split_type(MPI.COMM_TYPE_SHARED)

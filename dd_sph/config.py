@@ -330,6 +330,20 @@ class Config:
             sec = getattr(cfg, f.name)
             if sec is not None:
                 sec.validate()
+        if not cfg.output.dir:
+            for key, value in (("output.every", cfg.output.every),
+                               ("checkpoint.every", cfg.checkpoint.every),
+                               ("output.front_column_width", cfg.output.front_column_width)):
+                if value:
+                    raise ConfigError(f"{key} = {value} but output.dir is empty: set output.dir "
+                                      "to the folder for the files")
+        if cfg.sph is not None:
+            for d, (edge, periodic) in enumerate(zip(cfg.box.edges, cfg.box.periodic)):
+                cells = edge / cfg.fluid.dx
+                if abs(cells - round(cells)) > 1e-6 * max(cells, 1.0):
+                    raise ConfigError(f"box.edges[{d}] = {edge:g} is not a whole number of "
+                                      f"fluid.dx = {cfg.fluid.dx:g} ({cells:.6g}): the wall and "
+                                      "periodic lattices need it")
         return cfg
 
 

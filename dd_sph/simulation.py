@@ -37,7 +37,8 @@ from .particles import Particles
 def observables_of(t):
     """The H5MD observables of a thermo row."""
     if t.law == "sph":
-        return {"kinetic_energy": t.ke, "surge_front": t.front, "density_max": t.rho_max,
+        return {"kinetic_energy": t.ke, "potential_energy": t.pe, "total_energy": t.ke + t.pe,
+                "pressure": t.p_mean, "surge_front": t.front, "density_max": t.rho_max,
                 "pressure_max": t.p_max}
     return {"kinetic_energy": t.ke, "potential_energy": t.epair, "total_energy": t.etotal,
             "temperature": t.temp, "pressure": t.press}
@@ -82,6 +83,16 @@ class Simulation:
             if int(state["natoms"]) != len(x):
                 raise UserError(f"checkpoint {restart} holds {int(state['natoms'])} particles but "
                                 f"this job makes {len(x)}: restart with the job that wrote it")
+            lo, hi = np.asarray(state["box_lo"]), np.asarray(state["box_hi"])
+            same = (np.allclose(lo, self.box.lo, rtol=1e-12, atol=1e-12 * self.box.edges.max())
+                    and np.allclose(hi, self.box.hi, rtol=1e-12, atol=1e-12 * self.box.edges.max())
+                    and tuple(bool(b) for b in state["periodic"]) == self.box.periodic)
+            if not same:
+                raise UserError(f"checkpoint {restart} was written for the box {lo.tolist()}.."
+                                f"{hi.tolist()} (periodic {[bool(b) for b in state['periodic']]}), "
+                                f"but this job's box is {self.box.lo.tolist()}..{self.box.hi.tolist()}"
+                                f" (periodic {list(self.box.periodic)}): restart with the job that "
+                                "wrote it")
             if state["bounds"] is not None and len(state["bounds"]) == self.comm.size + 1:
                 self.slabs.bounds = np.array(state["bounds"], dtype=np.float64)
             arrays = state["particles"]
@@ -102,6 +113,7 @@ class Simulation:
                                            cfg.thermostat.seed)
                            if cfg.thermostat.kind == "bussi" else None)
         self.adaptive = self.law.integrator == "euler" and cfg.integrator.dt is None
+        self.until = None
         self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else 0.005
         self.step = 0
         self.time = 0.0
@@ -120,7 +132,9 @@ class Simulation:
         self._last_row = self._last_frame = -1
         segment = 0
         if state is not None:
-            self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
+            self.step, self.time = int(state["step"]), float(state["time"])
+            if self.adaptive:
+                self.dt = float(state["dt"])  # recomputed from the forces at set-up anyway
             segment = int(state["segment"])
             self._last_row = self._last_frame = self.step  # written before the checkpoint
             if self.thermostat is not None and state["thermostat"]:
@@ -130,13 +144,22 @@ class Simulation:
     def _setup_output(self, segment):
         out = self.cfg.output
         self.folder = Path(out.dir) if out.dir else None
-        self.writers, self.trajectory = [], None
+        self.writers, self.trajectory, self.segment = [], None, segment
         if self.folder is None:
             return
+        problem = None
         if self.comm.rank == 0:
-            self.folder.mkdir(parents=True, exist_ok=True)
-            self.writers.append(ThermoCSV(self.folder, append=self.restarted))
-        self.comm.barrier()
+            try:
+                self.folder.mkdir(parents=True, exist_ok=True)
+                csv = ThermoCSV(self.folder, append=self.restarted)
+                if self.restarted:
+                    csv.truncate_after(self.step)  # rows a crashed run wrote past its checkpoint
+                self.writers.append(csv)
+            except OSError as e:
+                problem = f"output.dir = {out.dir!r} cannot be used: {e}"
+        problem = self.comm.bcast(problem)
+        if problem:
+            raise UserError(problem)
         if out.every > 0:
             fields = [k for k in self.p.fields if k not in ("f", "L", "fixed")]
             self.trajectory = TrajectoryWriter(self.comm, self.folder, fields, self.natoms,
@@ -235,6 +258,9 @@ class Simulation:
         hi = np.array([self.slabs.hi(comm.rank), box.hi[1], box.hi[2]]) + self.rlist
         self._nc, width = grid_shape(lo, hi, self.rlist)
         ncells = int(np.prod(self._nc))
+        # locals in (cell, id) order: a function of positions and ids alone, so a restart
+        # rebuilds exactly the lists an uninterrupted run has after the same rebuild
+        p.permute_locals(np.argsort(p.id[:n], kind="stable"))
         if self.cfg.neighbor.sort:
             cell = np.empty(n, dtype=np.int64)
             cell_index(p.x, n, lo, width, self._nc, cell)
@@ -278,6 +304,14 @@ class Simulation:
         out = self.interior.outside(x)
         if "fixed" in p.fields:
             out = out[p.fixed[out] == 0]
+            mobile = p.fixed[:n] == 0
+            for k, b in enumerate(self.cfg.walls.obstacles):
+                inside = np.flatnonzero(mobile & np.all((x > b.lo) & (x < b.hi), axis=1))
+                bad = self.comm.first_error((int(p.id[inside[0]]), x[inside[0]].tolist())
+                                            if len(inside) else None)
+                if bad is not None:
+                    raise UserError(f"particle {bad[0]} entered obstacle {k} at step {self.step} "
+                                    f"(position {bad[1]})")
         bad = self.comm.first_error((int(p.id[out[0]]), x[out[0]].tolist()) if len(out) else None)
         if bad is None:
             return
@@ -342,8 +376,7 @@ class Simulation:
         self.force_step = self.step
         if self.adaptive:
             with self.timers.section("comm"):
-                amax = self.comm.max(self.result["amax"])
-                vmax = self.comm.max(self.result["vmax"])
+                amax, vmax = self.comm.max_array(np.array([self.result["amax"], self.result["vmax"]]))
             self.dt = self.law.time_step(amax, vmax)
 
     def setup(self):
@@ -375,6 +408,8 @@ class Simulation:
             p.v[: p.n_local] *= self.thermostat.scale(ke, self.ndof, dt)
 
     def _step_euler(self):
+        if self.until is not None:
+            self.dt = min(self.dt, max(self.until - self.time, 1e-300))  # land on run.time
         p, dt = self.p, self.dt
         euler_step(p.x, p.v, p.f, p.mass, p.fixed, p.n_local, dt)
         self.step += 1
@@ -403,6 +438,7 @@ class Simulation:
         t_loop = time.perf_counter()
         t_row, s_row = t_loop, self.step
         first = self.step
+        self.until = until
         try:
             while (self.time < until * (1 - 1e-12)) if until is not None else (self.step - first < steps):
                 advance()
@@ -415,6 +451,7 @@ class Simulation:
                 self._outputs(last)
         except UserError:
             if self.folder is not None:  # collective: every rank raised the same error
+                self._close_segment()
                 self._checkpoint(self.folder / "checkpoint_error.h5")
             raise
         loop = time.perf_counter() - t_loop
@@ -432,11 +469,21 @@ class Simulation:
             if self.trajectory is not None and (self.step % fe == 0 or last):
                 self._frame()
             if (ce and self.step % ce == 0) or last:
-                if self.trajectory is not None:
-                    self.trajectory.close_segment()
+                # rebuild and recompute the forces, as a restart from this checkpoint will:
+                # the continued run is then bit for bit the uninterrupted one
+                with self.timers.section("neigh"):
+                    self._rebuild()
+                self._forces()
+                self._close_segment()
                 self._checkpoint(self.folder / "checkpoint.h5")
-                if self.trajectory is not None and self.comm.rank == 0:
-                    write_xdmf(self.folder, self.trajectory.segment)
+
+    def _close_segment(self):
+        """End the trajectory segment (collective) and index every segment in the XDMF."""
+        if self.trajectory is not None:
+            self.trajectory.close_segment()
+            self.segment = self.trajectory.segment
+            if self.comm.rank == 0:
+                write_xdmf(self.folder, self.segment)
 
     def _frame(self):
         if self.trajectory is None or self.step == self._last_frame:
@@ -455,7 +502,8 @@ class Simulation:
         attrs = {"step": self.step, "time": self.time, "dt": self.dt, "natoms": self.natoms,
                  "law": self.cfg.law, "nranks": self.comm.size, "config": config.to_toml(self.cfg),
                  "thermostat": rng,
-                 "segment": self.trajectory.segment if self.trajectory is not None else 0}
+                 "segment": self.segment, "box_lo": self.box.lo, "box_hi": self.box.hi,
+                 "periodic": np.array(self.box.periodic, dtype=np.int8)}
         write_checkpoint(self.comm, path, fields, self.natoms, attrs, self.slabs.bounds)
 
     def _finish(self):
@@ -464,8 +512,7 @@ class Simulation:
         if a > 0 and self.cfg.output.dir and self.comm.rank == 0:
             from .dam_break import write_front
 
-            t = np.array([r.time for r in self.history])
-            x = np.array([r.front for r in self.history])
+            t, x = self.writers[0].read_columns("time", "front")  # the whole run, restarts too
             g = float(np.linalg.norm(self.law.gravity))
             table = write_front(self.cfg.output.dir, t, x, a, g)
             if self.out:
@@ -486,10 +533,16 @@ class Simulation:
             local = np.array([xmax, p.rho[:n][mobile].max(initial=0.0),
                               p.p[:n][mobile].max(initial=0.0)])
             xmax, rho_max, p_max = self.comm.max_array(local)
-            ke = self.comm.sum(ke_local)
+            g = self.law.gravity
+            # gravitational energy -m g.x relative to the tank's lower corner
+            pe_local = -float((p.mass[:n][mobile, None] * (p.x[:n][mobile] - self.interior.lo)
+                               * g).sum())
+            ke, pe, psum = self.comm.sum_array(np.array([ke_local, pe_local,
+                                                         float(p.p[:n][mobile].sum())]))
             front = xmax + 0.5 * self.cfg.fluid.dx - self.interior.lo[0]
-            return thermo.Thermo.sph(self.step, self.time, self.dt, self.natoms, ke, front,
-                                     rho_max / self.law.rho0, p_max)
+            return thermo.Thermo.sph(self.step, self.time, self.dt, self.natoms, ke, pe,
+                                     psum / max(self.n_fluid, 1), front, rho_max / self.law.rho0,
+                                     p_max)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)

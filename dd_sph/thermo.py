@@ -18,8 +18,9 @@ class Thermo:
     MD (``Thermo.md``): energies per particle (LAMMPS ``thermo_modify norm yes``),
     ``T = 2 K / N_f`` with ``N_f = 3N - 3`` (momentum conserved), and the virial
     pressure ``P = (N_f T + W) / (3 V)`` with ``W = sum_pairs r_ij . F_ij``.
-    SPH (``Thermo.sph``): total kinetic energy (J), surge front (m), largest
-    density over rho0 and largest pressure (Pa) of the fluid, the time step.
+    SPH (``Thermo.sph``): total kinetic and gravitational energy (J), mean, largest
+    pressure (Pa) and largest density over rho0 of the fluid, surge front (m), time step.
+    An SPH fluid has no temperature: it is left out.
     """
 
     def __init__(self, law, **values):
@@ -42,9 +43,9 @@ class Thermo:
                    momentum=tuple(momentum))
 
     @classmethod
-    def sph(cls, step, time_, dt, natoms, ke, front, rho_max, p_max):
-        return cls("sph", step=step, time=time_, dt=dt, natoms=natoms, ke=ke, front=front,
-                   rho_max=rho_max, p_max=p_max)
+    def sph(cls, step, time_, dt, natoms, ke, pe, p_mean, front, rho_max, p_max):
+        return cls("sph", step=step, time=time_, dt=dt, natoms=natoms, ke=ke, pe=pe,
+                   p_mean=p_mean, front=front, rho_max=rho_max, p_max=p_max)
 
 
 def header(law):

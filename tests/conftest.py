@@ -16,3 +16,6 @@ def random_positions(n, edges, seed):
 @pytest.fixture
 def cfg_factory():
     return make_config
+
+
+NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0", "output.front_column_width=0.0"]

@@ -1,5 +1,6 @@
 """H5MD trajectory, XDMF, checkpoints and restarts (also after kill -9, onto other rank counts)."""
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -11,11 +12,11 @@ import h5py
 import numpy as np
 import pytest
 
-from mpirun import run_python
+from mpirun import mpiexec, run_python
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
-SMALL_LJ = ["system.cells=[8, 5, 5]", "output.every=10", "checkpoint.every=50",
-            "run.steps=100", "run.thermo_every=50"]
+SMALL_LJ = ["system.cells=[8, 5, 5]", "output.every=20", "checkpoint.every=100",
+            "run.steps=200", "run.thermo_every=50"]
 
 
 def dd_sph(folder, nranks, extra=(), restart=None, job="lj_melt.toml", timeout=300, **env):
@@ -30,7 +31,7 @@ def dd_sph(folder, nranks, extra=(), restart=None, job="lj_melt.toml", timeout=3
 
 
 def frames(folder):
-    """(segment, step) of every frame in every readable segment, in order."""
+    """(segment, step) of every frame in every segment, in order."""
     out = []
     for path in sorted(Path(folder).glob("trajectory.*.h5")):
         with h5py.File(path, "r") as f:
@@ -38,11 +39,26 @@ def frames(folder):
     return out
 
 
-def last_positions(folder):
-    path = sorted(Path(folder).glob("trajectory.*.h5"))[-1]
-    with h5py.File(path, "r") as f:
-        return (f["particles/all/position/value"][-1], f["particles/all/id/value"][-1],
-                f["particles/all/box/edges/value"][-1])
+def frames_until_damaged(folder):
+    out = []
+    for path in sorted(Path(folder).glob("trajectory.*.h5")):
+        try:
+            with h5py.File(path, "r") as f:
+                out += [(path.name, int(s)) for s in f["particles/all/position/step"][:]]
+        except OSError:
+            break  # the segment being written at the kill
+    return out
+
+
+def final_state(folder):
+    """x, v (rows by id) and box edges of the last checkpoint."""
+    with h5py.File(Path(folder) / "checkpoint.h5", "r") as f:
+        assert np.array_equal(f["particles/id"][:], np.arange(len(f["particles/id"])))
+        return f["particles/x"][:], f["particles/v"][:], f.attrs["box_hi"] - f.attrs["box_lo"]
+
+
+def min_image(d, L):
+    return d - np.round(d / L) * L
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +74,7 @@ def test_h5md_layout(straight):
         assert f["h5md/creator"].attrs["name"] == b"dd_sph" and "name" in f["h5md/author"].attrs
         box = f["particles/all/box"]
         assert box.attrs["dimension"] == 3 and list(box.attrs["boundary"]) == [b"periodic"] * 3
-        assert box["edges/value"].shape[1:] == (3,)
+        assert box["edges/value"].shape[1:] == (3,) and set(box["edges"]) == {"step", "time", "value"}
         for name in ("position", "velocity", "id", "species", "mass"):
             g = f[f"particles/all/{name}"]
             assert set(g) == {"step", "time", "value"} and g["value"].shape[1] == 800
@@ -68,9 +84,8 @@ def test_h5md_layout(straight):
         for name in ("kinetic_energy", "potential_energy", "total_energy", "temperature", "pressure"):
             assert f[f"observables/{name}/value"].shape == f["particles/all/position/step"].shape
         assert "[system]" in f["parameters/config"][()].decode()
-    assert frames(straight) == [(f"trajectory.{k:04d}.h5", s) for k, s in
-                                [(0, 0), (0, 10), (0, 20), (0, 30), (0, 40), (0, 50), (1, 60),
-                                 (1, 70), (1, 80), (1, 90), (1, 100)]]
+    assert frames(straight) == ([("trajectory.0000.h5", s) for s in range(0, 101, 20)]
+                                + [("trajectory.0001.h5", s) for s in range(120, 201, 20)])
 
 
 def test_sph_trajectory_has_si_units_and_law_fields(tmp_path):
@@ -84,34 +99,68 @@ def test_sph_trajectory_has_si_units_and_law_fields(tmp_path):
         assert list(p["box"].attrs["boundary"]) == [b"none", b"none", b"periodic"]
         assert set(np.unique(p["species/value"][0])) == {0, 1}  # fluid and wall
         assert f["observables/surge_front/value"][0] == pytest.approx(0.05715)
+        for name in ("kinetic_energy", "potential_energy", "total_energy", "pressure"):
+            assert name in f["observables"]
+        assert p["position/time"][-1] == pytest.approx(0.003, rel=1e-12)  # lands on run.time
 
 
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_the_file_does_not_depend_on_the_rank_count(straight, tmp_path, nranks):
     dd_sph(tmp_path, nranks)
-    with h5py.File(straight / "trajectory.0001.h5", "r") as a, \
-            h5py.File(tmp_path / "trajectory.0001.h5", "r") as b:
-        for name in ("id", "species", "mass"):
-            assert np.array_equal(a[f"particles/all/{name}/value"][:], b[f"particles/all/{name}/value"][:])
-        assert np.array_equal(a["particles/all/position/step"][:], b["particles/all/position/step"][:])
-        d = a["particles/all/position/value"][:] - b["particles/all/position/value"][:]
-        L = a["particles/all/box/edges/value"][0]
-        d -= np.round(d / L) * L
-        assert np.abs(d).max() < 1e-9
+    for seg in ("trajectory.0000.h5", "trajectory.0001.h5"):
+        with h5py.File(straight / seg, "r") as a, h5py.File(tmp_path / seg, "r") as b:
+            names = []
+            a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
+            assert len(names) > 30
+            for name in names:
+                x, y = a[name][()], b[name][()]
+                if name.endswith(("position/value", "velocity/value")):
+                    d = x - y
+                    if "position" in name:
+                        d = min_image(d, a["particles/all/box/edges/value"][0])
+                    assert np.abs(d).max() < 1e-9, name
+                elif name.startswith("observables") and name.endswith("value"):
+                    assert np.allclose(x, y, rtol=1e-10, atol=1e-12), name
+                elif name == "parameters/config":  # the same job, but for its output folder
+                    strip = lambda t: [ln for ln in t.decode().splitlines() if not ln.startswith("dir =")]
+                    assert strip(x) == strip(y)
+                else:  # ids, species, masses, steps, times, box, parameters: exactly
+                    assert np.array_equal(x, y), name
 
 
 def test_xdmf_points_at_every_frame(straight):
     root = ET.parse(straight / "trajectory.xmf").getroot()
     grids = root.findall(".//Grid[@GridType='Uniform']")
-    assert len(grids) == len(frames(straight))
-    for g in grids:
+    listed = frames(straight)
+    assert len(grids) == len(listed)
+    per_segment = {}
+    for g, (seg, step) in zip(grids, listed):
+        assert float(g.find("Time").get("Value")) == pytest.approx(step * 0.005)
         names = {a.get("Name") for a in g.findall("Attribute")}
         assert {"velocity", "id", "species", "mass"} <= names
-        for item in g.iter("DataItem"):
-            if item.get("Format") == "HDF":
-                fname, dset = item.text.split(":")
-                with h5py.File(straight / fname, "r") as f:
-                    assert list(f[dset].shape) == [int(n) for n in item.get("Dimensions").split()]
+        k = per_segment.setdefault(seg, 0)
+        per_segment[seg] += 1
+        slabs = [d for d in g.iter("DataItem") if d.get("ItemType") == "HyperSlab"]
+        assert len(slabs) == 5
+        for slab in slabs:
+            select, data = list(slab)
+            assert int(select.text.split()[0]) == k  # the hyperslab picks this grid's frame
+            fname, dset = data.text.split(":")
+            assert fname == seg
+            with h5py.File(straight / fname, "r") as f:
+                assert list(f[dset].shape) == [int(n) for n in data.get("Dimensions").split()]
+                assert f[dset].shape[1:] == tuple(int(n) for n in slab.get("Dimensions").split())
+
+
+def test_restart_is_bit_for_bit_on_the_same_rank_count(straight, tmp_path):
+    dd_sph(tmp_path, 1, ["run.steps=100"])
+    dd_sph(tmp_path, 1, restart=tmp_path / "checkpoint.h5")  # on to step 200
+    assert frames(tmp_path) == frames(straight)  # no gap, no duplicate
+    xa, va, _ = final_state(straight)
+    xb, vb, _ = final_state(tmp_path)
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb)
+    assert ((tmp_path / "thermo.csv").read_text().splitlines()
+            == (straight / "thermo.csv").read_text().splitlines())
 
 
 @pytest.mark.parametrize("thermostat", [False, True])
@@ -120,65 +169,50 @@ def test_restart_onto_another_rank_count_continues_the_run(straight, tmp_path, t
     if thermostat:  # the thermostat's random stream continues from the checkpoint too
         straight = tmp_path / "straight"
         dd_sph(straight, 1, extra)
-    dd_sph(tmp_path, 1, ["run.steps=50", *extra])
-    dd_sph(tmp_path, 2, extra, restart=tmp_path / "checkpoint.h5")  # to step 100 on 2 ranks
-    assert frames(tmp_path) == frames(straight)  # no gap, no duplicate
-    xa, ia, L = last_positions(straight)
-    xb, ib, _ = last_positions(tmp_path)
-    assert np.array_equal(ia, ib)
-    d = xa - xb
-    d -= np.round(d / L) * L
-    assert np.abs(d).max() < 1e-9
-    rows = (tmp_path / "thermo.csv").read_text().splitlines()
-    steps = [int(r.split(",")[0]) for r in rows[1:]]
-    assert steps == sorted(set(steps))  # appended, no step twice
+    dd_sph(tmp_path, 1, ["run.steps=100", *extra])
+    dd_sph(tmp_path, 2, extra, restart=tmp_path / "checkpoint.h5")  # to step 200 on 2 ranks
+    assert frames(tmp_path) == frames(straight)
+    xa, va, L = final_state(straight)
+    xb, vb, _ = final_state(tmp_path)
+    assert np.abs(min_image(xa - xb, L)).max() < 1e-9 and np.abs(va - vb).max() < 1e-9
 
 
-def test_a_run_killed_at_any_moment_loses_nothing_before_its_checkpoint(straight, tmp_path):
-    env = dict(os.environ, NUMBA_NUM_THREADS="1")
-    args = [sys.executable, "-m", "dd_sph", "run", str(JOBS / "lj_melt.toml"),
-            "--set", f"output.dir=\"{tmp_path}\""]
-    for s in ["system.cells=[8, 5, 5]", "output.every=10", "checkpoint.every=50",
-              "run.steps=80000", "run.thermo_every=800"]:
-        args += ["--set", s]
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    ckpt = tmp_path / "checkpoint.h5"
+def test_a_two_rank_run_killed_at_a_random_moment_ends_as_if_never_killed(tmp_path):
+    steps = ["run.steps=1000", "checkpoint.every=100"]
+    dd_sph(tmp_path / "straight", 2, steps)
+    crash = tmp_path / "crash"
+    args = [mpiexec(), "-n", "2", sys.executable, "-m", "dd_sph", "run", str(JOBS / "lj_melt.toml"),
+            "--set", f"output.dir=\"{crash}\""]
+    args += [a for s in [*SMALL_LJ, *steps] for a in ("--set", s)]
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    ckpt = crash / "checkpoint.h5"
     deadline = time.monotonic() + 240
-    try:
-        while time.monotonic() < deadline:
-            if ckpt.exists():
-                with h5py.File(ckpt, "r") as f:
-                    if f.attrs["step"] >= 150:
-                        break
-            time.sleep(0.05)
-        time.sleep(0.37)  # somewhere between two checkpoints, mid-write or not
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
+    while time.monotonic() < deadline and not ckpt.exists():
+        time.sleep(0.02)
+    time.sleep(random.uniform(0.0, 1.0))  # a random moment after the first checkpoint
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
     with h5py.File(ckpt, "r") as f:
         at = int(f.attrs["step"])
-    readable = [s for _, s in frames_until_damaged(tmp_path)]
-    assert readable[: at // 10 + 1] == list(range(0, at + 1, 10))
-    # continue on 2 ranks to step 100 past the checkpoint... of the original 100-step job:
-    # compare with the straight run only if the checkpoint is before step 100
-    dd_sph(tmp_path, 2, [f"run.steps={at + 50}"], restart=ckpt)
-    got = [s for _, s in frames(tmp_path)]
-    assert got == list(range(0, at + 51, 10))
-
-
-def frames_until_damaged(folder):
-    out = []
-    for path in sorted(Path(folder).glob("trajectory.*.h5")):
-        try:
-            with h5py.File(path, "r") as f:
-                out += [(path.name, int(s)) for s in f["particles/all/position/step"][:]]
-        except OSError:
-            break  # the segment being written at the kill
-    return out
+    assert at < 1000, "the run ended before it could be killed"
+    before = [s for _, s in frames_until_damaged(crash)]
+    assert before[: at // 20 + 1] == list(range(0, at + 1, 20))  # nothing before the checkpoint lost
+    dd_sph(crash, 2, steps, restart=ckpt)
+    assert [s for _, s in frames(crash)] == list(range(0, 1001, 20))  # every frame exactly once
+    xa, va, _ = final_state(tmp_path / "straight")
+    xb, vb, _ = final_state(crash)
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb)
+    rows = [r.split(",")[0] for r in (crash / "thermo.csv").read_text().splitlines()[1:]]
+    assert rows == sorted(set(rows), key=int)  # rows past the checkpoint were not doubled
 
 
 @pytest.mark.parametrize("damage, words", [
     ("truncate", "not a readable HDF5 file"),
+    ("text", "not a readable HDF5 file"),
+    ("directory", "is a directory"),
     ("drop_x", "/particles/x is missing"),
     ("bad_ids", "ids are not 0 .."),
     ("not_ours", "is not a dd_sph checkpoint"),
@@ -187,7 +221,11 @@ def test_a_damaged_checkpoint_is_refused_with_a_message(straight, tmp_path, dama
     bad = tmp_path / "bad.h5"
     data = (straight / "checkpoint.h5").read_bytes()
     bad.write_bytes(data[: len(data) // 3] if damage == "truncate" else data)
-    if damage != "truncate":
+    if damage == "text":
+        bad.write_text("step,time\n1,2\n")
+    elif damage == "directory":
+        bad = tmp_path
+    elif damage != "truncate":
         with h5py.File(bad, "r+") as f:
             if damage == "drop_x":
                 del f["particles/x"]
@@ -201,18 +239,40 @@ def test_a_damaged_checkpoint_is_refused_with_a_message(straight, tmp_path, dama
     assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
 
 
-def test_a_failing_run_leaves_an_error_checkpoint_that_a_restart_refuses(tmp_path, capsys):
+@pytest.mark.parametrize("other, words", [
+    (["system.density=0.5"], "was written for the box"),
+    (["system.cells=[8, 5, 6]"], "holds 800 particles but this job makes 960"),
+    (["box.periodic=[false, true, true]"], "was written for the box"),
+])
+def test_a_checkpoint_of_another_job_is_refused(straight, other, words):
+    args = ["-m", "dd_sph", "run", JOBS / "lj_melt.toml", "--restart", straight / "checkpoint.h5"]
+    args += [a for s in [*SMALL_LJ, *other] for a in ("--set", s)]
+    r = run_python(args, 2, timeout=120)
+    assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
+
+
+def test_an_unusable_output_folder_stops_every_rank(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    args = ["-m", "dd_sph", "run", JOBS / "lj_melt.toml", "--set", f"output.dir=\"{blocker}/out\""]
+    args += [a for s in SMALL_LJ for a in ("--set", s)]
+    r = run_python(args, 2, timeout=60)
+    assert r.returncode == 2 and "cannot be used" in r.stderr
+
+
+def test_a_failing_run_leaves_an_error_checkpoint_that_a_restart_refuses(tmp_path):
     from dd_sph import config
     from dd_sph.errors import UserError
     from dd_sph.simulation import Simulation
 
     cfg = config.load(JOBS / "lj_melt.toml", SMALL_LJ + [f"output.dir=\"{tmp_path}\""])
     sim = Simulation(cfg, out=None)
-    sim.run(20)
+    sim.run(100)
     sim.p.v[3] = np.inf
     with pytest.raises(UserError):
         sim.run(5)
     assert (tmp_path / "checkpoint_error.h5").exists() and (tmp_path / "checkpoint.h5").exists()
+    assert [s for _, s in frames(tmp_path)] == list(range(0, 101, 20))  # segments closed
     with pytest.raises(UserError, match="non-finite x of particle"):
         Simulation(cfg, out=None, restart=tmp_path / "checkpoint_error.h5")
     Simulation(cfg, out=None, restart=tmp_path / "checkpoint.h5").run(5)  # the last good one
@@ -226,11 +286,17 @@ def test_gathered_output_without_parallel_hdf5_writes_the_same_layout(straight, 
         assert np.array_equal(f["particles/all/id/value"][0], np.arange(800))
 
 
-def test_info_describes_trajectory_and_checkpoint(straight, capsys):
+def test_info_describes_trajectory_and_checkpoint(straight, tmp_path, capsys):
     from dd_sph.cli import main
     assert main(["info", str(straight / "trajectory.0000.h5")]) == 0
     out = capsys.readouterr().out
-    assert "6 frames, 800 particles, steps 0..50" in out and "[system]" in out
+    assert "6 frames, 800 particles, steps 0..100" in out and "[system]" in out
     assert main(["info", str(straight / "checkpoint.h5")]) == 0
-    assert "step 100" in capsys.readouterr().out
+    assert "step 200" in capsys.readouterr().out
     assert main(["info", str(straight / "thermo.csv")]) == 2
+    partial = tmp_path / "partial.h5"
+    with h5py.File(partial, "w") as f:
+        f.create_group("h5md")
+        f.create_group("particles/all/position")
+    assert main(["info", str(partial)]) == 2
+    assert "incomplete" in capsys.readouterr().err

@@ -10,6 +10,7 @@ from dd_sph import config
 from dd_sph.dam_break import experiment
 from dd_sph.forces.sph import sph_density, sph_gradient_correction, spiky_gradient_factor
 from dd_sph.simulation import Simulation
+from conftest import NO_FILES
 from mpirun import run_parallel, run_python
 from test_neighbour_lists import build
 
@@ -42,7 +43,7 @@ def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles()
 
 
 def test_hydrostatic_tank_pressure_and_density():
-    cfg = config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""])
+    cfg = config.load(JOBS / "hydrostatic_tank.toml", NO_FILES)
     sim = Simulation(cfg, out=None)
     sim.run(None, until=1.0)  # gravity is on fully from 0.5 s
     dx, h, rho0, g = cfg.fluid.dx, sim.law.h, cfg.sph.rho0, 9.81
@@ -100,7 +101,7 @@ def test_sph_run_does_not_depend_on_rank_count(tmp_path):
 def test_a_fluid_particle_through_a_wall_stops_the_run_with_its_id(tmp_path, capsys):
     from dd_sph.cli import main
     job = JOBS / "hydrostatic_tank.toml"
-    argv = ["run", str(job), "--set", "output.dir=\"\"", "--set", "sph.k=0.01",
+    argv = ["run", str(job), "--set", "output.dir=\"\"", "--set", "output.every=0", "--set", "sph.k=0.01",
             "--set", "sph.gravity=[-2000.0, 0.0, 0.0]", "--set", "sph.gravity_ramp=0.0",
             "--set", "run.time=0.5"]
     assert main(argv) == 2
@@ -118,10 +119,10 @@ def test_fluid_placed_outside_the_tank_is_refused(capsys):
 
 def test_an_obstacle_is_filled_with_wall_particles_and_fluid_may_not_enter_it(capsys):
     from dd_sph.cli import main
-    base = config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""])
+    base = config.load(JOBS / "hydrostatic_tank.toml", NO_FILES)
     n0 = Simulation(base, out=None).gather()["fixed"].sum()
     block = ["walls.obstacles=[{lo=[0.1, 0.25, 0.0], hi=[0.15, 0.28, 0.05]}]"]
-    sim = Simulation(config.load(JOBS / "hydrostatic_tank.toml", ["output.dir=\"\""] + block), out=None)
+    sim = Simulation(config.load(JOBS / "hydrostatic_tank.toml", [*NO_FILES, *block]), out=None)
     assert sim.gather()["fixed"].sum() - n0 == 5 * 3 * 5
     argv = ["run", str(JOBS / "hydrostatic_tank.toml"), "--set",
             "walls.obstacles=[{lo=[0.1, 0.1, 0.0], hi=[0.15, 0.15, 0.05]}]"]

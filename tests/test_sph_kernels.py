@@ -97,3 +97,26 @@ def test_lattice_mass_gives_rest_density_on_the_lattice():
     g = np.arange(-3, 4) * dx
     r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
     assert m * sum(poly6(r, h) for r in r2) == pytest.approx(rho0, rel=1e-12)
+
+
+def test_time_step_is_the_smallest_of_the_three_limits():
+    from dd_sph.forces.sph import time_step
+    h, c, mu, rho0 = 0.02, 20.0, 0.5, 1000.0
+    cfl = 0.25 * h / (c + 1.0)
+    visc = 0.125 * h * h * rho0 / mu
+    force = 0.25 * np.sqrt(h / 50.0)
+    assert time_step(h, c, mu, rho0, 50.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(min(cfl, visc, force))
+    assert time_step(h, c, 5000.0, rho0, 0.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(0.125 * h * h * rho0 / 5000.0)
+    assert time_step(h, c, 0.0, rho0, 1e6, 0.0, 0.25, 0.125, 0.25) == pytest.approx(0.25 * np.sqrt(h / 1e6))
+
+
+def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():
+    from pathlib import Path
+    from dd_sph import config
+    from dd_sph.simulation import Simulation
+    from conftest import NO_FILES
+    job = Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml"
+    fixed = Simulation(config.load(job, ["integrator.dt=1e-4", *NO_FILES]), out=None).run(20)
+    assert fixed.dt == 1e-4 and fixed.time == pytest.approx(20 * 1e-4)
+    adaptive = Simulation(config.load(job, NO_FILES), out=None).run(20)
+    assert adaptive.dt == pytest.approx(0.25 * adaptive.law.h / (20.0 + adaptive.result["vmax"]), rel=0.05)

@@ -49,7 +49,10 @@ def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
             f.create_dataset("slabs/bounds", data=bounds)
             f.attrs["format"] = np.bytes_(FORMAT)
             for k, v in attrs.items():
-                f.attrs[k] = np.bytes_(v) if isinstance(v, str) else v
+                if isinstance(v, str):  # text as fixed-length datasets: no 64 KiB attribute limit
+                    f.create_dataset(f"text/{k}", data=np.bytes_(v))
+                else:
+                    f.attrs[k] = v
     comm.barrier()
     if comm.rank == 0:
         os.replace(tmp, path)
@@ -59,6 +62,8 @@ def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
 def read_checkpoint(path, law, extra_fields):
     """The state of a checkpoint (every rank reads it whole), checked piece by piece."""
     path = Path(path)
+    if path.is_dir():
+        raise UserError(f"checkpoint {path} is a directory: give its checkpoint.h5")
     try:
         f = h5py.File(path, "r")
     except FileNotFoundError:
@@ -69,12 +74,15 @@ def read_checkpoint(path, law, extra_fields):
     with f:
         if _text(f.attrs.get("format")) != FORMAT:
             raise UserError(f"{path} is not a dd_sph checkpoint (no format attribute {FORMAT!r})")
-        for key in ("step", "time", "dt", "natoms", "law", "segment", "config"):
+        for key in ("step", "time", "dt", "natoms", "segment", "box_lo", "box_hi", "periodic"):
             if key not in f.attrs:
                 raise UserError(f"checkpoint {path} is corrupt: attribute {key!r} is missing")
-        if _text(f.attrs["law"]) != law:
-            raise UserError(f"checkpoint {path} holds a {f.attrs['law']} system, but this job "
-                            f"is {law}")
+        for key in ("law", "config", "thermostat"):
+            if f"text/{key}" not in f:
+                raise UserError(f"checkpoint {path} is corrupt: /text/{key} is missing")
+        text = {k: _text(f[f"text/{k}"][()]) for k in f["text"]}
+        if text["law"] != law:
+            raise UserError(f"checkpoint {path} holds a {text['law']} system, but this job is {law}")
         natoms = int(f.attrs["natoms"])
         need = ["id", "type", "x", "v", "f", "mass", *extra_fields]
         arrays = {}
@@ -95,7 +103,7 @@ def read_checkpoint(path, law, extra_fields):
             if len(bad):
                 raise UserError(f"checkpoint {path} holds a non-finite {k} of particle {bad[0]}: "
                                 "it was written when the run failed; restart from an earlier one")
-        state = {k: _text(f.attrs[k]) for k in f.attrs}
+        state = {**{k: _text(f.attrs[k]) for k in f.attrs}, **text}
         state["thermostat"] = json.loads(state["thermostat"]) if state.get("thermostat") else None
         state["bounds"] = f["slabs/bounds"][...] if "slabs/bounds" in f else None
         state["particles"] = arrays

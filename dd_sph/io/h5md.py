@@ -29,7 +29,8 @@ NAMES = {"x": "position", "v": "velocity", "id": "id", "type": "species", "mass"
          "rho": "density", "p": "pressure", "radius": "radius"}
 SI_UNITS = {"position": "m", "velocity": "m s-1", "mass": "kg", "density": "kg m-3",
             "pressure": "Pa", "radius": "m", "time": "s", "edges": "m", "offset": "m",
-            "kinetic_energy": "J", "surge_front": "m", "pressure_max": "Pa"}
+            "kinetic_energy": "J", "potential_energy": "J", "total_energy": "J",
+            "surge_front": "m", "pressure_max": "Pa"}
 VERSION = "0.1.0"
 
 

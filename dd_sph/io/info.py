@@ -7,6 +7,13 @@ from .checkpoint import FORMAT, _text
 
 def describe(path):
     try:
+        return _describe(path)
+    except (KeyError, ValueError) as e:
+        raise UserError(f"{path} is incomplete or not written by dd_sph (missing {e})") from None
+
+
+def _describe(path):
+    try:
         f = h5py.File(path, "r")
     except FileNotFoundError:
         raise UserError(f"{path} does not exist") from None
@@ -15,6 +22,7 @@ def describe(path):
     with f:
         if _text(f.attrs.get("format")) == FORMAT:
             a = {k: _text(v) for k, v in f.attrs.items()}
+            a.update({k: _text(f[f"text/{k}"][()]) for k in f["text"]})
             lines = [f"{path}: dd_sph checkpoint of a {a['law']} system",
                      f"  step {a['step']}, time {a['time']:.6g}, dt {a['dt']:.6g}, "
                      f"{a['natoms']} particles, written on {a['nranks']} ranks",

@@ -1,6 +1,8 @@
 """Thermo rows as CSV, appended at every thermo step (rank 0)."""
 from pathlib import Path
 
+import numpy as np
+
 from ..thermo import COLUMNS
 
 
@@ -18,5 +20,27 @@ class ThermoCSV:
             self.file = open(self.path, "a" if self.append else "w")
             if not self.append:
                 self.file.write(",".join(keys) + "\n")
-        self.file.write(",".join(repr(getattr(t, k)) for k in keys) + "\n")
+        self.file.write(",".join(_text(getattr(t, k)) for k in keys) + "\n")
         self.file.flush()
+
+    def truncate_after(self, step):
+        """Drop the rows of steps after ``step`` (written by a run that then crashed)."""
+        if not self.path.exists():
+            return
+        lines = self.path.read_text().splitlines(keepends=True)
+        keep = lines[:1] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",")[0]) <= step]
+        self.path.write_text("".join(keep))
+
+    def read_columns(self, *names):
+        """Columns of the whole file (header first) as float arrays."""
+        if self.file is not None:
+            self.file.flush()
+        lines = self.path.read_text().splitlines()
+        head = lines[0].split(",")
+        rows = [ln.split(",") for ln in lines[1:] if ln.strip()]
+        return tuple(np.array([float(r[head.index(n)]) for r in rows]) for n in names)
+
+
+def _text(v):
+    """Shortest round-trip text of a number (numpy scalars included)."""
+    return str(int(v)) if isinstance(v, (int, np.integer)) else repr(float(v))

@@ -40,7 +40,7 @@ def _grids(f, fname):
     out = []
     for k in range(nframes):
         items = [f'<Grid Name="step {steps[k]}" GridType="Uniform">',
-                 f'<Time Value="{times[k]!r}"/>',
+                 f'<Time Value="{float(times[k])!r}"/>',
                  f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>',
                  '<Geometry GeometryType="XYZ">', _slab(fname, "position", k, nframes, n, 3, 8),
                  "</Geometry>"]
@@ -59,12 +59,13 @@ def _grids(f, fname):
 
 
 def _slab(fname, name, k, nframes, n, width, size, num="Float"):
-    dims = f"1 {n} {width}" if width > 1 else f"1 {n}"
+    dims = f"{n} {width}" if width > 1 else f"{n}"
+    sel = f"1 {n} {width}" if width > 1 else f"1 {n}"
     full = f"{nframes} {n} {width}" if width > 1 else f"{nframes} {n}"
     rank = 3 if width > 1 else 2
     start = " ".join([str(k)] + ["0"] * (rank - 1))
     stride = " ".join(["1"] * rank)
-    count = dims
+    count = sel
     return (f'<DataItem ItemType="HyperSlab" Dimensions="{dims}" Type="HyperSlab">'
             f'<DataItem Dimensions="3 {rank}" Format="XML">{start} {stride} {count}</DataItem>'
             f'<DataItem Dimensions="{full}" NumberType="{num}" Precision="{size}" Format="HDF">'
