@@ -237,32 +237,39 @@ class Migration:
 
 
 def id_blocks(natoms, nranks):
-    """Bounds of the contiguous id blocks, block r = ids [b[r], b[r + 1])."""
-    return np.array([r * natoms // nranks for r in range(nranks + 1)], dtype=np.int64)
+    """Bounds of the contiguous id blocks, block r = ids [b[r], b[r + 1]) with
+    b[r] = ceil(r N / P), so that the block of an id is simply id * P // N."""
+    return np.array([(r * natoms + nranks - 1) // nranks for r in range(nranks + 1)],
+                    dtype=np.int64)
 
 
 def to_id_blocks(comm, fields, natoms):
     """Redistribute particles so that rank r holds the id block r, sorted by id.
 
     ``fields`` maps names to local arrays (``"id"`` among them). One all-to-all of
-    counts, then one Alltoallv per field. Returns the block's arrays and its first id.
+    counts, then one Alltoallv per field; the received rows are scattered to their
+    place in the block by id (no sort). Returns the block's arrays and its first id.
     """
     bounds = id_blocks(natoms, comm.size)
-    dest = np.searchsorted(bounds, fields["id"], side="right") - 1
+    dest = (fields["id"] * comm.size // max(natoms, 1)).astype(np.int32)
     order = np.argsort(dest, kind="stable")
     send_counts = np.bincount(dest, minlength=comm.size).astype(np.int64)
     recv_counts = np.empty(comm.size, dtype=np.int64)
     comm.mpi.Alltoall(send_counts, recv_counts)
-    out = {}
-    for name, a in fields.items():
-        a = np.ascontiguousarray(a[order])
+    first, nrecv = int(bounds[comm.rank]), int(recv_counts.sum())
+    out, place = {}, None
+    for name in ["id"] + [k for k in fields if k != "id"]:
+        a = np.ascontiguousarray(fields[name][order])
         width = int(np.prod(a.shape[1:]))
-        recv = np.empty((int(recv_counts.sum()),) + a.shape[1:], dtype=a.dtype)
+        recv = np.empty((nrecv,) + a.shape[1:], dtype=a.dtype)
         sc, rc = send_counts * width, recv_counts * width
         comm.mpi.Alltoallv([a, (sc, _displs(sc))], [recv, (rc, _displs(rc))])
-        out[name] = recv
-    order = np.argsort(out["id"], kind="stable")
-    return {k: v[order] for k, v in out.items()}, int(bounds[comm.rank])
+        if place is None:
+            place = recv - first  # the ids of the block, each exactly once
+        block = np.empty_like(recv)
+        block[place] = recv
+        out[name] = block
+    return out, first
 
 
 def _displs(counts):

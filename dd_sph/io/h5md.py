@@ -98,9 +98,12 @@ class TrajectoryWriter:
         g = parent.create_group(name)
         g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         t = g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
-        chunk = (1,) + tuple(min(s, 65536) if i == 0 else s for i, s in enumerate(shape))
+        # one chunk per frame and field (up to 2^22 rows): few, large MPI-IO writes
+        chunk = (1,) + tuple(min(s, 1 << 22) if i == 0 else s for i, s in enumerate(shape))
+        # fill_time="never": parallel HDF5 allocates chunks early and would first write
+        # fill values over every frame, doubling the bytes written
         v = g.create_dataset("value", (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
-                             chunks=chunk)
+                             chunks=chunk, fill_time="never")
         if name in self.units:
             v.attrs["unit"] = np.bytes_(self.units[name])
         if self.units:
