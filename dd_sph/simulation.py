@@ -297,8 +297,9 @@ class Simulation:
         for hook in self.on_rebuild:
             hook(self)
 
-    def _check_escape(self):
-        """A mobile particle outside the box (SPH: the tank inside its walls) stops the run."""
+    def _escaped(self):
+        """This rank's first mobile particle outside the box (SPH: through a wall or into an
+        obstacle) as a record (id, position, what), or None. Local: no communication."""
         p, n = self.p, self.p.n_local
         x = p.x[:n]
         out = self.interior.outside(x)
@@ -307,20 +308,22 @@ class Simulation:
             mobile = p.fixed[:n] == 0
             for k, b in enumerate(self.cfg.walls.obstacles):
                 inside = np.flatnonzero(mobile & np.all((x > b.lo) & (x < b.hi), axis=1))
-                bad = self.comm.first_error((int(p.id[inside[0]]), x[inside[0]].tolist())
-                                            if len(inside) else None)
-                if bad is not None:
-                    raise UserError(f"particle {bad[0]} entered obstacle {k} at step {self.step} "
-                                    f"(position {bad[1]})")
-        bad = self.comm.first_error((int(p.id[out[0]]), x[out[0]].tolist()) if len(out) else None)
-        if bad is None:
-            return
-        face = self._face_crossed(np.array(bad[1]))
+                if len(inside):
+                    return (int(p.id[inside[0]]), x[inside[0]].tolist(), f"entered obstacle {k}")
+        if not len(out):
+            return None
+        face = self._face_crossed(x[out[0]])
         if self.cfg.law == "sph" and face not in self.cfg.walls.open:
             what = f"crossed the wall at {face}"
         else:
             what = f"left the non-periodic box through {face}"
-        raise UserError(f"particle {bad[0]} {what} at step {self.step} (position {bad[1]})")
+        return (int(p.id[out[0]]), x[out[0]].tolist(), what)
+
+    def _check_escape(self, local=None):
+        """Collective: stop every rank with the smallest id that escaped anywhere."""
+        bad = self.comm.first_error(self._escaped() if local is None else local)
+        if bad is not None:
+            raise UserError(f"particle {bad[0]} {bad[2]} at step {self.step} (position {bad[1]})")
 
     def _face_crossed(self, x):
         b = self.interior
@@ -344,15 +347,20 @@ class Simulation:
                             f"{self.step}: reduce integrator.dt")
 
     def _check_and_decide(self):
-        """One MAX reduction: the largest displacement, and the ids of a particle with a
-        non-finite force (from the last force computation) or position."""
+        """One MAX reduction every step: the largest displacement, the ids of a particle with
+        a non-finite force (from the last force computation) or position, and whether a
+        particle escaped (left the box, crossed a wall, entered an obstacle)."""
         p, n = self.p, self.p.n_local
         k = first_nonfinite(p.x, n)
+        escaped = self._escaped() if k < 0 else None
         local = np.array([max_displacement2(p.x, self.x_built, n) if k < 0 else np.inf,
-                          self._bad_force, float(p.id[k]) if k >= 0 else -1.0])
+                          self._bad_force, float(p.id[k]) if k >= 0 else -1.0,
+                          1.0 if escaped else 0.0])
         with self.timers.section("comm"):
-            d2, bad_f, bad_x = self.comm.max_array(local)
+            d2, bad_f, bad_x, any_escaped = self.comm.max_array(local)
         self._raise_nonfinite(bad_f, bad_x)
+        if any_escaped:
+            self._check_escape(escaped)
         return d2 > (0.5 * self.skin) ** 2
 
     def _raise_nonfinite(self, bad_f, bad_x):

@@ -128,3 +128,15 @@ def test_an_obstacle_is_filled_with_wall_particles_and_fluid_may_not_enter_it(ca
             "walls.obstacles=[{lo=[0.1, 0.1, 0.0], hi=[0.15, 0.15, 0.05]}]"]
     assert main(argv) == 2
     assert "inside obstacle 0" in capsys.readouterr().err
+
+
+def test_a_wall_crossing_is_caught_at_the_step_it_happens_not_at_the_next_rebuild():
+    from dd_sph.errors import UserError
+    sim = Simulation(config.load(JOBS / "hydrostatic_tank.toml", NO_FILES), out=None)
+    sim.run(3)
+    p = sim.p
+    i = int(np.flatnonzero((p.fixed[:p.n_local] == 0) & (p.x[:p.n_local, 0] < 0.006))[0])
+    p.x[i, 0] = -0.0005
+    sim.x_built[i] = p.x[i]  # as if it had moved there since the last build: no rebuild is due
+    with pytest.raises(UserError, match=f"particle {p.id[i]} crossed the wall at x- at step 4"):
+        sim.run(1)
