@@ -36,9 +36,6 @@ class Comm:
     def max(self, value):
         return self.mpi.allreduce(value, op=MPI.MAX)
 
-    def min(self, value):
-        return self.mpi.allreduce(value, op=MPI.MIN)
-
     def sum_array(self, a):
         out = np.empty_like(a)
         self.mpi.Allreduce(a, out, op=MPI.SUM)

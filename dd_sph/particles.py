@@ -50,10 +50,6 @@ class Particles:
     def n_total(self):
         return self.n_local + self.n_ghost
 
-    @property
-    def capacity(self):
-        return self._cap
-
     def reserve(self, n):
         """Make room for ``n`` rows, keeping the content; grows by 1.5x at least."""
         if n <= self._cap:

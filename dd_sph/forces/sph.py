@@ -45,27 +45,38 @@ from numba import njit
 EOS_KINDS = ("linear", "tait")
 
 
+@njit(inline="always")
+def _poly6(r2, h2, c):
+    """c (h^2 - r^2)^3 inside the support, c = 315 / (64 pi h^9)."""
+    return c * (h2 - r2) ** 3 if r2 < h2 else 0.0
+
+
+@njit(inline="always")
+def _spiky_gradient(r, h, c):
+    """grad W = value * r_vec with value = -c (h - r)^2 / r, c = 45 / (pi h^6)."""
+    return -c * (h - r) ** 2 / r if 0.0 < r < h else 0.0
+
+
+@njit(inline="always")
+def _viscosity_laplacian(r, h, c):
+    """c (h - r) inside the support, c = 45 / (pi h^6)."""
+    return c * (h - r) if r < h else 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def poly6(r2, h):
-    h2 = h * h
-    if r2 >= h2:
-        return 0.0
-    return 315.0 / (64.0 * math.pi * h ** 9) * (h2 - r2) ** 3
+    return _poly6(r2, h * h, 315.0 / (64.0 * math.pi * h ** 9))
 
 
 @njit(cache=True, error_model="numpy")
 def spiky_gradient_factor(r, h):
     """grad W = factor * r_vec, i.e. factor = -45 / (pi h^6) (h - r)^2 / r."""
-    if r >= h or r <= 0.0:
-        return 0.0
-    return -45.0 / (math.pi * h ** 6) * (h - r) ** 2 / r
+    return _spiky_gradient(r, h, 45.0 / (math.pi * h ** 6))
 
 
 @njit(cache=True, error_model="numpy")
 def viscosity_laplacian(r, h):
-    if r >= h:
-        return 0.0
-    return 45.0 / (math.pi * h ** 6) * (h - r)
+    return _viscosity_laplacian(r, h, 45.0 / (math.pi * h ** 6))
 
 
 @njit(cache=True, error_model="numpy")
@@ -74,7 +85,7 @@ def sph_density(x, mass, nlocal, nbr, nn, h, rho):
     h2 = h * h
     c = 315.0 / (64.0 * math.pi * h ** 9)
     for i in range(nlocal):
-        rho[i] = mass[i] * c * h2 * h2 * h2
+        rho[i] = mass[i] * _poly6(0.0, h2, c)
     for i in range(nlocal):
         acc = 0.0
         for k in range(nn[i]):
@@ -84,7 +95,7 @@ def sph_density(x, mass, nlocal, nbr, nn, h, rho):
             dz = x[i, 2] - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
-                w = c * (h2 - r2) ** 3
+                w = _poly6(r2, h2, c)
                 acc += mass[j] * w
                 if j < nlocal:
                     rho[j] += mass[i] * w
@@ -120,7 +131,7 @@ def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
             r2 = d0 * d0 + d1 * d1 + d2 * d2
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
-                s = cg * (h - r) ** 2 / r  # -grad W = s d, so (x_j - x_i) (x) grad W = s d (x) d
+                s = -_spiky_gradient(r, h, cg)  # (x_j - x_i) (x) grad W_ij = s d (x) d
                 d = (d0, d1, d2)
                 for a in range(3):
                     for b in range(3):
@@ -177,7 +188,6 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, mulle
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
-                q = h - r
                 mm = mass[i] * mass[j] / (rho[i] * rho[j])
                 if muller:
                     pij = 0.5 * (p[i] + p[j])
@@ -189,8 +199,8 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, mulle
                     # Pi_ij rho_i rho_j, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992)
                     mu_ij = hs * vr / (r2 + 0.01 * hs * hs)
                     pij -= alpha * c * mu_ij * rho[i] * rho[j] / (0.5 * (rho[i] + rho[j]))
-                fp = mm * pij * cg * q * q / r  # along x_i - x_j
-                fv = mu * mm * cg * q  # along v_j - v_i
+                fp = -mm * pij * _spiky_gradient(r, h, cg)  # along x_i - x_j
+                fv = mu * mm * _viscosity_laplacian(r, h, cg)  # along v_j - v_i
                 ex, ey, ez = dx, dy, dz
                 if correct:
                     ex = 0.5 * ((L[i, 0] + L[j, 0]) * dx + (L[i, 1] + L[j, 1]) * dy

@@ -172,10 +172,6 @@ class TrajectoryWriter:
             else:
                 value[frame] = data
 
-    def flush(self):
-        if self.file is not None:
-            self.file.flush()
-
 
 def _trailing(k):
     return (3,) if k in ("x", "v") else ()
