@@ -178,12 +178,10 @@ def test_restart_onto_another_rank_count_continues_the_run(straight, tmp_path, t
 
 
 def test_a_two_rank_run_killed_at_a_random_moment_ends_as_if_never_killed(tmp_path):
-    steps = ["run.steps=1000", "checkpoint.every=100"]
-    dd_sph(tmp_path / "straight", 2, steps)
     crash = tmp_path / "crash"
     args = [mpiexec(), "-n", "2", sys.executable, "-m", "dd_sph", "run", str(JOBS / "lj_melt.toml"),
             "--set", f"output.dir=\"{crash}\""]
-    args += [a for s in [*SMALL_LJ, *steps] for a in ("--set", s)]
+    args += [a for s in [*SMALL_LJ, "run.steps=1000000"] for a in ("--set", s)]  # killed long before
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -197,11 +195,12 @@ def test_a_two_rank_run_killed_at_a_random_moment_ends_as_if_never_killed(tmp_pa
     proc.wait()
     with h5py.File(ckpt, "r") as f:
         at = int(f.attrs["step"])
-    assert at < 1000, "the run ended before it could be killed"
     before = [s for _, s in frames_until_damaged(crash)]
     assert before[: at // 20 + 1] == list(range(0, at + 1, 20))  # nothing before the checkpoint lost
-    dd_sph(crash, 2, steps, restart=ckpt)
-    assert [s for _, s in frames(crash)] == list(range(0, 1001, 20))  # every frame exactly once
+    end = [f"run.steps={at + 200}"]  # the same job, ended 200 steps past the last checkpoint
+    dd_sph(crash, 2, end, restart=ckpt)
+    dd_sph(tmp_path / "straight", 2, end)
+    assert [s for _, s in frames(crash)] == list(range(0, at + 201, 20))  # every frame exactly once
     xa, va, _ = final_state(tmp_path / "straight")
     xb, vb, _ = final_state(crash)
     assert np.array_equal(xa, xb) and np.array_equal(va, vb)
