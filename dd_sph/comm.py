@@ -269,5 +269,15 @@ def to_id_blocks(comm, fields, natoms):
     return out, first
 
 
+def gather_by_id(comm, fields):
+    """Every rank's particles on rank 0, sorted by id (a dict of arrays); None elsewhere."""
+    parts = comm.gather(fields)
+    if comm.rank != 0:
+        return None
+    merged = {k: np.concatenate([d[k] for d in parts]) for k in fields}
+    order = np.argsort(merged["id"], kind="stable")
+    return {k: a[order] for k, a in merged.items()}
+
+
 def _displs(counts):
     return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)

@@ -17,8 +17,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from . import setups, thermo
-from .comm import Comm, HaloPlan, Migration, install_abort_hook
+from . import config, setups, thermo
+from .comm import Comm, HaloPlan, Migration, gather_by_id, install_abort_hook
 from .domain import Box, Slabs
 from .errors import UserError
 from .forces import make_law
@@ -26,7 +26,6 @@ from .forces.sph import lattice_mass
 from .integrate import BussiThermostat, drift, euler_step, half_kick, kinetic_energy
 from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
 from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
-from . import config
 from .io.checkpoint import read_checkpoint, write_checkpoint
 from .io.h5md import TrajectoryWriter, parallel_hdf5
 from .io.observables import ThermoCSV
@@ -60,6 +59,7 @@ class Simulation:
 
     def __init__(self, cfg, comm=None, threads=None, out="stdout", restart=None):
         self.cfg = cfg
+        self.config_text = config.to_toml(cfg)  # in every trajectory segment and checkpoint
         self.comm = Comm(comm)
         install_abort_hook()
         self.out = (sys.stdout if out == "stdout" else out) if self.comm.rank == 0 else None
@@ -133,8 +133,6 @@ class Simulation:
         segment = 0
         if state is not None:
             self.step, self.time = int(state["step"]), float(state["time"])
-            if self.adaptive:
-                self.dt = float(state["dt"])  # recomputed from the forces at set-up anyway
             segment = int(state["segment"])
             self._last_row = self._last_frame = self.step  # written before the checkpoint
             if self.thermostat is not None and state["thermostat"]:
@@ -163,7 +161,7 @@ class Simulation:
         if out.every > 0:
             fields = [k for k in self.p.fields if k not in ("f", "L", "fixed")]
             self.trajectory = TrajectoryWriter(self.comm, self.folder, fields, self.natoms,
-                                               self.box, config.to_toml(self.cfg),
+                                               self.box, self.config_text,
                                                si_units=self.cfg.law != "lj", segment=segment)
             if not parallel_hdf5() and self.comm.size > 1 and self.comm.rank == 0:
                 print("WARNING: h5py has no MPI support: trajectory and checkpoints are gathered "
@@ -246,7 +244,6 @@ class Simulation:
         if self.x_built is not None:
             self._check_jumps()
         box.wrap(p.x[:p.n_local])
-        self._check_escape()
         with self.timers.section("comm"):
             bad = self.migration.exchange(p)
         if bad is not None:
@@ -259,15 +256,17 @@ class Simulation:
         self._nc, width = grid_shape(lo, hi, self.rlist)
         ncells = int(np.prod(self._nc))
         # locals in (cell, id) order: a function of positions and ids alone, so a restart
-        # rebuilds exactly the lists an uninterrupted run has after the same rebuild
-        p.permute_locals(np.argsort(p.id[:n], kind="stable"))
+        # rebuilds exactly the lists an uninterrupted run has after the same rebuild.
+        # The counting sort is stable, so sorting the id order by cell gives it at once.
+        by_id = np.argsort(p.id[:n], kind="stable")
         if self.cfg.neighbor.sort:
             cell = np.empty(n, dtype=np.int64)
-            cell_index(p.x, n, lo, width, self._nc, cell)
+            cell_index(p.x[by_id], n, lo, width, self._nc, cell)
             start = np.empty(ncells + 1, dtype=np.int64)
             order = np.empty(n, dtype=np.int64)
             sorted_cells(cell, n, ncells, start, order)
-            p.permute_locals(order)
+            by_id = by_id[order]
+        p.permute_locals(by_id)
         with self.timers.section("comm"):
             self.halo.build(p)
         nt = p.n_total
@@ -389,6 +388,7 @@ class Simulation:
 
     def setup(self):
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
+        self._check_escape()  # in the run, the per-step reduction does it
         with self.timers.section("neigh"):
             self._rebuild()
         self._forces()
@@ -447,10 +447,16 @@ class Simulation:
         t_row, s_row = t_loop, self.step
         first = self.step
         self.until = until
+
+        def finished():
+            if until is not None:
+                return self.time >= until * (1 - 1e-12)
+            return self.step - first >= steps
+
         try:
-            while (self.time < until * (1 - 1e-12)) if until is not None else (self.step - first < steps):
+            while not finished():
                 advance()
-                last = (self.time >= until * (1 - 1e-12)) if until is not None else (self.step - first == steps)
+                last = finished()
                 if (every and self.step % every == 0) or last:
                     with self.timers.section("output"):
                         now = time.perf_counter()
@@ -508,7 +514,7 @@ class Simulation:
         rng = (json.dumps(self.thermostat.rng.bit_generator.state)
                if self.thermostat is not None else "")
         attrs = {"step": self.step, "time": self.time, "dt": self.dt, "natoms": self.natoms,
-                 "law": self.cfg.law, "nranks": self.comm.size, "config": config.to_toml(self.cfg),
+                 "law": self.cfg.law, "nranks": self.comm.size, "config": self.config_text,
                  "thermostat": rng,
                  "segment": self.segment, "box_lo": self.box.lo, "box_hi": self.box.hi,
                  "periodic": np.array(self.box.periodic, dtype=np.int8)}
@@ -582,9 +588,4 @@ class Simulation:
     def gather(self):
         """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""
         p, n = self.p, self.p.n_local
-        parts = self.comm.gather({k: getattr(p, k)[:n].copy() for k in p.fields})
-        if self.comm.rank != 0:
-            return None
-        allp = {k: np.concatenate([d[k] for d in parts]) for k in parts[0]}
-        order = np.argsort(allp["id"], kind="stable")
-        return {k: a[order] for k, a in allp.items()}
+        return gather_by_id(self.comm, {k: getattr(p, k)[:n] for k in p.fields})

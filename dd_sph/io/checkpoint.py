@@ -17,7 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..comm import to_id_blocks
+from ..comm import gather_by_id, to_id_blocks
 from ..errors import UserError
 from .h5md import parallel_hdf5
 
@@ -33,13 +33,8 @@ def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
         block, first = to_id_blocks(comm, fields, natoms)
         f = h5py.File(tmp, "w", driver="mpio", comm=comm.mpi)
     else:
-        parts = comm.gather(fields)
-        f = None
-        if comm.rank == 0:
-            merged = {k: np.concatenate([d[k] for d in parts]) for k in fields}
-            order = np.argsort(merged["id"], kind="stable")
-            block, first = {k: a[order] for k, a in merged.items()}, 0
-            f = h5py.File(tmp, "w")
+        block, first = gather_by_id(comm, fields), 0
+        f = h5py.File(tmp, "w") if comm.rank == 0 else None
     if f is not None:
         with f:
             for k, a in fields.items():

@@ -22,7 +22,7 @@ import os
 import h5py
 import numpy as np
 
-from ..comm import to_id_blocks
+from ..comm import gather_by_id, to_id_blocks
 
 # particle field -> H5MD element name
 NAMES = {"x": "position", "v": "velocity", "id": "id", "type": "species", "mass": "mass",
@@ -128,12 +128,7 @@ class TrajectoryWriter:
         if self.parallel:
             block, first = to_id_blocks(self.comm, local_fields, self.natoms)
         else:
-            parts = self.comm.gather(local_fields)
-            block, first = None, 0
-            if self.comm.rank == 0:
-                merged = {k: np.concatenate([d[k] for d in parts]) for k in local_fields}
-                order = np.argsort(merged["id"], kind="stable")
-                block = {k: a[order] for k, a in merged.items()}
+            block, first = gather_by_id(self.comm, local_fields), 0
         if self.file is None:
             return
         f = self.file
