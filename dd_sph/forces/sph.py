@@ -42,6 +42,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..kernels.pairs import separation
+
 EOS_KINDS = ("linear", "tait")
 
 
@@ -90,10 +92,7 @@ def sph_density(x, mass, nlocal, nbr, nn, h, rho):
         acc = 0.0
         for k in range(nn[i]):
             j = nbr[i, k]
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, r2 = separation(x, i, j)
             if r2 < h2:
                 w = _poly6(r2, h2, c)
                 acc += mass[j] * w
@@ -125,10 +124,7 @@ def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
     for i in range(nlocal):
         for k in range(nn[i]):
             j = nbr[i, k]
-            d0 = x[i, 0] - x[j, 0]
-            d1 = x[i, 1] - x[j, 1]
-            d2 = x[i, 2] - x[j, 2]
-            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            d0, d1, d2, r2 = separation(x, i, j)
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
                 s = -_spiky_gradient(r, h, cg)  # (x_j - x_i) (x) grad W_ij = s d (x) d
@@ -182,10 +178,7 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, mulle
         fz = 0.0
         for k in range(nn[i]):
             j = nbr[i, k]
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, r2 = separation(x, i, j)
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
                 mm = mass[i] * mass[j] / (rho[i] * rho[j])

@@ -12,15 +12,14 @@ too small grows it and builds again instead of losing pairs.
 import numpy as np
 from numba import njit, prange
 
+from .pairs import separation
+
 
 @njit(inline="always")
 def _take(i, j, x, nlocal, rlist2, nbr, count):
     if j == i or (j < nlocal and j < i):
         return count
-    dx = x[j, 0] - x[i, 0]
-    dy = x[j, 1] - x[i, 1]
-    dz = x[j, 2] - x[i, 2]
-    if dx * dx + dy * dy + dz * dz < rlist2:
+    if separation(x, i, j)[3] < rlist2:
         if count < nbr.shape[1]:
             nbr[i, count] = j
         count += 1
