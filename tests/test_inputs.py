@@ -1,4 +1,5 @@
 """Every class of bad input stops before step 0 with a message naming the problem, exit 2."""
+import re
 import subprocess
 import sys
 import textwrap
@@ -151,3 +152,58 @@ def test_command_line_exit_status_and_no_traceback(tmp_path):
         assert r.returncode == 2
         assert "Traceback" not in r.stderr
         assert "unknown key 'system.densty'" in r.stderr
+
+
+TANK = str(Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml")
+
+
+@pytest.mark.parametrize("override, words", [
+    (["walls.layers=1"], ["walls.layers = 1", "thinner than the support", "at least 2 layers"]),
+    (["walls.layers=0"], ["walls.layers = 0: must be >= 1"]),
+    (["walls.open=[\"top\"]"], ["walls.open = 'top'", "'y+'"]),
+    (["box.edges=[0.205, 0.3, 0.05]"], ["box.edges[0] = 0.205", "not a whole number of fluid.dx"]),
+    (["output.dir=\"\""], ["output.every = 500 but output.dir is empty"]),
+    (["output.dir=\"\"", "output.every=0", "checkpoint.every=10"], ["checkpoint.every = 10 but output.dir"]),
+    (["thermostat.kind=\"bussi\""], ["SPH runs have no thermostat"]),
+    (["lj.shift=true"], ["both [lj] and [sph]"]),
+    (["system.density=1.0"], ["[system] is for MD jobs"]),
+    (["fluid.blocks=[]"], ["fluid.blocks is empty"]),
+    (["fluid.blocks=[{lo=[0.0, 0.0, 0.0], hi=[0.005, 0.2, 0.05]}]"], ["fluid.blocks[0]", "at least fluid.dx"]),
+    (["sph.h_over_dx=0.5"], ["sph.h_over_dx = 0.5", "must be >= 1"]),
+    (["sph.eos=\"ideal\""], ["sph.eos = 'ideal'", "'linear', 'tait'"]),
+    (["sph.pressure=\"mean\""], ["sph.pressure = 'mean'", "'monaghan', 'muller'"]),
+    (["sph.k=-1.0"], ["sph.k = -1.0: must be > 0"]),
+])
+def test_bad_sph_input_is_refused_with_a_message(capsys, override, words):
+    code, out, err = run_cli(capsys, ["run", TANK] + [a for o in override for a in ("--set", o)])
+    assert code == 2
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err
+
+
+@pytest.mark.parametrize("text, override, words", [
+    (GOOD.replace("[lj]", "[fluid]\ndx = 0.1\n[lj]"), [], ["[fluid] belongs to SPH jobs"]),
+    (GOOD, ["system.lattice=\"none\"", "system.positions=[[1.0, 1.0, 1.0]]", "system.types=[3]",
+            "box.edges=[8.0, 8.0, 8.0]"], ["uses type 3 but lj.pairs only covers types 0..0"]),
+    (GOOD, ["run.steps.x=3"], ["steps is not a table"]),
+    (GOOD, ["run.st-eps=3"], ["'st-eps' is not a key"]),
+])
+def test_more_bad_input_is_refused_with_a_message(tmp_path, capsys, text, override, words):
+    argv = ["run", job(tmp_path, text)] + [a for o in override for a in ("--set", o)]
+    code, out, err = run_cli(capsys, argv)
+    assert code == 2
+    for w in words:
+        assert w in err, err
+
+
+@pytest.mark.parametrize("tables, words", [
+    ({"sph": {}}, "[sph] needs [fluid]"),
+    ({"sph": {}, "fluid": {"blocks": [{"lo": [0, 0, 0], "hi": [0.1, 0.1, 0.1]}]}},
+     "an SPH job needs the tank's inner size"),
+])
+def test_an_sph_job_without_its_sections_is_refused(tables, words):
+    from dd_sph import config
+    from dd_sph.errors import ConfigError
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        config.from_dict(tables)
