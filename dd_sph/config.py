@@ -198,10 +198,106 @@ FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 
 
 @dataclass(frozen=True)
+class GranularConfig:
+    """Granular contacts (DEM): `hooke` spring-dashpot or `hertz` viscoelastic; walls at every non-periodic face."""
+
+    model: str = _f("hooke", "`hooke`: F = K xi + gamma xi_dot; `hertz`: F = k (xi^3/2 + 3/2 A xi^1/2 xi_dot)")
+    density: float = _f(2500.0, "material density (kg/m^3): a grain of radius R has mass density 4/3 pi R^3")
+    stiffness: float = _f(1000.0, "hooke: spring constant K (N/m)")
+    damping: float | None = _f(None, "hooke: dashpot gamma (kg/s); leave out for restitution or an elastic contact")
+    young: float = _f(1.0e7, "hertz: Young's modulus Y (Pa); k = 2 Y sqrt(R_eff) / (3 (1 - nu^2))")
+    poisson: float = _f(0.25, "hertz: Poisson's ratio nu")
+    dissipation: float | None = _f(None, "hertz: Brilliantov's dissipative constant A (s); restitution then falls with speed")
+    restitution: float | None = _f(None, "target normal restitution e, the same at every impact speed (replaces damping/dissipation)")
+    gravity: Vec3 = _f((0.0, 0.0, -9.81), "body force per unit mass (m/s^2)")
+
+    def validate(self):
+        _choice("granular.model", self.model, ("hooke", "hertz"))
+        _positive("granular.density", self.density)
+        other = "hertz" if self.model == "hooke" else "hooke"
+        for key in (("dissipation", "young", "poisson") if self.model == "hooke"
+                    else ("damping", "stiffness")):
+            default = next(f.default for f in dataclasses.fields(self) if f.name == key)
+            if getattr(self, key) != default:
+                raise ConfigError(f"granular.{key} belongs to model = {other!r}; this job has "
+                                  f"granular.model = {self.model!r}")
+        if self.model == "hooke":
+            _positive("granular.stiffness", self.stiffness)
+            drag = ("damping", self.damping)
+        else:
+            _positive("granular.young", self.young)
+            if not 0.0 <= self.poisson < 0.5:
+                raise ConfigError(f"granular.poisson = {self.poisson!r}: must be in [0, 0.5)")
+            drag = ("dissipation", self.dissipation)
+        if drag[1] is not None:
+            _nonnegative(f"granular.{drag[0]}", drag[1])
+            if self.restitution is not None:
+                raise ConfigError(f"granular.{drag[0]} and granular.restitution are both given: "
+                                  "give one (the restitution is converted to the damping)")
+        if self.restitution is not None and not 0.05 <= self.restitution <= 1.0:
+            raise ConfigError(f"granular.restitution = {self.restitution!r}: must be in [0.05, 1]")
+
+
+@dataclass(frozen=True)
+class GrainsConfig:
+    """Grains: blocks filled with a jittered simple-cubic lattice, then any explicit grains."""
+
+    radius: tuple[float, float] = _f((0.001, 0.001), "smallest and largest radius (m); block radii are uniform between them")
+    spacing: float | None = _f(None, "lattice spacing of the blocks (default 2.1 times the largest radius)")
+    jitter: float = _f(0.5, "random offset of each site, as a fraction of the gap spacing - 2 R_max (0..1)")
+    blocks: tuple[Block, ...] = _f((), "`[[grains.blocks]]` tables: lo, hi")
+    positions: tuple[Vec3, ...] = _f((), "explicit grains `[[x, y, z], ...]`, numbered after the blocks'")
+    radii: tuple[float, ...] = _f((), "radii of the explicit grains (default: the largest radius)")
+    velocities: tuple[Vec3, ...] = _f((), "velocities of the explicit grains (default: at rest)")
+    seed: int = _f(2024, "seed of the radii and offsets (hash of seed and grain id)")
+
+    def validate(self):
+        r_min, r_max = self.radius
+        if not 0 < r_min <= r_max:
+            raise ConfigError(f"grains.radius = {list(self.radius)}: need 0 < smallest <= largest")
+        if self.spacing is not None and self.spacing < 2.0 * r_max:
+            raise ConfigError(f"grains.spacing = {self.spacing:g} is less than the largest diameter "
+                              f"{2 * r_max:g}: neighbouring grains would start overlapping")
+        if not 0.0 <= self.jitter <= 1.0:
+            raise ConfigError(f"grains.jitter = {self.jitter!r}: must be in [0, 1]")
+        if not self.blocks and not self.positions:
+            raise ConfigError("grains has neither [[grains.blocks]] nor grains.positions: give the grains")
+        s = self.lattice_spacing
+        for k, b in enumerate(self.blocks):
+            if any(h - l < s for l, h in zip(b.lo, b.hi)):
+                raise ConfigError(f"grains.blocks[{k}] = {list(b.lo)}..{list(b.hi)}: each edge must be "
+                                  f"at least the spacing {s:g}")
+            for m, c in enumerate(self.blocks[:k]):
+                if all(min(h1, h2) > max(l1, l2) for l1, h1, l2, h2 in zip(b.lo, b.hi, c.lo, c.hi)):
+                    raise ConfigError(f"grains.blocks[{k}] overlaps grains.blocks[{m}]: their grains "
+                                      "would overlap")
+        for key, seq in (("radii", self.radii), ("velocities", self.velocities)):
+            if seq and len(seq) != len(self.positions):
+                raise ConfigError(f"grains.{key} has {len(seq)} entries but grains.positions has "
+                                  f"{len(self.positions)}: give one per grain or none")
+        for k, r in enumerate(self.radii):
+            _positive(f"grains.radii[{k}]", r)
+        _seed("grains.seed", self.seed)
+
+    @property
+    def lattice_spacing(self):
+        return self.spacing if self.spacing is not None else 2.1 * self.radius[1]
+
+    @property
+    def radius_range(self):
+        """(largest, smallest) radius of any grain, blocks and explicit ones."""
+        rs = list(self.radii) + ([self.radius[1]] * (len(self.positions) - len(self.radii))
+                                 if not self.radii else [])
+        big = max([self.radius[1]] * bool(self.blocks) + rs)
+        small = min([self.radius[0]] * bool(self.blocks) + rs)
+        return big, small
+
+
+@dataclass(frozen=True)
 class NeighborConfig:
     """Verlet list with a skin, built from a ``sorted`` or ``linked`` cell list."""
 
-    skin: float | None = _f(None, "Verlet skin (default 0.3 for LJ, 0.2 h for SPH); rebuilt when a particle moved skin/2")
+    skin: float | None = _f(None, "Verlet skin (default 0.3 for LJ, 0.2 h for SPH, half the largest radius for grains); rebuilt when a particle moved skin/2")
     cell_list: str = _f("sorted", "`sorted` (counting sort, CSR) or `linked` (atomic linked list)")
     sort: bool = _f(True, "reorder particles by cell at each rebuild")
 
@@ -213,9 +309,10 @@ class NeighborConfig:
 
 @dataclass(frozen=True)
 class IntegratorConfig:
-    """Velocity Verlet (MD) or symplectic Euler (SPH); SPH steps adapt to CFL, viscous and force limits."""
+    """Velocity Verlet (MD; granular with predicted dashpot velocities) or symplectic Euler (SPH); SPH steps adapt to CFL, viscous and force limits."""
 
-    dt: float | None = _f(None, "time step; default 0.005 for MD, adaptive for SPH (then a fixed dt)")
+    dt: float | None = _f(None, "time step; default 0.005 for MD, adaptive for SPH (then a fixed dt), "
+                                "granular: 1/50 of the hooke contact time or 1/10 of the Rayleigh time")
     cfl: float = _f(0.25, "SPH: dt <= cfl h / (c + v_max)")
     viscous: float = _f(0.125, "SPH: dt <= viscous h^2 rho0 / mu")
     force: float = _f(0.25, "SPH: dt <= force sqrt(h / a_max)")
@@ -286,7 +383,7 @@ class CheckpointConfig:
 
 @dataclass(frozen=True)
 class Config:
-    """A whole job: `lj` with `system` (MD), or `sph` with `fluid` and `walls`."""
+    """A whole job: `lj` with `system` (MD), `sph` with `fluid` and `walls`, or `granular` with `grains`."""
 
     system: SystemConfig | None = None
     box: BoxConfig = field(default_factory=BoxConfig)
@@ -294,6 +391,8 @@ class Config:
     sph: SPHConfig | None = None
     fluid: FluidConfig | None = None
     walls: WallsConfig | None = None
+    granular: GranularConfig | None = None
+    grains: GrainsConfig | None = None
     neighbor: NeighborConfig = field(default_factory=NeighborConfig)
     integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
     thermostat: ThermostatConfig = field(default_factory=ThermostatConfig)
@@ -303,13 +402,33 @@ class Config:
 
     @property
     def law(self):
-        """The force law's name: ``lj`` or ``sph``."""
+        """The force law's name: ``lj``, ``sph`` or ``granular``."""
+        if self.granular is not None:
+            return "granular"
         return "sph" if self.sph is not None else "lj"
 
     def validate(self):
-        if self.lj is not None and self.sph is not None:
-            raise ConfigError("both [lj] and [sph] are given: a job has one force law")
-        if self.sph is not None:
+        laws = [k for k in ("lj", "sph", "granular") if getattr(self, k) is not None]
+        if len(laws) > 1:
+            names = [f"[{k}]" for k in laws]
+            given = f"both {names[0]} and {names[1]}" if len(names) == 2 else ", ".join(names)
+            raise ConfigError(f"{given} are given: a job has one force law")
+        if self.granular is not None:
+            for sec in ("system", "fluid", "walls"):
+                if getattr(self, sec) is not None:
+                    raise ConfigError(f"[{sec}] does not belong to a granular job: it places its "
+                                      "particles with [grains]")
+            if self.grains is None:
+                raise ConfigError("[granular] needs [grains] with [[grains.blocks]] or grains.positions")
+            if self.box.edges is None:
+                raise ConfigError("box.edges is missing: a granular job needs the box size")
+            if self.thermostat.kind != "none":
+                raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: granular runs have "
+                                  "no thermostat")
+            cfg = self
+        elif self.grains is not None:
+            raise ConfigError("[grains] belongs to granular jobs; this job has no [granular] section")
+        elif self.sph is not None:
             if self.system is not None:
                 raise ConfigError("[system] is for MD jobs; an SPH job places particles with [fluid] "
                                   "and [walls]")

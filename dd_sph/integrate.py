@@ -4,6 +4,18 @@ Velocity Verlet (Swope et al. 1982), split around the force computation:
 
     v(t + dt/2) = v(t) + dt/2 F(t)/m ;  x(t + dt) = x(t) + dt v(t + dt/2)   (half_kick, drift)
     v(t + dt)   = v(t + dt/2) + dt/2 F(t + dt)/m                             (half_kick)
+
+is exact to second order only for forces of the positions alone (Allen & Tildesley
+2017, sec. 3.2). A dashpot needs v(t + dt) to compute F(t + dt), so granular steps
+give the forces the predicted velocity (predict_velocity)
+
+    vt(t + dt)  = v(t + dt/2) + dt/2 F(t)/m = v(t) + dt F(t)/m,
+
+an O(dt^2) estimate, and F(t + dt) = F(x(t + dt), vt(t + dt)) is then O(dt^2) off,
+which the last half-kick multiplies by dt/2: the step stays O(dt^3) locally and the
+scheme second order overall. Plain velocity Verlet hands the dashpots the half-step
+velocity v(t + dt/2), which is O(dt) off, and is first order in the damping;
+tests/test_granular.py measures the error of both against the analytic collisions.
 """
 import math
 
@@ -18,6 +30,15 @@ def half_kick(v, f, mass, n, dt):
         s = 0.5 * dt / mass[i]
         for d in range(3):
             v[i, d] += s * f[i, d]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def predict_velocity(vt, v, f, mass, n, dt):
+    """``vt = v + dt/2 * f / m`` for the first ``n`` particles (after the first half-kick)."""
+    for i in prange(n):
+        s = 0.5 * dt / mass[i]
+        for d in range(3):
+            vt[i, d] = v[i, d] + s * f[i, d]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")

@@ -99,3 +99,43 @@ def check_outside_blocks(x, blocks, what):
             i = inside[0]
             raise UserError(f"{what} particle {i} at {x[i].tolist()} lies inside obstacle {k} "
                             f"{list(b.lo)}..{list(b.hi)}: move the fluid block or the obstacle")
+
+
+def grain_blocks(blocks, spacing, jitter, r_min, r_max, seed):
+    """Grains on simple-cubic lattices of ``spacing`` filling ``blocks`` (first layer spacing/2
+    inside), each site offset by up to ``jitter`` times half the free gap ``spacing - 2 r_max``
+    along every axis, radii uniform in [r_min, r_max]: hashed from (seed, id), so no two
+    grains overlap and nothing depends on the rank count. Returns positions and radii."""
+    x = np.vstack([cubic_block(b.lo, b.hi, spacing) for b in blocks]) if blocks else np.zeros((0, 3))
+    ids = np.arange(len(x))
+    gap = spacing - 2.0 * r_max
+    for d in range(3):
+        x[:, d] += (hashed_uniform(seed, ids, 10 + d) - 0.5) * jitter * gap
+    radius = r_min + (r_max - r_min) * hashed_uniform(seed, ids, 13)
+    return x, radius
+
+
+def check_grains(x, radius, lo, hi, periodic, first_checked=0):
+    """Refuse grains that start overlapping a wall (a non-periodic face) or, for the grains
+    from ``first_checked`` on (the explicit ones), any other grain."""
+    for d in range(3):
+        if periodic[d]:
+            continue
+        for side, gap in (("-", x[:, d] - lo[d]), ("+", hi[d] - x[:, d])):
+            bad = np.flatnonzero(gap < radius)
+            if len(bad):
+                i = bad[0]
+                raise UserError(f"grain {i} at {x[i].tolist()} with radius {radius[i]:g} overlaps "
+                                f"the wall at {'xyz'[d]}{side}: move it at least one radius inside")
+    edges = np.asarray(hi) - np.asarray(lo)
+    for i in range(first_checked, len(x)):
+        d = x - x[i]
+        for a in range(3):
+            if periodic[a]:
+                d[:, a] -= np.round(d[:, a] / edges[a]) * edges[a]
+        r = np.sqrt((d * d).sum(axis=1))
+        r[i] = np.inf
+        j = int(np.argmin(r - radius))
+        if r[j] < radius[i] + radius[j]:
+            raise UserError(f"grain {i} at {x[i].tolist()} overlaps grain {j} at {x[j].tolist()} "
+                            f"(distance {r[j]:g} < {radius[i] + radius[j]:g}): grains must start apart")

@@ -4,7 +4,8 @@
     -> need rebuild? (max displacement > skin/2, MAX over ranks)
          yes: wrap periodic -> migrate -> sort locals by cell -> plan halo -> cells -> Verlet list
          no:  halo.forward(x[, v])
-    -> forces on locals (SPH: density -> EOS -> halo.forward(rho, p) -> forces)
+    -> forces on locals (SPH: density -> EOS -> halo.forward(rho, p) -> forces;
+       granular: contacts, walls and gravity with the predicted velocities vt)
     -> MD: half-kick, thermostat; SPH: dt from CFL/viscous/force limits (MIN over ranks)
     -> thermo rows when due
 """
@@ -23,7 +24,8 @@ from .domain import Box, Slabs
 from .errors import UserError
 from .forces import make_law
 from .forces.sph import lattice_mass
-from .integrate import BussiThermostat, drift, euler_step, half_kick, kinetic_energy
+from .integrate import (BussiThermostat, drift, euler_step, half_kick, kinetic_energy,
+                        predict_velocity)
 from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
 from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
 from .io.checkpoint import read_checkpoint, write_checkpoint
@@ -39,6 +41,10 @@ def observables_of(t):
         return {"kinetic_energy": t.ke, "potential_energy": t.pe, "total_energy": t.ke + t.pe,
                 "pressure": t.p_mean, "surge_front": t.front, "density_max": t.rho_max,
                 "pressure_max": t.p_max}
+    if t.law == "granular":
+        return {"kinetic_energy": t.ke, "potential_energy": t.pe, "total_energy": t.ke + t.pe,
+                "contacts": t.contacts, "wall_contacts": t.wall_contacts,
+                "coordination": t.coordination, "overlap_max": t.overlap}
     return {"kinetic_energy": t.ke, "potential_energy": t.epair, "total_energy": t.etotal,
             "temperature": t.temp, "pressure": t.press}
 
@@ -70,6 +76,10 @@ class Simulation:
         if cfg.law == "sph":
             self.box, self.interior, x, v, mass, extra = self._sph_particles(cfg)
             types = extra["fixed"].astype(np.int32)  # species: 0 fluid, 1 wall
+        elif cfg.law == "granular":
+            self.box, x, v, mass, extra = self._grain_particles(cfg)
+            self.interior = self.box
+            types = np.zeros(len(x), dtype=np.int32)
         else:
             self.box, x, types, v = self._md_particles(cfg)
             self.interior = self.box
@@ -114,7 +124,7 @@ class Simulation:
                            if cfg.thermostat.kind == "bussi" else None)
         self.adaptive = self.law.integrator == "euler" and cfg.integrator.dt is None
         self.until = None
-        self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else 0.005
+        self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else self.law.default_dt
         self.step = 0
         self.time = 0.0
         self.timers = thermo.Timers()
@@ -227,6 +237,22 @@ class Simulation:
         box = Box(lo, hi, tank.periodic)
         return box, tank, x, np.zeros_like(x), mass, {"fixed": fixed, "rho": np.full(len(x), cfg.sph.rho0)}
 
+    def _grain_particles(self, cfg):
+        """Grains of the blocks (lattice order), then the explicit ones; masses from radii."""
+        g, b = cfg.grains, cfg.box
+        box = Box.from_edges(b.edges, b.origin, b.periodic)
+        x, radius = setups.grain_blocks(g.blocks, g.lattice_spacing, g.jitter, *g.radius, g.seed)
+        n_blocks = len(x)
+        if g.positions:
+            x = np.vstack([x, np.array(g.positions, dtype=np.float64).reshape(-1, 3)])
+            radius = np.r_[radius, g.radii if g.radii else [g.radius[1]] * len(g.positions)]
+        setups.check_inside(x, box.lo, box.hi)
+        setups.check_grains(x, radius, box.lo, box.hi, box.periodic, first_checked=n_blocks)
+        v = np.zeros_like(x)
+        if g.velocities:
+            v[n_blocks:] = g.velocities
+        return box, x, v, self.law.mass_of(radius), {"radius": radius, "vt": v}
+
     def _thermalise(self, temperature):
         """Zero the total momentum, then scale to exactly ``temperature`` (LAMMPS ``velocity create``)."""
         p, n = self.p, self.p.n_local
@@ -312,7 +338,7 @@ class Simulation:
         if not len(out):
             return None
         face = self._face_crossed(x[out[0]])
-        if self.cfg.law == "sph" and face not in self.cfg.walls.open:
+        if (self.cfg.law == "sph" and face not in self.cfg.walls.open) or self.cfg.law == "granular":
             what = f"crossed the wall at {face}"
         else:
             what = f"left the non-periodic box through {face}"
@@ -386,12 +412,19 @@ class Simulation:
                 amax, vmax = self.comm.max_array(np.array([self.result["amax"], self.result["vmax"]]))
             self.dt = self.law.time_step(amax, vmax)
 
-    def setup(self):
-        """Neighbour lists and forces at the current state (done by the first ``run``)."""
-        self._check_escape()  # in the run, the per-step reduction does it
+    def _rebuild_and_forces(self):
+        """Lists and forces at a whole step, as set-up and every checkpoint do them: a
+        velocity-dependent law sees the velocities themselves, not a prediction."""
+        if self.law.velocity_dependent:
+            self.p.vt[:self.p.n_local] = self.p.v[:self.p.n_local]
         with self.timers.section("neigh"):
             self._rebuild()
         self._forces()
+
+    def setup(self):
+        """Neighbour lists and forces at the current state (done by the first ``run``)."""
+        self._check_escape()  # in the run, the per-step reduction does it
+        self._rebuild_and_forces()
         self._raise_nonfinite(self.comm.max(self._bad_force), -1.0)
         self._ready = True
 
@@ -406,6 +439,8 @@ class Simulation:
         p, dt = self.p, self.dt
         half_kick(p.v, p.f, p.mass, p.n_local, dt)
         drift(p.x, p.v, p.n_local, dt)
+        if self.law.velocity_dependent:
+            predict_velocity(p.vt, p.v, p.f, p.mass, p.n_local, dt)
         self.step += 1
         self.time += dt
         self._neighbours()
@@ -485,9 +520,7 @@ class Simulation:
             if (ce and self.step % ce == 0) or last:
                 # rebuild and recompute the forces, as a restart from this checkpoint will:
                 # the continued run is then bit for bit the uninterrupted one
-                with self.timers.section("neigh"):
-                    self._rebuild()
-                self._forces()
+                self._rebuild_and_forces()
                 self._close_segment()
                 self._checkpoint(self.folder / "checkpoint.h5")
 
@@ -557,6 +590,15 @@ class Simulation:
             return thermo.Thermo.sph(self.step, self.time, self.dt, self.natoms, ke, pe,
                                      psum / max(self.n_fluid, 1), front, rho_max / self.law.rho0,
                                      p_max)
+        if self.cfg.law == "granular":
+            r = self.result
+            g = self.law.gravity
+            pe_grav = -float((p.mass[:n, None] * (p.x[:n] - self.box.lo) * g).sum())
+            ke, pe, contacts, walls = self.comm.sum_array(np.array(
+                [ke_local, pe_grav + r["epot"], r["contacts"], float(r["wall_contacts"])]))
+            overlap = self.comm.max(r["overlap"])
+            return thermo.Thermo.granular(self.step, self.time, self.natoms, ke, pe, contacts,
+                                          walls, overlap)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)

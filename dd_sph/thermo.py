@@ -9,6 +9,10 @@ COLUMNS = {
     "sph": (("step", "Step", "d"), ("time", "Time", ".6g"), ("dt", "Dt", ".4g"),
             ("ke", "KinEng", ".8g"), ("front", "Front", ".6g"), ("rho_max", "RhoMax/rho0", ".6g"),
             ("p_max", "Pmax", ".6g"), ("natoms", "Atoms", "d")),
+    "granular": (("step", "Step", "d"), ("time", "Time", ".6g"), ("ke", "KinEng", ".8g"),
+                 ("pe", "PotEng", ".8g"), ("contacts", "Contacts", ".0f"),
+                 ("wall_contacts", "WallCont", ".0f"), ("coordination", "Coord", ".4f"),
+                 ("overlap", "MaxOverlap", ".4g"), ("natoms", "Atoms", "d")),
 }
 
 
@@ -21,6 +25,10 @@ class Thermo:
     SPH (``Thermo.sph``): total kinetic and gravitational energy (J), mean, largest
     pressure (Pa) and largest density over rho0 of the fluid, surge front (m), time step.
     An SPH fluid has no temperature: it is left out.
+    Granular (``Thermo.granular``): total kinetic energy and potential energy (gravity
+    plus elastic contact energy) in J, grain-grain and grain-wall contacts, the mean
+    coordination number Z = 2 contacts / N (walls not counted) and the largest overlap
+    xi / R_eff.
     """
 
     def __init__(self, law, **values):
@@ -46,6 +54,13 @@ class Thermo:
     def sph(cls, step, time_, dt, natoms, ke, pe, p_mean, front, rho_max, p_max):
         return cls("sph", step=step, time=time_, dt=dt, natoms=natoms, ke=ke, pe=pe,
                    p_mean=p_mean, front=front, rho_max=rho_max, p_max=p_max)
+
+
+    @classmethod
+    def granular(cls, step, time_, natoms, ke, pe, contacts, wall_contacts, overlap):
+        return cls("granular", step=step, time=time_, natoms=natoms, ke=ke, pe=pe,
+                   contacts=round(contacts), wall_contacts=round(wall_contacts),
+                   coordination=2.0 * contacts / max(natoms, 1), overlap=overlap)
 
 
 def header(law):

@@ -1,14 +1,16 @@
 """Force laws: one file per family, each a parameter set, its cutoff and its kernels.
 
 A law class has ``cutoff``, ``default_skin``, ``integrator`` (``verlet`` or
-``euler``), ``extra_fields`` (per-particle arrays it needs), ``forward_fields``
-(what the halo refreshes every step) and ``compute(p, nbr, nn, forward, t)``.
+``euler``), ``default_dt``, ``extra_fields`` (per-particle arrays it needs), ``forward_fields``
+(what the halo refreshes every step), ``velocity_dependent`` (the step then
+predicts the velocities ``vt`` the forces see) and ``compute(p, nbr, nn, forward, t)``.
 Adding a law is its own file and one line here.
 """
+from .granular import Granular
 from .lj import LJ
 from .sph import SPH
 
-REGISTRY = {"lj": LJ, "sph": SPH}
+REGISTRY = {"lj": LJ, "sph": SPH, "granular": Granular}
 
 
 def make_law(cfg):

@@ -103,6 +103,8 @@ class LJ:
     """The Lennard-Jones law as the simulation uses it: cutoff, fields, one compute."""
 
     integrator = "verlet"
+    velocity_dependent = False
+    default_dt = 0.005
     extra_fields = {}
     forward_fields = ("x", "v")  # positions for the forces, velocities for what reads ghosts
     default_skin = 0.3

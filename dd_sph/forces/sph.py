@@ -252,6 +252,8 @@ class SPH:
     """The SPH law as the simulation uses it: density -> EOS -> halo forward(rho, p) -> forces."""
 
     integrator = "euler"
+    velocity_dependent = False  # the Euler step needs no predicted velocity
+    default_dt = 0.0  # adaptive: the first force computation sets dt
     extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ()),
                     "L": (np.float64, (9,))}
     forward_fields = ("x", "v")  # the viscous term needs the ghosts' velocities

@@ -1,0 +1,275 @@
+"""Granular contacts (DEM): linear spring-dashpot and viscoelastic Hertz, with planar walls.
+
+Two spheres of radii R_i, R_j touch when the overlap xi = R_i + R_j - r_ij is
+positive. With the normal n = (x_i - x_j) / r_ij and the overlap rate
+xi_dot = -(v_i - v_j) . n (positive while they approach), the force on i is F n with
+
+    hooke   F = K xi + gamma xi_dot                                      U = K xi^2 / 2
+    hertz   F = k (xi^(3/2) + 3/2 A sqrt(xi) xi_dot)                     U = 2/5 k xi^(5/2)
+              + eta sqrt(m_eff k) xi^(1/4) xi_dot      (when a restitution is given)
+
+``hertz`` with ``A`` is the viscoelastic law of Brilliantov, Spahn, Hertzsch &
+Pöschel (Phys. Rev. E 53, 5382, 1996), with k = 4/3 E* sqrt(R_eff) and
+E* = Y / (2 (1 - nu^2)) (1/E* = (1 - nu_i^2)/Y_i + (1 - nu_j^2)/Y_j for one material),
+so k = 2 Y sqrt(R_eff) / (3 (1 - nu^2)) as in the lecture; R_eff = R_i R_j / (R_i + R_j),
+m_eff = m_i m_j / (m_i + m_j). Nothing clamps the tensile force at the end of a
+contact, so the analytic restitution of the linear law holds exactly.
+
+The linear dashpot jumps from 0 to gamma xi_dot as a contact starts (and back as it
+ends), within a step. Velocity Verlet weighs each force sample by dt (half in each of
+two steps), so the jump costs an impulse of up to gamma v dt / 2 that depends on where
+in the step the contact starts: a first-order error in e (2 % at e = 0.5 and
+dt = t_c / 50). The dashpot force is therefore weighed by w(s), s = xi / (|xi_dot| dt)
+the steps since the contact started (or until it ends):
+
+    w = 3 s / 2 (s < 1),   w = 2 - s / 2 (1 <= s < 2),   w = 1 (s >= 2).
+
+For a dashpot force that is constant near the start, the samples at s and s + 1 then
+sum to s + 1/2 steps, exactly the time in contact they stand for, whatever s is; w is
+continuous, so an estimate of s that is a little off costs little. The restitution
+error becomes second order (0.2 % at e = 0.5 and dt = t_c / 50). The Hertz laws need
+no weight: their dashpots vanish with xi.
+
+A wall is the plane of a non-periodic box face; a grain touches it when its centre
+is closer than R_i, with the same law, R_eff = R_i and m_eff = m_i (a wall of the
+grains' material, infinitely heavy and large).
+
+A target coefficient of normal restitution e replaces the damping (converted once):
+
+    hooke   gamma = 2 beta_hat sqrt(K m_eff),  beta_hat = -ln e / sqrt(pi^2 + ln^2 e),
+            from e = exp(-pi beta / omega), beta = gamma / (2 m_eff),
+            omega = sqrt(K / m_eff - beta^2); the contact lasts pi / omega.
+    hertz   Brilliantov's law has no constant e: 1 - e grows as v^(1/5) (Schwager &
+            Pöschel 2008). Given e, the damping is eta sqrt(m_eff k) xi^(1/4) xi_dot
+            (Tsuji, Tanaka & Ishida 1992). In the units xi = L s, t = T tau with
+            T^2 = m_eff / (k sqrt(L)) and L^(5/4) = v0 sqrt(m_eff / k) a collision is
+            s'' = -s^(3/2) - eta s^(1/4) s', s(0) = 0, s'(0) = 1, whatever v0, m_eff
+            and k: e depends on eta alone, and eta(e) is found once by bisection on
+            that integration (:func:`hertz_eta`).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(inline="always")
+def _normal_force(xi, xidot, meff, reff, hertz, K, gamma, gamma_rel, kcoef, A, eta, dt):
+    """(F, U) of one contact with overlap ``xi`` > 0 and overlap rate ``xidot``."""
+    if hertz:
+        k = kcoef * math.sqrt(reff)
+        s = math.sqrt(xi)
+        F = k * xi * s + (1.5 * A * k * s + eta * math.sqrt(meff * k) * math.sqrt(s)) * xidot
+        return F, 0.4 * k * xi * xi * s
+    w = 1.0  # the dashpot's weight near the start and end of a contact (module docstring)
+    reach = abs(xidot) * dt
+    if xi < 2.0 * reach:
+        steps = xi / reach
+        w = 1.5 * steps if steps < 1.0 else 2.0 - 0.5 * steps
+    return K * xi + w * (gamma + gamma_rel * math.sqrt(K * meff)) * xidot, 0.5 * K * xi * xi
+
+
+@njit(cache=True, error_model="numpy")
+def granular_forces(x, v, radius, mass, nlocal, nbr, nn, hertz, K, gamma, gamma_rel, kcoef, A,
+                    eta, dt, walls, lo, hi, g, f):
+    """Contact forces from a half Verlet list, wall contacts and gravity on the first
+    ``nlocal`` grains; ``v`` are the velocities the dashpots see, ``dt`` the time step.
+
+    ``walls[2 d + s]`` is true where the face ``s`` (0: lower, 1: upper) of axis ``d``
+    is a wall. Local pairs act on both grains; a local-ghost pair acts on the local
+    only and counts half of its energy and of its contact (the other half is the
+    ghost owner's). Returns (U, grain contacts, wall contacts, largest xi / R_eff).
+    """
+    epot = 0.0
+    contacts = 0.0
+    wall_contacts = 0
+    worst = 0.0
+    for i in range(nlocal):
+        m = mass[i]
+        f[i, 0] = m * g[0]
+        f[i, 1] = m * g[1]
+        f[i, 2] = m * g[2]
+    for i in range(nlocal):
+        ri = radius[i]
+        mi = mass[i]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for k in range(nn[i]):
+            j = nbr[i, k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            reach = ri + radius[j]
+            if r2 >= reach * reach:
+                continue
+            r = math.sqrt(r2)
+            nx = dx / r
+            ny = dy / r
+            nz = dz / r
+            xi = reach - r
+            xidot = -((v[i, 0] - v[j, 0]) * nx + (v[i, 1] - v[j, 1]) * ny
+                      + (v[i, 2] - v[j, 2]) * nz)
+            reff = ri * radius[j] / reach
+            meff = mi * mass[j] / (mi + mass[j])
+            F, U = _normal_force(xi, xidot, meff, reff, hertz, K, gamma, gamma_rel, kcoef, A, eta,
+                                 dt)
+            worst = max(worst, xi / reff)
+            fx += F * nx
+            fy += F * ny
+            fz += F * nz
+            if j < nlocal:
+                f[j, 0] -= F * nx
+                f[j, 1] -= F * ny
+                f[j, 2] -= F * nz
+                epot += U
+                contacts += 1.0
+            else:
+                epot += 0.5 * U
+                contacts += 0.5
+        for d in range(3):
+            for s in range(2):
+                if not walls[2 * d + s]:
+                    continue
+                gap = x[i, d] - lo[d] if s == 0 else hi[d] - x[i, d]
+                xi = ri - gap
+                if xi <= 0.0:
+                    continue
+                into = 1.0 if s == 0 else -1.0  # the wall's normal, pointing into the box
+                F, U = _normal_force(xi, -v[i, d] * into, mi, ri, hertz, K, gamma, gamma_rel,
+                                     kcoef, A, eta, dt)
+                worst = max(worst, xi / ri)
+                epot += U
+                wall_contacts += 1
+                if d == 0:
+                    fx += F * into
+                elif d == 1:
+                    fy += F * into
+                else:
+                    fz += F * into
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+    return epot, contacts, wall_contacts, worst
+
+
+@njit(cache=True, error_model="numpy")
+def _hertz_collision(eta, dtau):
+    """Restitution and contact time of s'' = -s^(3/2) - eta s^(1/4) s' from s = 0,
+    s' = 1 (classical RK4; the contact ends where s returns to 0)."""
+    s = 0.0
+    u = 1.0
+    tau = 0.0
+    while True:
+        s0 = s
+        u0 = u
+        k1s = u
+        k1u = -_sp(s) ** 3 - eta * math.sqrt(_sp(s)) * u
+        s1 = s + 0.5 * dtau * k1s
+        u1 = u + 0.5 * dtau * k1u
+        k2s = u1
+        k2u = -_sp(s1) ** 3 - eta * math.sqrt(_sp(s1)) * u1
+        s2 = s + 0.5 * dtau * k2s
+        u2 = u + 0.5 * dtau * k2u
+        k3s = u2
+        k3u = -_sp(s2) ** 3 - eta * math.sqrt(_sp(s2)) * u2
+        s3 = s + dtau * k3s
+        u3 = u + dtau * k3u
+        k4s = u3
+        k4u = -_sp(s3) ** 3 - eta * math.sqrt(_sp(s3)) * u3
+        s = s + dtau / 6.0 * (k1s + 2.0 * k2s + 2.0 * k3s + k4s)
+        u = u + dtau / 6.0 * (k1u + 2.0 * k2u + 2.0 * k3u + k4u)
+        tau += dtau
+        if tau > 1000.0:  # so damped that it creeps back without ever leaving: e = 0
+            return 0.0, tau
+        if s <= 0.0 and tau > dtau:
+            # within the last step s(tau) is nearly linear: interpolate the crossing
+            frac = s0 / (s0 - s)
+            return -(u0 + frac * (u - u0)), tau - dtau + frac * dtau
+
+
+@njit(inline="always")
+def _sp(s):
+    """sqrt(max(s, 0)): s^(3/2) = _sp^3 and s^(1/4) = sqrt(_sp)."""
+    return math.sqrt(s) if s > 0.0 else 0.0
+
+
+def hertz_restitution(eta, dtau=2e-4):
+    """Restitution of the Tsuji-damped Hertz collision with dimensionless damping ``eta``."""
+    return _hertz_collision(eta, dtau)[0]
+
+
+def hertz_eta(e, tol=1e-10):
+    """The damping ``eta`` whose Hertz collision has restitution ``e`` (bisection)."""
+    if e >= 1.0:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while hertz_restitution(hi) > e:
+        hi *= 2.0
+    while hi - lo > tol * max(hi, 1.0):
+        mid = 0.5 * (lo + hi)
+        if hertz_restitution(mid) > e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def hooke_gamma_rel(e):
+    """gamma / sqrt(K m_eff) = 2 beta_hat for a restitution e of the linear spring-dashpot."""
+    le = math.log(e)
+    return -2.0 * le / math.sqrt(math.pi ** 2 + le * le)
+
+
+def rayleigh_time(radius, density, young, poisson):
+    """Rayleigh-wave crossing time of a grain, pi R sqrt(rho / G) / (0.1631 nu + 0.8766),
+    G = Y / (2 (1 + nu)): the usual bound on a Hertz DEM time step."""
+    shear = young / (2.0 * (1.0 + poisson))
+    return math.pi * radius * math.sqrt(density / shear) / (0.1631 * poisson + 0.8766)
+
+
+class Granular:
+    """The granular law as the simulation uses it: contacts, walls, gravity in one kernel."""
+
+    integrator = "verlet"
+    velocity_dependent = True  # the step predicts the velocities the dashpots see ("vt")
+    extra_fields = {"radius": (np.float64, ()), "vt": (np.float64, (3,))}
+    forward_fields = ("x", "vt")
+
+    def __init__(self, cfg):
+        g, grains = cfg.granular, cfg.grains
+        self.hertz = g.model == "hertz"
+        self.density = g.density
+        r_max, r_min = grains.radius_range
+        self.cutoff = 2.0 * r_max
+        self.default_skin = 0.5 * r_max
+        self.K = g.stiffness
+        self.gamma = g.damping or 0.0
+        self.A = g.dissipation or 0.0
+        self.kcoef = 4.0 / 3.0 * g.young / (2.0 * (1.0 - g.poisson ** 2))
+        e = g.restitution
+        self.gamma_rel = hooke_gamma_rel(e) if (e is not None and not self.hertz) else 0.0
+        self.eta = hertz_eta(e) if (e is not None and self.hertz) else 0.0
+        self.gravity = np.array(g.gravity, dtype=np.float64)
+        periodic = cfg.box.periodic
+        self.walls = np.array([not periodic[d] for d in range(3) for _ in range(2)], dtype=np.bool_)
+        lo = np.asarray(cfg.box.origin, dtype=np.float64)
+        self.lo, self.hi = lo, lo + np.asarray(cfg.box.edges, dtype=np.float64)
+        m_min = g.density * 4.0 / 3.0 * math.pi * r_min ** 3
+        if self.hertz:  # a tenth of the Rayleigh time of the smallest grain
+            self.default_dt = 0.1 * rayleigh_time(r_min, g.density, g.young, g.poisson)
+        else:  # a 50th of the undamped contact time of two of the lightest grains
+            self.default_dt = math.pi * math.sqrt(0.5 * m_min / g.stiffness) / 50.0
+        self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else self.default_dt
+
+    def mass_of(self, radius):
+        return self.density * 4.0 / 3.0 * math.pi * np.asarray(radius) ** 3
+
+    def compute(self, p, nbr, nn, forward, t=0.0):
+        """Forces on the locals; returns this rank's contact energy, contacts, worst overlap."""
+        epot, contacts, walls, worst = granular_forces(
+            p.x, p.vt, p.radius, p.mass, p.n_local, nbr, nn, self.hertz, self.K, self.gamma,
+            self.gamma_rel, self.kcoef, self.A, self.eta, self.dt, self.walls, self.lo, self.hi,
+            self.gravity, p.f)
+        return {"epot": epot, "contacts": contacts, "wall_contacts": walls, "overlap": worst}

@@ -1,0 +1,278 @@
+"""Granular contacts against analytic collisions, a bounce, published restitution series,
+the column job on 1, 2 and 3 ranks, and its bad inputs."""
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from dd_sph import config
+from dd_sph.cli import main
+from dd_sph.collisions import drop, head_on
+from dd_sph.forces.granular import granular_forces, hertz_eta, hertz_restitution, hooke_gamma_rel
+from dd_sph.simulation import Simulation
+from mpirun import run_python
+
+JOBS = Path(__file__).resolve().parents[1] / "jobs"
+RHO, R = 2500.0, 1.0e-3
+M = RHO * 4.0 / 3.0 * math.pi * R ** 3
+Y, NU = 1.0e7, 0.25
+E_STAR = Y / (2.0 * (1.0 - NU ** 2))  # two spheres of one material
+
+
+def collide(law, v0, dt, r1=R, r2=R):
+    return head_on({"density": RHO, **law}, v0, dt, r1, r2, density=RHO)
+
+
+def hooke_reference(K, gamma, meff):
+    """e = exp(-pi beta / omega), t_c = pi / omega, beta = gamma / (2 m_eff)."""
+    beta = gamma / (2.0 * meff)
+    omega = math.sqrt(K / meff - beta ** 2)
+    return math.exp(-math.pi * beta / omega), math.pi / omega
+
+
+def hertz_time(meff, reff, v0):
+    """Undamped Hertz contact time 2.8683 (m_eff^2 / (R_eff E*^2 v0))^(1/5)."""
+    return 2.8683 * (meff ** 2 / (reff * E_STAR ** 2 * v0)) ** 0.2
+
+
+# -------------------------------------------------------------------- spring-dashpot
+@pytest.mark.parametrize("gamma, r2", [(0.0, R), (2.0e-3, R), (1.0e-2, R), (2.0e-3, 1.5 * R)])
+def test_spring_dashpot_collision_matches_the_damped_oscillator(gamma, r2):
+    K = 1000.0
+    m2 = RHO * 4.0 / 3.0 * math.pi * r2 ** 3
+    meff = M * m2 / (M + m2)
+    e_ref, tc_ref = hooke_reference(K, gamma, meff)
+    law = {"model": "hooke", "stiffness": K, "damping": gamma}
+    e, tc = collide(law, 0.5, tc_ref / 50, r2=r2)
+    assert abs(e / e_ref - 1) < 0.005, (e, e_ref)
+    assert abs(tc / tc_ref - 1) < 0.005, (tc, tc_ref)
+
+
+@pytest.mark.parametrize("e_target, per_contact", [(0.9, 50), (0.5, 50), (0.2, 100)])
+def test_spring_dashpot_given_a_restitution_reaches_it_for_any_pair(e_target, per_contact):
+    K = 1000.0
+    for r2 in (R, 0.7 * R):
+        m2 = RHO * 4.0 / 3.0 * math.pi * r2 ** 3
+        meff = M * m2 / (M + m2)
+        tc = math.pi / math.sqrt(K / meff) * math.sqrt(1 + (math.log(e_target) / math.pi) ** 2)
+        e, t = collide({"model": "hooke", "stiffness": K, "restitution": e_target}, 0.4,
+                       tc / per_contact, r2=r2)
+        assert abs(e / e_target - 1) < 0.005, (r2, e)
+        assert abs(t / tc - 1) < 0.005, (r2, t, tc)
+
+
+def plain_verlet_restitution(K, gamma, v0, dt, gap=0.2e-3):
+    """The same collision by plain velocity Verlet: the dashpot sees v(t + dt/2)."""
+    x = np.array([[0.0, 0, 0], [2 * R + gap, 0, 0]])
+    v = np.array([[0.5 * v0, 0, 0], [-0.5 * v0, 0, 0]])
+    radius, mass, f = np.full(2, R), np.full(2, M), np.zeros((2, 3))
+    nbr, nn = np.array([[1], [0]], dtype=np.int32), np.array([1, 0], dtype=np.int32)
+    walls, zero = np.zeros(6, dtype=np.bool_), np.zeros(3)
+
+    def force():
+        granular_forces(x, v, radius, mass, 2, nbr, nn, False, K, gamma, 0.0, 0.0, 0.0, 0.0,
+                        dt, walls, zero, zero, zero, f)
+
+    force()
+    while True:
+        v += 0.5 * dt * f / M
+        x += dt * v
+        force()
+        v += 0.5 * dt * f / M
+        if x[1, 0] - x[0, 0] > 2 * R + gap:  # back apart: free flight
+            return (v[1, 0] - v[0, 0]) / v0
+
+
+def test_the_predicted_velocity_makes_the_damped_step_second_order():
+    """Halving dt cuts the restitution error about fourfold; plain velocity Verlet, with
+    the half-step velocity in the dashpot, is first order: its error only halves, and it
+    is several times larger at the same dt. Worst case over where in a step the contact
+    starts and ends (six fractional steps per contact)."""
+    K = 1000.0
+    gamma = hooke_gamma_rel(0.5) * math.sqrt(0.5 * K * M)
+    e_ref, tc = hooke_reference(K, gamma, 0.5 * M)
+    law = {"model": "hooke", "stiffness": K, "damping": gamma}
+    ours, plain = [], []
+    for n in (50, 100):
+        dts = [tc / (n + k / 6) for k in range(6)]
+        ours.append(max(abs(collide(law, 0.5, dt)[0] - e_ref) for dt in dts))
+        plain.append(max(abs(plain_verlet_restitution(K, gamma, 0.5, dt) - e_ref) for dt in dts))
+    assert ours[0] / ours[1] > 3.0, ours
+    assert 1.5 < plain[0] / plain[1] < 2.8, plain
+    assert plain[1] > 3 * ours[1], (plain, ours)
+    assert ours[0] < 0.005 * e_ref
+
+
+# -------------------------------------------------------------------- Hertz
+@pytest.mark.parametrize("v0", [0.1, 0.3, 1.0])
+def test_undamped_hertz_contact_time(v0):
+    tc = hertz_time(0.5 * M, 0.5 * R, v0)
+    e, t = collide({"model": "hertz", "young": Y, "poisson": NU}, v0, tc / 50)
+    assert abs(t / tc - 1) < 0.01, (t, tc)
+    assert abs(e - 1) < 1e-3  # elastic
+
+
+def test_hertz_with_a_restitution_keeps_it_over_a_decade_of_impact_speed():
+    """One dt for every speed (as in a real run): 1/50 of the contact time at 1 m/s."""
+    dt = hertz_time(0.5 * M, 0.5 * R, 1.0) / 50
+    law = {"model": "hertz", "young": Y, "poisson": NU, "restitution": 0.6}
+    es = [collide(law, v0, dt)[0] for v0 in (0.1, 0.3, 1.0)]
+    assert max(es) / min(es) - 1 < 0.01, es
+    assert all(abs(e / 0.6 - 1) < 0.01 for e in es), es
+
+
+def test_brilliantov_restitution_follows_the_published_series():
+    """Viscoelastic Hertz: e = 1 - C1 b + C2 b^2 - ..., b = 3/2 A (k / m_eff)^(2/5) v0^(1/5),
+    C1 = 1.15344, C2 = 0.79826 (Ramirez, Pöschel, Brilliantov & Schwager, Phys. Rev. E 60,
+    4465, 1999): e falls with impact speed."""
+    A = 2.0e-6
+    meff, k = 0.5 * M, 4.0 / 3.0 * E_STAR * math.sqrt(0.5 * R)
+    law = {"model": "hertz", "young": Y, "poisson": NU, "dissipation": A}
+    got = {}
+    for v0 in (0.1, 1.0):
+        b = 1.5 * A * (k / meff) ** 0.4 * v0 ** 0.2
+        series = 1 - 1.15344 * b + 0.79826 * b * b
+        got[v0] = collide(law, v0, hertz_time(meff, 0.5 * R, v0) / 100)[0]
+        assert abs(got[v0] / series - 1) < 0.002, (v0, got[v0], series, b)
+    assert got[1.0] < got[0.1] - 0.005
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.95])
+def test_hertz_damping_conversion_inverts(e):
+    assert abs(hertz_restitution(hertz_eta(e)) - e) < 1e-8
+
+
+# -------------------------------------------------------------------- walls and gravity
+@pytest.mark.parametrize("law", [{"model": "hooke", "stiffness": 2000.0, "restitution": 0.7},
+                                 {"model": "hertz", "young": Y, "poisson": NU, "restitution": 0.7}])
+def test_a_dropped_grain_bounces_to_e_squared_of_its_height(law):
+    g, h0 = 9.81, 0.03  # drop height of the grain's lowest point above the floor
+    if law["model"] == "hooke":
+        dt = math.pi * math.sqrt(M / law["stiffness"]) / 50
+    else:
+        dt = hertz_time(M, R, math.sqrt(2 * g * h0)) / 50  # wall: m_eff = m, R_eff = R
+    top = drop({"density": RHO, **law}, h0, dt, radius=R, density=RHO, g=g)
+    assert abs(top / (0.7 ** 2 * h0) - 1) < 0.01, top / h0
+
+
+def test_grain_energy_is_conserved_without_damping():
+    """Elastic Hertz grains bouncing in a closed box under gravity: KE + PE stays put."""
+    cfg = config.load(JOBS / "granular_column.toml", [
+        "granular.restitution=1.0", "run.time=0.0", "run.steps=10000", "run.thermo_every=1000",
+        "output.dir=\"\"", "output.every=0", "checkpoint.every=0"])
+    sim = Simulation(cfg, out=None).run(10000)
+    e = np.array([t.ke + t.pe for t in sim.history])
+    assert sim.history[-1].contacts > 100
+    ke = max(t.ke for t in sim.history)
+    assert np.abs(e - e[0]).max() < 1e-3 * ke, (e - e[0], ke)
+
+
+# -------------------------------------------------------------------- the column job
+def column(folder, nranks, steps, restart=None, every=0):
+    args = ["-m", "dd_sph", "run", JOBS / "granular_column.toml", "--set", "run.time=0.0",
+            "--set", f"run.steps={steps}", "--set", f"output.dir=\"{folder}\"",
+            "--set", "output.every=0", "--set", f"checkpoint.every={every}"]
+    if restart:
+        args += ["--restart", restart]
+    r = run_python(args, nranks, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    with h5py.File(Path(folder) / "checkpoint.h5", "r") as f:
+        return {k: f[f"particles/{k}"][:] for k in ("id", "x", "v", "radius")}
+
+
+@pytest.fixture(scope="module")
+def mid_collapse(tmp_path_factory):
+    """The column at 0.1 s, collapsing: about 1800 contacts, grains crossing the slabs."""
+    tmp = tmp_path_factory.mktemp("column")
+    column(tmp / "start", 1, 20000)
+    return tmp
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_column_continues_the_same_on_1_2_and_3_ranks(mid_collapse, nranks):
+    ckpt = mid_collapse / "start" / "checkpoint.h5"
+    ref = column(mid_collapse / "r1", 1, 20200, restart=ckpt)
+    got = column(mid_collapse / f"r{nranks}", nranks, 20200, restart=ckpt)
+    assert np.array_equal(ref["id"], got["id"]) and np.array_equal(ref["id"], np.arange(1674))
+    assert np.abs(got["x"] - ref["x"]).max() < 1e-9
+    assert np.abs(got["v"] - ref["v"]).max() < 1e-9
+
+
+def test_column_restart_is_bit_for_bit(mid_collapse):
+    """The dashpots see the predicted velocities within a step but the velocities
+    themselves at a checkpoint, as at a restart: the continued run is the straight one."""
+    straight = column(mid_collapse / "straight", 1, 20200, every=20000)
+    restarted = column(mid_collapse / "again", 1, 20200,
+                       restart=mid_collapse / "start" / "checkpoint.h5")
+    assert np.array_equal(straight["x"], restarted["x"])
+    assert np.array_equal(straight["v"], restarted["v"])
+
+
+@pytest.mark.slow
+def test_column_job_comes_to_rest_on_2_ranks(tmp_path):
+    r = run_python(["-m", "dd_sph", "run", JOBS / "granular_column.toml", "--set",
+                    f"output.dir=\"{tmp_path}\"", "--set", "output.every=0"], 2, timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = np.genfromtxt(tmp_path / "thermo.csv", delimiter=",", names=True)
+    assert rows["time"][-1] == pytest.approx(2.0)
+    assert rows["ke"][-1] < 1e-6 * rows["ke"].max(), (rows["ke"][-1], rows["ke"].max())
+    with h5py.File(tmp_path / "checkpoint.h5", "r") as f:
+        x, radius = f["particles/x"][:], f["particles/radius"][:]
+    assert np.all(x[:, 2] - radius > -0.02 * radius)  # nobody sinks into the floor
+    assert np.all(x[:, 2] < 0.05)  # the column came down
+
+
+# -------------------------------------------------------------------- bad inputs
+GRAIN_JOB = str(JOBS / "granular_column.toml")
+
+
+@pytest.mark.parametrize("override, words", [
+    (["granular.model=\"hook\""], ["granular.model = 'hook'", "'hooke', 'hertz'"]),
+    (["granular.stiffness=5.0"], ["granular.stiffness belongs to model = 'hooke'"]),
+    (["granular.dissipation=1e-6"], ["granular.dissipation and granular.restitution are both given"]),
+    (["granular.restitution=1.5"], ["granular.restitution = 1.5", "[0.05, 1]"]),
+    (["granular.poisson=0.5"], ["granular.poisson = 0.5", "[0, 0.5)"]),
+    (["grains.radius=[0.002, 0.001]"], ["grains.radius = [0.002, 0.001]", "smallest <= largest"]),
+    (["grains.spacing=0.002"], ["grains.spacing = 0.002", "less than the largest diameter"]),
+    (["grains.jitter=2.0"], ["grains.jitter = 2.0", "[0, 1]"]),
+    (["grains.blocks=[]"], ["neither [[grains.blocks]] nor grains.positions"]),
+    (["grains.blocks=[{lo=[0,0,0], hi=[0.01,0.01,0.01]}, {lo=[0.005,0,0], hi=[0.02,0.01,0.01]}]"],
+     ["grains.blocks[1] overlaps grains.blocks[0]"]),
+    (["grains.positions=[[0.04, 0.005, 0.0005]]"], ["grain 1674", "overlaps the wall at z-"]),
+    (["grains.positions=[[0.0012, 0.0012, 0.0012]]"], ["grain 1674", "overlaps grain 0"]),
+    (["grains.positions=[[0.04, 0.005, 0.05]]", "grains.radii=[0.001, 0.001]"],
+     ["grains.radii has 2 entries", "grains.positions has 1"]),
+    (["grains.positions=[[0.04, 0.005, 0.2]]"], ["particle 1674", "outside the box"]),
+    (["box.edges=[0.004, 0.0152, 0.1]"], ["outside the box"]),
+    (["thermostat.kind=\"bussi\""], ["granular runs have no thermostat"]),
+    (["lj.shift=true"], ["[lj] and [granular] are given"]),
+    (["system.lattice=\"fcc\""], ["[system] does not belong to a granular job"]),
+])
+def test_bad_granular_input_is_refused_with_a_message(capsys, override, words):
+    argv = ["run", GRAIN_JOB, "--set", "output.dir=\"\"", "--set", "output.every=0",
+            "--set", "checkpoint.every=0"] + [a for o in override for a in ("--set", o)]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    for w in words:
+        assert w in err, err
+
+
+def test_grains_without_granular_are_refused(capsys):
+    cfg = {"grains": {"positions": [[0.1, 0.1, 0.1]]}, "box": {"edges": [1.0, 1.0, 1.0]}}
+    with pytest.raises(config.ConfigError, match=r"\[grains\] belongs to granular jobs"):
+        config.from_dict(cfg)
+
+
+def test_a_grain_thrown_through_a_wall_is_named():
+    cfg = config.from_dict({
+        "granular": {"model": "hooke", "stiffness": 1.0, "gravity": [0.0, 0.0, 0.0]},
+        "grains": {"positions": [[0.005, 0.005, 0.005]], "velocities": [[0.0, 0.0, -50.0]]},
+        "box": {"edges": [0.01, 0.01, 0.01], "periodic": [True, True, False]},
+        "integrator": {"dt": 1e-5}})
+    with pytest.raises(Exception, match=r"particle 0 crossed the wall at z- at step"):
+        Simulation(cfg, out=None).run(100)
