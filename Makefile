@@ -5,7 +5,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 
-.PHONY: setup demo test readme
+.PHONY: setup demo test readme bench bench-setup
 setup:
 	bash scripts/setup.sh
 
@@ -21,3 +21,11 @@ test: setup
 
 readme:
 	$(PY) scripts/update_readme.py
+
+# benchmark table (and bench.json); LAMMPS alongside when .venv-bench has it
+bench: setup
+	$(PY) -m dd_sph.bench --json bench.json
+
+# LAMMPS from PyPI (with its own MPICH) in a venv of its own, away from dd_sph's Open MPI
+bench-setup:
+	test -x .venv-bench/bin/lmp || (python3 -m venv .venv-bench && .venv-bench/bin/pip install "lammps[mpi]")

@@ -1,0 +1,26 @@
+"""The benchmark harness completes at its smoke size and writes a table that reads back."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.timeout(600)
+def test_bench_smoke_run_writes_valid_json(tmp_path):
+    out = tmp_path / "bench.json"
+    r = subprocess.run([sys.executable, "-m", "dd_sph.bench", "--tiny", "--json", str(out),
+                        "--lammps", str(tmp_path / "no-such-lmp")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "s/atom-step" in r.stdout and "JIT compile" in r.stdout
+    result = json.loads(out.read_text())
+    cases = {(row["case"].split()[0], row["ranks"], row["threads"]) for row in result["rows"]}
+    assert {("lj", 1, 1), ("lj", 1, 2), ("lj", 2, 1), ("sph", 1, 1), ("sph", 2, 1),
+            ("granular", 1, 1), ("granular", 2, 1)} <= cases
+    for row in result["rows"]:
+        assert row["natoms"] > 0 and row["steps"] > 0
+        assert row["s_per_step"] > 0 and row["rss_per_atom"] > 0
+        assert 0 < row["efficiency"] <= 2.5  # against 1 x 1 of the same case
+        assert abs(sum(row["breakdown"].values()) - 100.0) < 1.0
+    assert result["compile"]["cold"] > 0 and result["compile"]["warm"] > 0
