@@ -201,8 +201,8 @@ FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 class GranularConfig:
     """Granular contacts (DEM): `hooke` spring-dashpot or `hertz` viscoelastic; walls at every non-periodic face."""
 
-    model: str = _f("hooke", "`hooke`: F = K xi + gamma xi_dot; `hertz`: F = k (xi^3/2 + 3/2 A xi^1/2 xi_dot)")
-    density: float = _f(2500.0, "material density (kg/m^3): a grain of radius R has mass density 4/3 pi R^3")
+    model: str = _f("hooke", "`hooke`: F = K xi + gamma xi_dot; `hertz`: F = k (xi^3/2 + 3/2 A xi^1/2 xi_dot), or with restitution k xi^3/2 + eta sqrt(m k) xi^1/4 xi_dot")
+    density: float = _f(2500.0, "material density rho (kg/m^3): a grain of radius R has mass rho 4/3 pi R^3")
     stiffness: float = _f(1000.0, "hooke: spring constant K (N/m)")
     damping: float | None = _f(None, "hooke: dashpot gamma (kg/s); leave out for restitution or an elastic contact")
     young: float = _f(1.0e7, "hertz: Young's modulus Y (Pa); k = 2 Y sqrt(R_eff) / (3 (1 - nu^2))")
@@ -244,7 +244,7 @@ class GrainsConfig:
 
     radius: tuple[float, float] = _f((0.001, 0.001), "smallest and largest radius (m); block radii are uniform between them")
     spacing: float | None = _f(None, "lattice spacing of the blocks (default 2.1 times the largest radius)")
-    jitter: float = _f(0.5, "random offset of each site, as a fraction of the gap spacing - 2 R_max (0..1)")
+    jitter: float = _f(0.5, "random offset of each site along each axis, up to jitter (0..1) times half the gap spacing - 2 R_max")
     blocks: tuple[Block, ...] = _f((), "`[[grains.blocks]]` tables: lo, hi")
     positions: tuple[Vec3, ...] = _f((), "explicit grains `[[x, y, z], ...]`, numbered after the blocks'")
     radii: tuple[float, ...] = _f((), "radii of the explicit grains (default: the largest radius)")
@@ -263,7 +263,7 @@ class GrainsConfig:
         if not self.blocks and not self.positions:
             raise ConfigError("grains has neither [[grains.blocks]] nor grains.positions: give the grains")
         s = self.lattice_spacing
-        for k, b in enumerate(self.blocks):
+        for k, b in enumerate(self.blocks):  # (the spacing is checked above, blocks or not)
             if any(h - l < s for l, h in zip(b.lo, b.hi)):
                 raise ConfigError(f"grains.blocks[{k}] = {list(b.lo)}..{list(b.hi)}: each edge must be "
                                   f"at least the spacing {s:g}")
@@ -286,8 +286,7 @@ class GrainsConfig:
     @property
     def radius_range(self):
         """(largest, smallest) radius of any grain, blocks and explicit ones."""
-        rs = list(self.radii) + ([self.radius[1]] * (len(self.positions) - len(self.radii))
-                                 if not self.radii else [])
+        rs = list(self.radii) or [self.radius[1]] * len(self.positions)
         big = max([self.radius[1]] * bool(self.blocks) + rs)
         small = min([self.radius[0]] * bool(self.blocks) + rs)
         return big, small
@@ -425,6 +424,12 @@ class Config:
             if self.thermostat.kind != "none":
                 raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: granular runs have "
                                   "no thermostat")
+            g, periodic = self.granular.gravity, self.box.periodic
+            if any(g) and all(periodic[d] for d in range(3) if g[d] != 0.0):
+                axes = [("xyz")[d] for d in range(3) if g[d] != 0.0]
+                raise ConfigError(f"granular.gravity = {list(g)} only acts along periodic axes "
+                                  f"({', '.join(axes)}): the grains would fall forever; make a "
+                                  "face a floor with box.periodic (e.g. [true, true, false])")
             cfg = self
         elif self.grains is not None:
             raise ConfigError("[grains] belongs to granular jobs; this job has no [granular] section")

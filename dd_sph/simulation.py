@@ -413,10 +413,9 @@ class Simulation:
             self.dt = self.law.time_step(amax, vmax)
 
     def _rebuild_and_forces(self):
-        """Lists and forces at a whole step, as set-up and every checkpoint do them: a
-        velocity-dependent law sees the velocities themselves, not a prediction."""
-        if self.law.velocity_dependent:
-            self.p.vt[:self.p.n_local] = self.p.v[:self.p.n_local]
+        """Lists and forces at the current state, as set-up and every checkpoint do them
+        (a velocity-dependent law keeps the velocities ``vt`` its forces saw: they are part
+        of the state, so a checkpoint does not change the run)."""
         with self.timers.section("neigh"):
             self._rebuild()
         self._forces()
@@ -593,6 +592,7 @@ class Simulation:
         if self.cfg.law == "granular":
             r = self.result
             g = self.law.gravity
+            g = np.where(self.box.periodic, 0.0, g)  # no height along a periodic axis
             pe_grav = -float((p.mass[:n, None] * (p.x[:n] - self.box.lo) * g).sum())
             ke, pe, contacts, walls = self.comm.sum_array(np.array(
                 [ke_local, pe_grav + r["epot"], r["contacts"], float(r["wall_contacts"])]))

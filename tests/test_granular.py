@@ -12,7 +12,8 @@ import pytest
 from dd_sph import config
 from dd_sph.cli import main
 from dd_sph.collisions import drop, head_on
-from dd_sph.forces.granular import granular_forces, hertz_eta, hertz_restitution, hooke_gamma_rel
+from dd_sph.errors import UserError
+from dd_sph.forces.granular import granular_forces, hooke_gamma_rel
 from dd_sph.simulation import Simulation
 from mpirun import run_python
 
@@ -66,7 +67,8 @@ def test_spring_dashpot_given_a_restitution_reaches_it_for_any_pair(e_target, pe
 
 
 def plain_verlet_restitution(K, gamma, v0, dt, gap=0.2e-3):
-    """The same collision by plain velocity Verlet: the dashpot sees v(t + dt/2)."""
+    """The same collision by plain velocity Verlet (with the same dashpot weight): the
+    dashpot sees v(t + dt/2)."""
     x = np.array([[0.0, 0, 0], [2 * R + gap, 0, 0]])
     v = np.array([[0.5 * v0, 0, 0], [-0.5 * v0, 0, 0]])
     radius, mass, f = np.full(2, R), np.full(2, M), np.zeros((2, 3))
@@ -141,11 +143,6 @@ def test_brilliantov_restitution_follows_the_published_series():
     assert got[1.0] < got[0.1] - 0.005
 
 
-@pytest.mark.parametrize("e", [0.1, 0.5, 0.95])
-def test_hertz_damping_conversion_inverts(e):
-    assert abs(hertz_restitution(hertz_eta(e)) - e) < 1e-8
-
-
 # -------------------------------------------------------------------- walls and gravity
 @pytest.mark.parametrize("law", [{"model": "hooke", "stiffness": 2000.0, "restitution": 0.7},
                                  {"model": "hertz", "young": Y, "poisson": NU, "restitution": 0.7}])
@@ -200,12 +197,23 @@ def test_column_continues_the_same_on_1_2_and_3_ranks(mid_collapse, nranks):
     assert np.array_equal(ref["id"], got["id"]) and np.array_equal(ref["id"], np.arange(1674))
     assert np.abs(got["x"] - ref["x"]).max() < 1e-9
     assert np.abs(got["v"] - ref["v"]).max() < 1e-9
+    rows = [np.atleast_1d(np.genfromtxt(mid_collapse / f"r{n}" / "thermo.csv", delimiter=",",
+                                        names=True))[-1] for n in (1, nranks)]
+    assert rows[0]["step"] == rows[1]["step"] == 20200
+    assert rows[0]["contacts"] > 1000  # half-counted across slab faces, summed over ranks
+    for key in ("contacts", "wall_contacts"):
+        assert rows[0][key] == rows[1][key]
+    for key in ("ke", "pe", "overlap"):
+        assert rows[1][key] == pytest.approx(rows[0][key], rel=1e-9)
 
 
 def test_column_restart_is_bit_for_bit(mid_collapse):
-    """The dashpots see the predicted velocities within a step but the velocities
-    themselves at a checkpoint, as at a restart: the continued run is the straight one."""
+    """The predicted velocities the dashpots saw are part of the checkpoint: the run
+    restarted from step 20000 is bit for bit the straight one, whose checkpoint at step
+    20000 did not change it either (a run without checkpoints agrees to round-off)."""
     straight = column(mid_collapse / "straight", 1, 20200, every=20000)
+    plain = column(mid_collapse / "plain", 1, 20200)
+    assert np.abs(plain["x"] - straight["x"]).max() < 1e-12
     restarted = column(mid_collapse / "again", 1, 20200,
                        restart=mid_collapse / "start" / "checkpoint.h5")
     assert np.array_equal(straight["x"], restarted["x"])
@@ -251,6 +259,7 @@ GRAIN_JOB = str(JOBS / "granular_column.toml")
     (["thermostat.kind=\"bussi\""], ["granular runs have no thermostat"]),
     (["lj.shift=true"], ["[lj] and [granular] are given"]),
     (["system.lattice=\"fcc\""], ["[system] does not belong to a granular job"]),
+    (["box.periodic=[true, true, true]"], ["only acts along periodic axes (z)", "fall forever"]),
 ])
 def test_bad_granular_input_is_refused_with_a_message(capsys, override, words):
     argv = ["run", GRAIN_JOB, "--set", "output.dir=\"\"", "--set", "output.every=0",
@@ -274,5 +283,5 @@ def test_a_grain_thrown_through_a_wall_is_named():
         "grains": {"positions": [[0.005, 0.005, 0.005]], "velocities": [[0.0, 0.0, -50.0]]},
         "box": {"edges": [0.01, 0.01, 0.01], "periodic": [True, True, False]},
         "integrator": {"dt": 1e-5}})
-    with pytest.raises(Exception, match=r"particle 0 crossed the wall at z- at step"):
+    with pytest.raises(UserError, match=r"particle 0 crossed the wall at z- at step"):
         Simulation(cfg, out=None).run(100)

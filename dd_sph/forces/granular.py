@@ -24,8 +24,9 @@ the steps since the contact started (or until it ends):
 
     w = 3 s / 2 (s < 1),   w = 2 - s / 2 (1 <= s < 2),   w = 1 (s >= 2).
 
-For a dashpot force that is constant near the start, the samples at s and s + 1 then
-sum to s + 1/2 steps, exactly the time in contact they stand for, whatever s is; w is
+For a dashpot force that is constant near the start, the samples at s and s + 1 (each
+standing for a step) then carry w(s) + w(s + 1) = s + 3/2 steps of it: exactly the time
+from the start to the middle of the step after the second sample, whatever s is; w is
 continuous, so an estimate of s that is a little off costs little. The restitution
 error becomes second order (0.2 % at e = 0.5 and dt = t_c / 50). The Hertz laws need
 no weight: their dashpots vanish with xi.
