@@ -9,11 +9,12 @@ Prints one table and writes it as JSON:
   and the same above a 4 000-atom run, which is the interpreter and the compiled code),
   and the time breakdown;
 * the SPH dam break and the granular column on 1 and 2 ranks: particle-steps/s;
+* each LJ case twice: as ``in.lj`` is published (``neigh_modify every 20 check no``, in
+  dd_sph ``neighbor.every = 20``, ``neighbor.check = false``) and as ``in.lj check`` with
+  the displacement check every step (``every 1 check yes``, dd_sph's default);
 * with LAMMPS (``--lammps``, ``$DD_SPH_LMP``, ``lmp`` on the PATH, or ``.venv-bench/bin/lmp``
-  from ``make bench-setup``), the same LJ runs by LAMMPS right after each dd_sph run, and
-  the ratio of their seconds per atom-step, pair by pair; LAMMPS runs ``in.lj`` as
-  published (``neigh_modify every 20 check no``) and, as ``in.lj check``, with the
-  displacement check dd_sph always uses (``every 1 check yes``);
+  from ``make bench-setup``), the same LJ run by LAMMPS right after each dd_sph run, and
+  the ratio of their seconds per atom-step, pair by pair;
 * the JIT compile time: the wall time of a small run with an empty Numba cache, and again
   with the cache it filled.
 
@@ -108,7 +109,8 @@ def run_case(job, overrides, steps, ranks, threads, env_extra=None):
     wall = time.perf_counter() - t0
     line = next((ln for ln in r.stdout.splitlines() if ln.startswith("BENCH ")), None)
     if r.returncode != 0 or line is None:
-        raise RuntimeError(f"benchmark run failed ({' '.join(cmd[-4:])}):\n{r.stderr[-2000:]}")
+        raise RuntimeError(f"benchmark run failed (exit {r.returncode}: {' '.join(cmd[-4:])}):\n"
+                           f"{r.stdout[-1000:]}{r.stderr[-2000:]}")
     return json.loads(line[6:]), wall
 
 
@@ -175,17 +177,18 @@ def measure(tiny=False, lammps=None, repeat=1):
     base = None
     with tempfile.TemporaryDirectory() as folder:
         for cells, steps, ranks, threads in lj_cases(tiny):
-            for _ in range(repeat):
-                rec, _ = run_case(JOBS / "lj_melt.toml", [f"system.cells=[{cells}, {cells}, {cells}]"],
-                                  steps, ranks, threads)
-                row = {"case": f"lj in.lj {rec['natoms']}", "ranks": ranks, "threads": threads,
-                       **_rates(rec)}
-                if lmp is not None:
-                    for check in (False, True):
-                        key = "lammps_check" if check else "lammps"
-                        row[key] = run_lammps(lmp, cells, steps, ranks, threads, check, folder)
-                        row[key + "_ratio"] = row["s_per_step"] / row[key]
-                rows.append(row)
+            for check in (False, True):
+                sets = [f"system.cells=[{cells}, {cells}, {cells}]",
+                        "neighbor.every=1" if check else "neighbor.every=20",
+                        f"neighbor.check={'true' if check else 'false'}"]
+                for _ in range(repeat):
+                    rec, _ = run_case(JOBS / "lj_melt.toml", sets, steps, ranks, threads)
+                    row = {"case": f"lj in.lj{' check' if check else ''} {rec['natoms']}",
+                           "ranks": ranks, "threads": threads, **_rates(rec)}
+                    if lmp is not None:  # right after: the same load on the machine
+                        row["lammps"] = run_lammps(lmp, cells, steps, ranks, threads, check, folder)
+                        row["lammps_ratio"] = row["s_per_step"] / row["lammps"]
+                    rows.append(row)
         if base is None:
             small, _ = run_case(JOBS / "lj_melt.toml", ["system.cells=[10, 10, 10]"], 2, 1, 1)
             base = small["rss"]
@@ -234,7 +237,7 @@ def table(result):
     head = (f"{'case':<26}{'PxT':>5}{'s/atom-step':>13}{'atom-steps/s':>14}{'eff':>7}"
             f"{'B/atom':>9}{'above':>8}{'pair%':>7}{'neigh%':>7}{'comm%':>7}{'other%':>7}")
     if result["lammps"]:
-        head += f"{'LAMMPS':>11}{'ratio':>7}{'LMP chk':>11}{'ratio':>7}"
+        head += f"{'LAMMPS':>11}{'ratio':>7}"
     lines = [head]
     for r in result["rows"]:
         b = r["breakdown"]
@@ -246,8 +249,7 @@ def table(result):
                 f"{b['pair']:7.1f}{b['neigh']:7.1f}{b['comm']:7.1f}"
                 f"{b['other'] + b['output']:7.1f}")
         if "lammps" in r:
-            line += (f"{r['lammps']:11.3e}{r['lammps_ratio']:7.2f}{r['lammps_check']:11.3e}"
-                     f"{r['lammps_check_ratio']:7.2f}")
+            line += f"{r['lammps']:11.3e}{r['lammps_ratio']:7.2f}"
         lines.append(line)
     c = result["compile"]
     lines.append(f"JIT compile (small LJ + SPH + granular runs, wall): cold cache {c['cold']:.1f} s, "

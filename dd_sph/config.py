@@ -299,10 +299,14 @@ class NeighborConfig:
     skin: float | None = _f(None, "Verlet skin (default 0.3 for LJ, 0.2 h for SPH, half the largest radius for grains); rebuilt when a particle moved skin/2")
     cell_list: str = _f("sorted", "`sorted` (counting sort, CSR) or `linked` (atomic linked list)")
     sort: bool = _f(True, "reorder particles by cell at each rebuild")
+    every: int = _f(1, "consider a rebuild every N steps after the last (LAMMPS neigh_modify every)")
+    check: bool = _f(True, "rebuild only when a particle moved skin/2 (false: every `every` steps, as bench/in.lj; late rebuilds are counted as dangerous)")
 
     def validate(self):
         if self.skin is not None:
             _nonnegative("neighbor.skin", self.skin)
+        if self.every < 1:
+            raise ConfigError(f"neighbor.every = {self.every}: must be >= 1")
         _choice("neighbor.cell_list", self.cell_list, ("sorted", "linked"))
 
 

@@ -35,6 +35,9 @@ from .io.xdmf import write_xdmf
 from .particles import Particles
 
 
+CELL_REACH = 2  # cells of half the list range: 1.7 times fewer candidate pairs than 27 full cells
+
+
 def observables_of(t):
     """The H5MD observables of a thermo row."""
     if t.law == "sph":
@@ -133,6 +136,9 @@ class Simulation:
         self._ready = False
         self.result = {}
         self._bad_force = -1.0
+        self._thermo_due = True
+        self._moved_before = False  # a particle moved skin/2 at a step without a rebuild
+        self.dangerous = 0  # rebuilds that came after such a step
         self.force_step = 0
         self.x_built = None
         self.built_step = 0
@@ -279,7 +285,7 @@ class Simulation:
         n = p.n_local
         lo = np.array([self.slabs.lo(comm.rank), box.lo[1], box.lo[2]]) - self.rlist
         hi = np.array([self.slabs.hi(comm.rank), box.hi[1], box.hi[2]]) + self.rlist
-        self._nc, width = grid_shape(lo, hi, self.rlist)
+        self._nc, width = grid_shape(lo, hi, self.rlist, CELL_REACH)
         ncells = int(np.prod(self._nc))
         # locals in (cell, id) order: a function of positions and ids alone, so a restart
         # rebuilds exactly the lists an uninterrupted run has after the same rebuild.
@@ -310,7 +316,7 @@ class Simulation:
         while True:
             self.nbr = np.empty((n, self._maxn), dtype=np.int32)
             self.nn = np.empty(n, dtype=np.int32)
-            most = verlet_build(p.x, n, self._cell, self._nc, self._linked, self._head,
+            most = verlet_build(p.x, n, self._cell, self._nc, CELL_REACH, self._linked, self._head,
                                 self._next, self._start, self._order, self.rlist ** 2,
                                 self.nbr, self.nn)
             if most <= self._maxn:
@@ -318,6 +324,8 @@ class Simulation:
             self._maxn = int(most * 1.2) + 8  # overflow: grow and build again, never truncate
         self.x_built = p.x[:n].copy()
         self.built_step = self.step
+        self.dangerous += self._moved_before
+        self._moved_before = False
         self.nbuilds += 1
         for hook in self.on_rebuild:
             hook(self)
@@ -400,10 +408,11 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.forward(self.p, fields)
 
-    def _forces(self):
+    def _forces(self, energy=True):
         p = self.p
         with self.timers.section("pair"):
-            self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time)
+            self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time,
+                                           energy=energy)
         k = first_nonfinite(p.f, p.n_local)
         self._bad_force = float(p.id[k]) if k >= 0 else -1.0
         self.force_step = self.step
@@ -428,10 +437,17 @@ class Simulation:
         self._ready = True
 
     def _neighbours(self):
-        if self._check_and_decide():
+        """Rebuild when due (LAMMPS' neigh_modify every N check yes/no), else refresh the
+        ghosts. A rebuild after a particle had already moved skin/2 is dangerous (pairs
+        may have been missed) and is counted."""
+        moved = self._check_and_decide()
+        nb = self.cfg.neighbor
+        due = self.step - self.built_step >= nb.every
+        if due and (moved or not nb.check):
             with self.timers.section("neigh"):
                 self._rebuild()
         else:
+            self._moved_before = self._moved_before or moved
             self._forward(self.law.forward_fields)
 
     def _step_verlet(self):
@@ -443,7 +459,7 @@ class Simulation:
         self.step += 1
         self.time += dt
         self._neighbours()
-        self._forces()
+        self._forces(energy=self._thermo_due)
         half_kick(p.v, p.f, p.mass, p.n_local, dt)
         if self.thermostat is not None:
             ke = self.comm.sum(kinetic_energy(p.v, p.mass, p.n_local))
@@ -476,7 +492,7 @@ class Simulation:
         every = self.cfg.run.thermo_every
         advance = self._step_euler if self.law.integrator == "euler" else self._step_verlet
         self.timers = thermo.Timers()
-        self.nbuilds = 0
+        self.nbuilds = self.dangerous = 0
         t_loop = time.perf_counter()
         t_row, s_row = t_loop, self.step
         first = self.step
@@ -489,6 +505,10 @@ class Simulation:
 
         try:
             while not finished():
+                # energies only where a thermo row will want them (observe() computes
+                # them itself on any other step that asks)
+                self._thermo_due = bool(every and (self.step + 1) % every == 0) or (
+                    until is None and self.step + 1 - first >= steps)
                 advance()
                 last = finished()
                 if (every and self.step % every == 0) or last:
@@ -599,6 +619,9 @@ class Simulation:
             overlap = self.comm.max(r["overlap"])
             return thermo.Thermo.granular(self.step, self.time, self.natoms, ke, pe, contacts,
                                           walls, overlap)
+        if self.result["epot"] is None:  # forces of this step were computed without them
+            with self.timers.section("pair"):
+                self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)
@@ -626,6 +649,10 @@ class Simulation:
             print(thermo.timing_report(loop, steps, self.natoms, self.comm.size, self.threads,
                                        per_rank), file=self.out, flush=True)
             print(f"Neighbor list builds = {self.nbuilds}", file=self.out, flush=True)
+            if self.dangerous:
+                print(f"Dangerous builds = {self.dangerous} (a particle had moved skin/2 before "
+                      "its list was rebuilt: pairs may have been missed; use neighbor.check = "
+                      "true or a smaller neighbor.every)", file=self.out, flush=True)
 
     def gather(self):
         """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""

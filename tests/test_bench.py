@@ -1,5 +1,6 @@
 """The benchmark harness completes at its smoke size and writes a table that reads back."""
 import json
+import os
 import subprocess
 import sys
 
@@ -9,9 +10,11 @@ import pytest
 @pytest.mark.timeout(600)
 def test_bench_smoke_run_writes_valid_json(tmp_path):
     out = tmp_path / "bench.json"
+    # env: Python's copy of the environment, without what MPI_Init (run by other test
+    # modules in this process) set underneath it, which would make the children's fail
     r = subprocess.run([sys.executable, "-m", "dd_sph.bench", "--tiny", "--json", str(out),
                         "--lammps", str(tmp_path / "no-such-lmp")],
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600, env=dict(os.environ))
     assert r.returncode == 0, r.stderr[-3000:]
     assert "s/atom-step" in r.stdout and "JIT compile" in r.stdout
     result = json.loads(out.read_text())

@@ -21,9 +21,9 @@ def list_pairs(nbr, nn, nlocal):
     return sorted((i, int(nbr[i, k])) for i in range(nlocal) for k in range(nn[i]))
 
 
-def build(x, nlocal, rlist, layout, lo, hi, maxn=200):
+def build(x, nlocal, rlist, layout, lo, hi, maxn=200, reach=1):
     n = len(x)
-    nc, width = grid_shape(lo, hi, rlist)
+    nc, width = grid_shape(lo, hi, rlist, reach)
     ncells = int(np.prod(nc))
     cell = np.empty(n, dtype=np.int64)
     cell_index(x, n, np.asarray(lo, float), width, nc, cell)
@@ -37,24 +37,25 @@ def build(x, nlocal, rlist, layout, lo, hi, maxn=200):
         sorted_cells(cell, n, ncells, start, order)
     nbr = np.empty((nlocal, maxn), dtype=np.int32)
     nn = np.empty(nlocal, dtype=np.int32)
-    most = verlet_build(x, nlocal, cell, nc, layout == "linked", head, nxt, start, order,
+    most = verlet_build(x, nlocal, cell, nc, reach, layout == "linked", head, nxt, start, order,
                         rlist ** 2, nbr, nn)
     return nbr, nn, most, cell, (head, nxt, start, order, ncells)
 
 
+@pytest.mark.parametrize("reach", [1, 2, 3])
 @pytest.mark.parametrize("layout", ["linked", "sorted"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_verlet_kernel_equals_brute_force(layout, seed):
+def test_verlet_kernel_equals_brute_force(layout, seed, reach):
     edges = np.array([7.3, 6.1, 9.0])
     rlist = 1.7
     x = random_positions(600, edges, seed)
     # particles exactly on cell faces and on the grid edges
-    _, width = grid_shape(np.zeros(3), edges, rlist)
+    _, width = grid_shape(np.zeros(3), edges, rlist, reach)
     x[:20] = np.floor(x[:20] / width) * width
     x[20] = 0.0
     x[21] = edges * (1 - 1e-16)
     nlocal = 450  # the rest play ghosts: always paired, never paired among themselves
-    nbr, nn, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges)
+    nbr, nn, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges, reach=reach)
     assert most <= nbr.shape[1]
     assert list_pairs(nbr, nn, nlocal) == brute_half_pairs(x, nlocal, rlist)
 
@@ -138,3 +139,30 @@ def test_periodic_lists_equal_minimum_image_brute_force(layout, seed):
     got = simulation_directed_pairs(sim)
     assert len(got) == len(set(got))
     assert got == min_image_directed_pairs(x, ids, edges, rc + skin)
+
+
+def _melt(every, check, temperature=1.44):
+    from conftest import make_config
+    from dd_sph.simulation import Simulation
+
+    cfg = make_config(system={"lattice": "fcc", "density": 0.8442, "cells": [6, 6, 6],
+                              "temperature": temperature},
+                      neighbor={"skin": 0.3, "every": every, "check": check},
+                      run={"thermo_every": 0})
+    return Simulation(cfg, out=None).run(200)
+
+
+def test_every_20_without_check_rebuilds_on_schedule_and_counts_late_builds():
+    """LAMMPS bench/in.lj's neigh_modify every 20 check no: builds at steps 20, 40, ...;
+    a hot melt moves skin/2 sooner, and those builds are counted as dangerous."""
+    sim = _melt(20, False)
+    assert sim.nbuilds == 10
+    assert sim.dangerous > 0
+    assert _melt(1, True).dangerous == 0  # the default checks every step: never late
+
+
+def test_rare_checks_give_the_same_run_when_nothing_moves_far():
+    """Checked every 5 steps, a cold solid (nobody moves skin/2) gives the every-step run."""
+    a, b = _melt(5, True, 0.05), _melt(1, True, 0.05)
+    assert a.dangerous == 0 and a.nbuilds == b.nbuilds == 0
+    assert np.array_equal(a.gather()["x"], b.gather()["x"])

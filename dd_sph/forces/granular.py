@@ -267,7 +267,7 @@ class Granular:
     def mass_of(self, radius):
         return self.density * 4.0 / 3.0 * math.pi * np.asarray(radius) ** 3
 
-    def compute(self, p, nbr, nn, forward, t=0.0):
+    def compute(self, p, nbr, nn, forward, t=0.0, energy=True):
         """Forces on the locals; returns this rank's contact energy, contacts, worst overlap."""
         epot, contacts, walls, worst = granular_forces(
             p.x, p.vt, p.radius, p.mass, p.n_local, nbr, nn, self.hertz, self.K, self.gamma,

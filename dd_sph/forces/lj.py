@@ -9,8 +9,9 @@ the like pairs (``pair_modify mix geometric``, LAMMPS' default for lj/cut);
 """
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @dataclass(frozen=True)
@@ -50,53 +51,96 @@ class LJTables:
 
 
 @njit(cache=True, error_model="numpy")
-def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, f):
+def row_chunks(nn, nlocal, nchunks):
+    """Row bounds that split the first ``nlocal`` rows into ``nchunks`` runs of about
+    equal pair counts (rows near a slab face hold every ghost pair, so rows differ)."""
+    bounds = np.empty(nchunks + 1, dtype=np.int64)
+    total = 0
+    for i in range(nlocal):
+        total += nn[i]
+    bounds[0] = 0
+    c = 1
+    acc = 0
+    for i in range(nlocal):
+        acc += nn[i]
+        while c < nchunks and acc * nchunks >= total * c:
+            bounds[c] = i + 1
+            c += 1
+    while c <= nchunks:
+        bounds[c] = nlocal
+        c += 1
+    return bounds
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, energy, bounds,
+              fbuf, f):
     """Forces on the first ``nlocal`` particles from a half Verlet list.
 
     Local pairs (``j < nlocal``) act on both particles; a local-ghost pair acts
     on the local only and counts half of its energy and virial, its other half
     belonging to the ghost's owner. Returns ``(U, W)``: potential energy and
-    virial ``sum_pairs r_ij . F_ij`` of this rank's share.
+    virial ``sum_pairs r_ij . F_ij`` of this rank's share, or zeros unless
+    ``energy`` (the forces are the same either way).
+
+    The rows are cut into ``len(bounds) - 1`` chunks, one per thread; each chunk adds
+    its forces into its own ``fbuf[c]`` (Newton's third law writes to rows of other
+    chunks), and the buffers are summed in chunk order: the result depends on the
+    number of chunks, never on the scheduling. One chunk writes ``f`` directly.
     """
-    f[:nlocal] = 0.0
-    epot = 0.0
-    vir = 0.0
-    for i in range(nlocal):
-        ti = typ[i]
-        xi = x[i, 0]
-        yi = x[i, 1]
-        zi = x[i, 2]
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        for k in range(nn[i]):
-            j = nbr[i, k]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            tj = typ[j]
-            if r2 < cutsq[ti, tj]:
-                r2inv = 1.0 / r2
-                r6inv = r2inv * r2inv * r2inv
-                fpair = r6inv * (lj1[ti, tj] * r6inv - lj2[ti, tj]) * r2inv
-                e = r6inv * (lj3[ti, tj] * r6inv - lj4[ti, tj]) - offset[ti, tj]
-                fx += dx * fpair
-                fy += dy * fpair
-                fz += dz * fpair
-                if j < nlocal:
-                    f[j, 0] -= dx * fpair
-                    f[j, 1] -= dy * fpair
-                    f[j, 2] -= dz * fpair
-                    epot += e
-                    vir += r2 * fpair
-                else:
-                    epot += 0.5 * e
-                    vir += 0.5 * r2 * fpair
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-    return epot, vir
+    nchunks = len(bounds) - 1
+    eparts = np.zeros(nchunks)
+    wparts = np.zeros(nchunks)
+    for c in prange(nchunks):
+        out = f if nchunks == 1 else fbuf[c]
+        out[:nlocal] = 0.0
+        epot = 0.0
+        vir = 0.0
+        for i in range(bounds[c], bounds[c + 1]):
+            ti = typ[i]
+            xi = x[i, 0]
+            yi = x[i, 1]
+            zi = x[i, 2]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for k in range(nn[i]):
+                j = nbr[i, k]
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                tj = typ[j]
+                if r2 < cutsq[ti, tj]:
+                    r2inv = 1.0 / r2
+                    r6inv = r2inv * r2inv * r2inv
+                    fpair = r6inv * (lj1[ti, tj] * r6inv - lj2[ti, tj]) * r2inv
+                    fx += dx * fpair
+                    fy += dy * fpair
+                    fz += dz * fpair
+                    share = 0.5
+                    if j < nlocal:
+                        out[j, 0] -= dx * fpair
+                        out[j, 1] -= dy * fpair
+                        out[j, 2] -= dz * fpair
+                        share = 1.0
+                    if energy:
+                        e = r6inv * (lj3[ti, tj] * r6inv - lj4[ti, tj]) - offset[ti, tj]
+                        epot += share * e
+                        vir += share * r2 * fpair
+            out[i, 0] += fx
+            out[i, 1] += fy
+            out[i, 2] += fz
+        eparts[c] = epot
+        wparts[c] = vir
+    if nchunks > 1:
+        for i in prange(nlocal):
+            for d in range(3):
+                acc = 0.0
+                for c in range(nchunks):
+                    acc += fbuf[c, i, d]
+                f[i, d] = acc
+    return eparts.sum(), wparts.sum()
 
 
 class LJ:
@@ -111,12 +155,18 @@ class LJ:
 
     def __init__(self, cfg):
         self.tables = LJTables.from_config(cfg.lj)
+        self._fbuf = np.empty((1, 0, 3))  # per-thread force buffers, grown on demand
         self.cutoff = self.tables.cutoff
         self.ntypes = cfg.lj.ntypes
 
-    def compute(self, p, nbr, nn, forward, t=0.0):
-        """Forces on the locals; returns this rank's potential energy and virial."""
-        t = self.tables
-        epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, nn,
-                                 t.lj1, t.lj2, t.lj3, t.lj4, t.cutsq, t.offset, p.f)
-        return {"epot": epot, "virial": virial}
+    def compute(self, p, nbr, nn, forward, t=0.0, energy=True):
+        """Forces on the locals; with ``energy``, this rank's potential energy and virial
+        too (else None: they cost a fifth of the loop and most steps print nothing)."""
+        tb = self.tables
+        nchunks = numba.get_num_threads()
+        bounds = row_chunks(nn, p.n_local, nchunks)
+        if nchunks > 1 and self._fbuf.shape[:2] != (nchunks, len(p.f)):
+            self._fbuf = np.empty((nchunks, len(p.f), 3))
+        epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, nn, tb.lj1, tb.lj2, tb.lj3,
+                                 tb.lj4, tb.cutsq, tb.offset, energy, bounds, self._fbuf, p.f)
+        return {"epot": epot, "virial": virial} if energy else {"epot": None, "virial": None}

@@ -1,8 +1,9 @@
 """Cell lists over locals and ghosts.
 
 The grid covers the region the particles (locals and ghosts) occupy; cells
-are at least the interaction range wide, so the neighbours of a particle lie
-in the 27 cells around its own (Allen & Tildesley, *Computer Simulation of
+are at least the interaction range over ``reach`` wide, so the neighbours of a
+particle lie within ``reach`` cells of its own along each axis (27 cells for
+``reach = 1`` (Allen & Tildesley, *Computer Simulation of
 Liquids*, 2nd ed., sec. 5.3). Grid edges are hard: images across periodic
 faces are ghosts, never wrapped cell indices. Two layouts:
 
@@ -19,11 +20,11 @@ from numba import njit, prange
 from .atomic import atomic_xchg
 
 
-def grid_shape(lo, hi, rng):
-    """Cells per axis (at least 1, each at least ``rng`` wide) and their widths."""
+def grid_shape(lo, hi, rng, reach=1):
+    """Cells per axis (at least 1, each at least ``rng / reach`` wide) and their widths."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
-    nc = np.maximum(np.floor((hi - lo) / rng).astype(np.int64), 1)
+    nc = np.maximum(np.floor((hi - lo) * reach / rng).astype(np.int64), 1)
     return nc, (hi - lo) / nc
 
 
@@ -32,8 +33,8 @@ def cell_index(x, n, lo, width, nc, cell):
     """Flat cell index ``(ix * ny + iy) * nz + iz`` of the first ``n`` positions.
 
     Positions on or beyond the grid edges (round-off, ghosts at the rim) are
-    clamped into the outermost cells, which is exact because cells are at
-    least the interaction range wide.
+    clamped into the outermost cells, which is exact because the grid reaches
+    beyond the particles by at least the interaction range.
     """
     for i in prange(n):
         c = 0

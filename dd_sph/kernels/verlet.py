@@ -27,12 +27,16 @@ def _take(i, j, x, nlocal, rlist2, nbr, count):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_build(x, nlocal, cell, nc, linked, head, nxt, start, order, rlist2, nbr, nn):
+def verlet_build(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2, nbr, nn):
     """Build the half list of the first ``nlocal`` particles against all of ``x``.
 
-    ``linked`` selects the cell layout: ``head``/``nxt`` (linked list) or
-    ``start``/``order`` (sorted). Returns the largest row count; rows longer
-    than the capacity are truncated in ``nbr`` but counted in ``nn``.
+    Cells are at least ``r_list / reach`` wide, so neighbours lie within ``reach`` cells
+    along each axis: a (2 reach + 1)^3 stencil. Half-width cells (``reach = 2``) look
+    at 125/8 = 15.6 instead of 27 cell volumes of candidates. ``linked`` selects the
+    cell layout: ``head``/``nxt`` (linked list) or ``start``/``order`` (sorted), where
+    the cells along z of a stencil row are consecutive, one run of ``order``. Returns
+    the largest row count; rows longer than the capacity are truncated in ``nbr`` but
+    counted in ``nn``.
     """
     nx, ny, nz = nc[0], nc[1], nc[2]
     for i in prange(nlocal):
@@ -40,19 +44,21 @@ def verlet_build(x, nlocal, cell, nc, linked, head, nxt, start, order, rlist2, n
         cz = c % nz
         cy = (c // nz) % ny
         cx = c // (ny * nz)
+        z0 = max(cz - reach, 0)
+        z1 = min(cz + reach + 1, nz)
         count = 0
-        for ax in range(max(cx - 1, 0), min(cx + 2, nx)):
-            for ay in range(max(cy - 1, 0), min(cy + 2, ny)):
-                for az in range(max(cz - 1, 0), min(cz + 2, nz)):
-                    cc = (ax * ny + ay) * nz + az
-                    if linked:
-                        j = head[cc]
+        for ax in range(max(cx - reach, 0), min(cx + reach + 1, nx)):
+            for ay in range(max(cy - reach, 0), min(cy + reach + 1, ny)):
+                row = (ax * ny + ay) * nz
+                if linked:
+                    for az in range(z0, z1):
+                        j = head[row + az]
                         while j >= 0:
                             count = _take(i, j, x, nlocal, rlist2, nbr, count)
                             j = nxt[j]
-                    else:
-                        for k in range(start[cc], start[cc + 1]):
-                            count = _take(i, order[k], x, nlocal, rlist2, nbr, count)
+                else:
+                    for k in range(start[row + z0], start[row + z1]):
+                        count = _take(i, order[k], x, nlocal, rlist2, nbr, count)
         nn[i] = count
     most = 0
     for i in range(nlocal):
