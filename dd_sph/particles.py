@@ -51,10 +51,10 @@ class Particles:
         return self.n_local + self.n_ghost
 
     def reserve(self, n):
-        """Make room for ``n`` rows, keeping the content; grows by 1.5x at least."""
+        """Make room for ``n`` rows, keeping the content; grows by 1.25x at least."""
         if n <= self._cap:
             return
-        cap = max(n, int(1.5 * self._cap) + 16)
+        cap = max(n, int(1.25 * self._cap) + 16)
         for name, (dtype, shape) in self.fields.items():
             old = getattr(self, name)
             new = np.zeros((cap,) + shape, dtype=dtype)

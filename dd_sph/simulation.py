@@ -27,7 +27,7 @@ from .forces.sph import lattice_mass
 from .integrate import (BussiThermostat, drift, euler_step, half_kick, kinetic_energy,
                         predict_velocity)
 from .kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
-from .kernels.verlet import first_nonfinite, max_displacement2, verlet_build
+from .kernels.verlet import first_nonfinite, max_displacement2, verlet_list
 from .io.checkpoint import read_checkpoint, write_checkpoint
 from .io.h5md import TrajectoryWriter, parallel_hdf5
 from .io.observables import ThermoCSV
@@ -132,7 +132,8 @@ class Simulation:
         self.time = 0.0
         self.timers = thermo.Timers()
         self.nbuilds = 0
-        self._maxn = 64
+        self._maxn = 64  # width of the list's build scratch (grows)
+        self.nbr = None  # the flat half list, reused across builds
         self._ready = False
         self.result = {}
         self._bad_force = -1.0
@@ -305,23 +306,18 @@ class Simulation:
         self._cell = np.empty(nt, dtype=np.int64)
         cell_index(p.x, nt, lo, width, self._nc, self._cell)
         self._linked = self.cfg.neighbor.cell_list == "linked"
-        self._head = np.empty(ncells, dtype=np.int64)
-        self._next = np.empty(nt, dtype=np.int64)
-        self._start = np.empty(ncells + 1, dtype=np.int64)
-        self._order = np.empty(nt, dtype=np.int64)
+        empty = np.empty(1, dtype=np.int64)  # the other layout's arrays are not needed
+        self._head = np.empty(ncells, dtype=np.int64) if self._linked else empty
+        self._next = np.empty(nt, dtype=np.int64) if self._linked else empty
+        self._start = empty if self._linked else np.empty(ncells + 1, dtype=np.int64)
+        self._order = empty if self._linked else np.empty(nt, dtype=np.int64)
         if self._linked:
             linked_cells(self._cell, nt, ncells, self._head, self._next)
         else:
             sorted_cells(self._cell, nt, ncells, self._start, self._order)
-        while True:
-            self.nbr = np.empty((n, self._maxn), dtype=np.int32)
-            self.nn = np.empty(n, dtype=np.int32)
-            most = verlet_build(p.x, n, self._cell, self._nc, CELL_REACH, self._linked, self._head,
-                                self._next, self._start, self._order, self.rlist ** 2,
-                                self.nbr, self.nn)
-            if most <= self._maxn:
-                break
-            self._maxn = int(most * 1.2) + 8  # overflow: grow and build again, never truncate
+        self.nbr, self.first, self._maxn = verlet_list(
+            p.x, n, self._cell, self._nc, CELL_REACH, self._linked, self._head, self._next,
+            self._start, self._order, self.rlist ** 2, self._maxn, self.nbr)
         self.x_built = p.x[:n].copy()
         self.built_step = self.step
         self.dangerous += self._moved_before
@@ -411,7 +407,7 @@ class Simulation:
     def _forces(self, energy=True):
         p = self.p
         with self.timers.section("pair"):
-            self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time,
+            self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time,
                                            energy=energy)
         k = first_nonfinite(p.f, p.n_local)
         self._bad_force = float(p.id[k]) if k >= 0 else -1.0
@@ -621,7 +617,7 @@ class Simulation:
                                           walls, overlap)
         if self.result["epot"] is None:  # forces of this step were computed without them
             with self.timers.section("pair"):
-                self.result = self.law.compute(p, self.nbr, self.nn, self._forward, self.time)
+                self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dd_sph.kernels.cells import cell_index, grid_shape, linked_cells, sorted_cells
-from dd_sph.kernels.verlet import verlet_build
+from dd_sph.kernels.verlet import BLOCK, verlet_list
 from dd_sph.simulation import Simulation
 from conftest import make_config, random_positions
 
@@ -17,8 +17,8 @@ def brute_half_pairs(x, nlocal, rlist):
     return sorted(zip(i[keep].tolist(), j[keep].tolist()))
 
 
-def list_pairs(nbr, nn, nlocal):
-    return sorted((i, int(nbr[i, k])) for i in range(nlocal) for k in range(nn[i]))
+def list_pairs(nbr, first, nlocal):
+    return sorted((i, int(nbr[k])) for i in range(nlocal) for k in range(first[i], first[i + 1]))
 
 
 def build(x, nlocal, rlist, layout, lo, hi, maxn=200, reach=1):
@@ -35,11 +35,10 @@ def build(x, nlocal, rlist, layout, lo, hi, maxn=200, reach=1):
         linked_cells(cell, n, ncells, head, nxt)
     else:
         sorted_cells(cell, n, ncells, start, order)
-    nbr = np.empty((nlocal, maxn), dtype=np.int32)
-    nn = np.empty(nlocal, dtype=np.int32)
-    most = verlet_build(x, nlocal, cell, nc, reach, layout == "linked", head, nxt, start, order,
-                        rlist ** 2, nbr, nn)
-    return nbr, nn, most, cell, (head, nxt, start, order, ncells)
+    nbr, first, width = verlet_list(x, nlocal, cell, nc, reach, layout == "linked", head, nxt,
+                                    start, order, rlist ** 2, maxn)
+    most = int(np.diff(first).max(initial=0))
+    return nbr, first, most, cell, (head, nxt, start, order, ncells)
 
 
 @pytest.mark.parametrize("reach", [1, 2, 3])
@@ -55,18 +54,28 @@ def test_verlet_kernel_equals_brute_force(layout, seed, reach):
     x[20] = 0.0
     x[21] = edges * (1 - 1e-16)
     nlocal = 450  # the rest play ghosts: always paired, never paired among themselves
-    nbr, nn, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges, reach=reach)
-    assert most <= nbr.shape[1]
-    assert list_pairs(nbr, nn, nlocal) == brute_half_pairs(x, nlocal, rlist)
+    nbr, first, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges, reach=reach)
+    assert first[nlocal] <= len(nbr)
+    assert list_pairs(nbr, first, nlocal) == brute_half_pairs(x, nlocal, rlist)
 
 
-def test_overflowing_row_reports_its_true_count():
+def test_rows_longer_than_the_scratch_grow_it_and_lose_nothing():
     x = random_positions(300, [4.0, 4.0, 4.0], 5)
-    nbr, nn, most, *_ = build(x, 300, 1.5, "sorted", np.zeros(3), np.full(3, 4.0), maxn=3)
+    nbr, first, most, *_ = build(x, 300, 1.5, "sorted", np.zeros(3), np.full(3, 4.0), maxn=3)
     full = brute_half_pairs(x, 300, 1.5)
     counts = np.bincount([i for i, _ in full], minlength=300)
     assert most == counts.max() > 3
-    assert np.array_equal(nn, counts)
+    assert np.array_equal(np.diff(first), counts)
+    assert list_pairs(nbr, first, 300) == full
+
+
+def test_a_list_of_many_blocks_is_exact():
+    """More rows than one build block, in a flat array that has to grow as it fills."""
+    edges = np.full(3, 16.0)
+    x = random_positions(3 * BLOCK + 123, edges, 8)
+    nlocal = 2 * BLOCK + 77
+    nbr, first, *_ = build(x, nlocal, 1.2, "sorted", np.zeros(3), edges, maxn=4, reach=2)
+    assert list_pairs(nbr, first, nlocal) == brute_half_pairs(x, nlocal, 1.2)
 
 
 def test_parallel_linked_list_holds_each_particle_once_in_its_cell():
@@ -109,8 +118,8 @@ def simulation_directed_pairs(sim):
     """Every (id_i, id_j) the lists of a Simulation hold, local pairs in both directions."""
     p, out = sim.p, []
     for i in range(p.n_local):
-        for k in range(sim.nn[i]):
-            j = sim.nbr[i, k]
+        for k in range(sim.first[i], sim.first[i + 1]):
+            j = sim.nbr[k]
             out.append((int(p.id[i]), int(p.id[j])))
             if j < p.n_local:
                 out.append((int(p.id[j]), int(p.id[i])))

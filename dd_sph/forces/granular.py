@@ -71,7 +71,7 @@ def _normal_force(xi, xidot, meff, reff, hertz, K, gamma, gamma_rel, kcoef, A, e
 
 
 @njit(cache=True, error_model="numpy")
-def granular_forces(x, v, radius, mass, nlocal, nbr, nn, hertz, K, gamma, gamma_rel, kcoef, A,
+def granular_forces(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gamma_rel, kcoef, A,
                     eta, dt, walls, lo, hi, g, f):
     """Contact forces from a half Verlet list, wall contacts and gravity on the first
     ``nlocal`` grains; ``v`` are the velocities the dashpots see, ``dt`` the time step.
@@ -96,8 +96,8 @@ def granular_forces(x, v, radius, mass, nlocal, nbr, nn, hertz, K, gamma, gamma_
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        for k in range(nn[i]):
-            j = nbr[i, k]
+        for k in range(first[i], first[i + 1]):
+            j = nbr[k]
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
@@ -267,10 +267,10 @@ class Granular:
     def mass_of(self, radius):
         return self.density * 4.0 / 3.0 * math.pi * np.asarray(radius) ** 3
 
-    def compute(self, p, nbr, nn, forward, t=0.0, energy=True):
+    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
         """Forces on the locals; returns this rank's contact energy, contacts, worst overlap."""
         epot, contacts, walls, worst = granular_forces(
-            p.x, p.vt, p.radius, p.mass, p.n_local, nbr, nn, self.hertz, self.K, self.gamma,
+            p.x, p.vt, p.radius, p.mass, p.n_local, nbr, first, self.hertz, self.K, self.gamma,
             self.gamma_rel, self.kcoef, self.A, self.eta, self.dt, self.walls, self.lo, self.hi,
             self.gravity, p.f)
         return {"epot": epot, "contacts": contacts, "wall_contacts": walls, "overlap": worst}

@@ -51,19 +51,16 @@ class LJTables:
 
 
 @njit(cache=True, error_model="numpy")
-def row_chunks(nn, nlocal, nchunks):
+def row_chunks(first, nlocal, nchunks):
     """Row bounds that split the first ``nlocal`` rows into ``nchunks`` runs of about
     equal pair counts (rows near a slab face hold every ghost pair, so rows differ)."""
     bounds = np.empty(nchunks + 1, dtype=np.int64)
-    total = 0
-    for i in range(nlocal):
-        total += nn[i]
+    total = np.int64(first[nlocal]) - np.int64(first[0])
     bounds[0] = 0
     c = 1
-    acc = 0
     for i in range(nlocal):
-        acc += nn[i]
-        while c < nchunks and acc * nchunks >= total * c:
+        done = np.int64(first[i + 1]) - np.int64(first[0])
+        while c < nchunks and done * nchunks >= total * c:
             bounds[c] = i + 1
             c += 1
     while c <= nchunks:
@@ -73,7 +70,7 @@ def row_chunks(nn, nlocal, nchunks):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, energy, bounds,
+def lj_forces(x, typ, nlocal, nbr, first, lj1, lj2, lj3, lj4, cutsq, offset, energy, bounds,
               fbuf, f):
     """Forces on the first ``nlocal`` particles from a half Verlet list.
 
@@ -91,30 +88,36 @@ def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, energy
     nchunks = len(bounds) - 1
     eparts = np.zeros(nchunks)
     wparts = np.zeros(nchunks)
+    # one type (in.lj): coefficients in registers, no type loads; the branch on the
+    # loop-invariant `multi` is hoisted out of the pair loop by the compiler
+    multi = cutsq.shape[0] > 1
+    rc2, a1, a2, a3, a4, u0 = cutsq[0, 0], lj1[0, 0], lj2[0, 0], lj3[0, 0], lj4[0, 0], offset[0, 0]
     for c in prange(nchunks):
         out = f if nchunks == 1 else fbuf[c]
         out[:nlocal] = 0.0
         epot = 0.0
         vir = 0.0
         for i in range(bounds[c], bounds[c + 1]):
-            ti = typ[i]
+            ti = typ[i] if multi else 0
             xi = x[i, 0]
             yi = x[i, 1]
             zi = x[i, 2]
             fx = 0.0
             fy = 0.0
             fz = 0.0
-            for k in range(nn[i]):
-                j = nbr[i, k]
+            for k in range(first[i], first[i + 1]):
+                j = nbr[k]
                 dx = xi - x[j, 0]
                 dy = yi - x[j, 1]
                 dz = zi - x[j, 2]
                 r2 = dx * dx + dy * dy + dz * dz
-                tj = typ[j]
-                if r2 < cutsq[ti, tj]:
+                if multi:
+                    tj = typ[j]
+                    rc2, a1, a2 = cutsq[ti, tj], lj1[ti, tj], lj2[ti, tj]
+                if r2 < rc2:
                     r2inv = 1.0 / r2
                     r6inv = r2inv * r2inv * r2inv
-                    fpair = r6inv * (lj1[ti, tj] * r6inv - lj2[ti, tj]) * r2inv
+                    fpair = r6inv * (a1 * r6inv - a2) * r2inv
                     fx += dx * fpair
                     fy += dy * fpair
                     fz += dz * fpair
@@ -125,7 +128,9 @@ def lj_forces(x, typ, nlocal, nbr, nn, lj1, lj2, lj3, lj4, cutsq, offset, energy
                         out[j, 2] -= dz * fpair
                         share = 1.0
                     if energy:
-                        e = r6inv * (lj3[ti, tj] * r6inv - lj4[ti, tj]) - offset[ti, tj]
+                        if multi:
+                            a3, a4, u0 = lj3[ti, tj], lj4[ti, tj], offset[ti, tj]
+                        e = r6inv * (a3 * r6inv - a4) - u0
                         epot += share * e
                         vir += share * r2 * fpair
             out[i, 0] += fx
@@ -159,14 +164,14 @@ class LJ:
         self.cutoff = self.tables.cutoff
         self.ntypes = cfg.lj.ntypes
 
-    def compute(self, p, nbr, nn, forward, t=0.0, energy=True):
+    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
         """Forces on the locals; with ``energy``, this rank's potential energy and virial
         too (else None: they cost a fifth of the loop and most steps print nothing)."""
         tb = self.tables
         nchunks = numba.get_num_threads()
-        bounds = row_chunks(nn, p.n_local, nchunks)
+        bounds = row_chunks(first, p.n_local, nchunks)
         if nchunks > 1 and self._fbuf.shape[:2] != (nchunks, len(p.f)):
             self._fbuf = np.empty((nchunks, len(p.f), 3))
-        epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, nn, tb.lj1, tb.lj2, tb.lj3,
+        epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, first, tb.lj1, tb.lj2, tb.lj3,
                                  tb.lj4, tb.cutsq, tb.offset, energy, bounds, self._fbuf, p.f)
         return {"epot": epot, "virial": virial} if energy else {"epot": None, "virial": None}

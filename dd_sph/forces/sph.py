@@ -82,7 +82,7 @@ def viscosity_laplacian(r, h):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_density(x, mass, nlocal, nbr, nn, h, rho):
+def sph_density(x, mass, nlocal, nbr, first, h, rho):
     """rho_i = m_i W(0) + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half list)."""
     h2 = h * h
     c = 315.0 / (64.0 * math.pi * h ** 9)
@@ -90,8 +90,8 @@ def sph_density(x, mass, nlocal, nbr, nn, h, rho):
         rho[i] = mass[i] * _poly6(0.0, h2, c)
     for i in range(nlocal):
         acc = 0.0
-        for k in range(nn[i]):
-            j = nbr[i, k]
+        for k in range(first[i], first[i + 1]):
+            j = nbr[k]
             dx, dy, dz, r2 = separation(x, i, j)
             if r2 < h2:
                 w = _poly6(r2, h2, c)
@@ -113,7 +113,7 @@ def sph_pressure(rho, n, rho0, k, tait, clamp, p):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
+def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, first, h, L):
     """Kernel gradient correction (Bonet & Lok 1999): L_i = A_i^-1 with
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, so that
     sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
@@ -122,8 +122,8 @@ def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
     cg = 45.0 / (math.pi * h ** 6)
     A = np.zeros((nlocal, 3, 3))
     for i in range(nlocal):
-        for k in range(nn[i]):
-            j = nbr[i, k]
+        for k in range(first[i], first[i + 1]):
+            j = nbr[k]
             d0, d1, d2, r2 = separation(x, i, j)
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
@@ -156,7 +156,7 @@ def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, nn, h, L):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, muller, alpha, c,
+def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, first, h, mu, gravity, muller, alpha, c,
                correct, L, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles.
 
@@ -176,8 +176,8 @@ def sph_forces(x, v, mass, rho, p, fixed, nlocal, nbr, nn, h, mu, gravity, mulle
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        for k in range(nn[i]):
-            j = nbr[i, k]
+        for k in range(first[i], first[i + 1]):
+            j = nbr[k]
             dx, dy, dz, r2 = separation(x, i, j)
             if r2 < h2 and r2 > 0.0:
                 r = math.sqrt(r2)
@@ -283,16 +283,16 @@ class SPH:
             return self.gravity
         return self.gravity * 0.5 * (math.sin((t / tr - 0.5) * math.pi) + 1.0)
 
-    def compute(self, p, nbr, nn, forward, t=0.0, energy=True):
+    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
         """The SPH stage sequence; returns this rank's largest |a| and |v| (mobile particles)."""
         n = p.n_local
-        sph_density(p.x, p.mass, n, nbr, nn, self.h, p.rho)
+        sph_density(p.x, p.mass, n, nbr, first, self.h, p.rho)
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         forward(("rho", "p"))
         if self.correct:
-            sph_gradient_correction(p.x, p.mass, p.rho, p.fixed, n, nbr, nn, self.h, p.L)
+            sph_gradient_correction(p.x, p.mass, p.rho, p.fixed, n, nbr, first, self.h, p.L)
             forward(("L",))
-        amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, p.fixed, n, nbr, nn, self.h,
+        amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, p.fixed, n, nbr, first, self.h,
                                 self.mu, self.gravity_at(t), self.muller, self.alpha, self.c,
                                 self.correct, p.L, p.f)
         return {"amax": amax, "vmax": vmax}

@@ -5,9 +5,9 @@ The list holds, for each local ``i``, every ``j`` with ``|x_i - x_j| < r_c + ski
 local-ghost pair (the ghost's owner computes its own copy of the pair). It stays
 valid while no particle has moved more than ``skin / 2`` since the build.
 
-Rows have a fixed capacity ``nbr.shape[1]``; the build records the true count of
-every row in ``nn`` and returns the largest, so that a caller whose capacity was
-too small grows it and builds again instead of losing pairs.
+It is stored compressed (CSR): ``nbr[first[i]:first[i + 1]]``. Rows are built a
+block at a time into a scratch of fixed width; a row that overflows reports its true
+count, and the block is built again wider, so no pair is ever lost.
 """
 import numpy as np
 from numba import njit, prange
@@ -16,36 +16,38 @@ from .pairs import separation
 
 
 @njit(inline="always")
-def _take(i, j, x, nlocal, rlist2, nbr, count):
+def _take(i, j, x, nlocal, rlist2, rows, r, count):
     if j == i or (j < nlocal and j < i):
         return count
     if separation(x, i, j)[3] < rlist2:
-        if count < nbr.shape[1]:
-            nbr[i, count] = j
+        if count < rows.shape[1]:
+            rows[r, count] = j
         count += 1
     return count
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_build(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2, nbr, nn):
-    """Build the half list of the first ``nlocal`` particles against all of ``x``.
+def verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2,
+                rows, counts):
+    """Rows ``r0 .. r1 - 1`` of the half list into the scratch ``rows[i - r0]``.
 
     Cells are at least ``r_list / reach`` wide, so neighbours lie within ``reach`` cells
     along each axis: a (2 reach + 1)^3 stencil. Half-width cells (``reach = 2``) look
     at 125/8 = 15.6 instead of 27 cell volumes of candidates. ``linked`` selects the
     cell layout: ``head``/``nxt`` (linked list) or ``start``/``order`` (sorted), where
-    the cells along z of a stencil row are consecutive, one run of ``order``. Returns
-    the largest row count; rows longer than the capacity are truncated in ``nbr`` but
-    counted in ``nn``.
+    the cells along z of a stencil row are consecutive, one run of ``order``. Rows
+    longer than the scratch are truncated but counted in ``counts``; returns the
+    largest count.
     """
     nx, ny, nz = nc[0], nc[1], nc[2]
-    for i in prange(nlocal):
+    for i in prange(r0, r1):
         c = cell[i]
         cz = c % nz
         cy = (c // nz) % ny
         cx = c // (ny * nz)
         z0 = max(cz - reach, 0)
         z1 = min(cz + reach + 1, nz)
+        r = i - r0
         count = 0
         for ax in range(max(cx - reach, 0), min(cx + reach + 1, nx)):
             for ay in range(max(cy - reach, 0), min(cy + reach + 1, ny)):
@@ -54,16 +56,77 @@ def verlet_build(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rl
                     for az in range(z0, z1):
                         j = head[row + az]
                         while j >= 0:
-                            count = _take(i, j, x, nlocal, rlist2, nbr, count)
+                            count = _take(i, j, x, nlocal, rlist2, rows, r, count)
                             j = nxt[j]
                 else:
                     for k in range(start[row + z0], start[row + z1]):
-                        count = _take(i, order[k], x, nlocal, rlist2, nbr, count)
-        nn[i] = count
+                        count = _take(i, order[k], x, nlocal, rlist2, rows, r, count)
+        counts[r] = count
     most = 0
-    for i in range(nlocal):
-        most = max(most, nn[i])
+    for r in range(r1 - r0):
+        most = max(most, counts[r])
     return most
+
+
+@njit(cache=True, error_model="numpy")
+def pack_rows(rows, counts, m, nbr, first, r0, at):
+    """Append ``m`` scratch rows to the flat list ``nbr`` from ``at``; sets ``first``."""
+    for r in range(m):
+        first[r0 + r] = at
+        for k in range(counts[r]):
+            nbr[at + k] = rows[r, k]
+        at += counts[r]
+    return at
+
+
+BLOCK = 4096  # rows built at a time: the scratch stays small while the list is exact
+
+
+def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2,
+                width=64, nbr=None):
+    """The half list of the first ``nlocal`` particles against all of ``x``, compressed:
+    the neighbours of ``i`` are ``nbr[first[i]:first[i + 1]]``.
+
+    Every local pair once (``j > i``, Newton's third law) and every local-ghost pair
+    (the ghost's owner computes its own copy). Rows are built ``BLOCK`` at a time into a
+    scratch of ``width`` columns, which grows (and the block is built again) when a row
+    overflows, then packed: the list costs 4 bytes per pair, where a padded table would
+    cost its longest row (twice the mean: rows at a slab face hold all their ghost
+    pairs) for every particle. ``nbr`` (the last build's array) is reused; without one,
+    the rows are counted first, so that the array is allocated once, at its size.
+    Returns ``(nbr, first, width)``.
+    """
+    # unsigned: the pair loops then index with no negative-index wraparound test
+    first = np.empty(nlocal + 1, dtype=np.uint64)
+    rows = np.empty((min(BLOCK, max(nlocal, 1)), width), dtype=np.int32)
+    counts = np.empty(len(rows), dtype=np.int64)
+
+    def block(r0, r1):
+        nonlocal rows
+        while True:
+            most = verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start,
+                               order, rlist2, rows, counts)
+            if most <= rows.shape[1]:
+                return int(counts[:r1 - r0].sum())
+            # overflow: grow and build again, never truncate
+            rows = np.empty((len(rows), int(most * 1.2) + 8), dtype=np.int32)
+
+    if nbr is None:
+        total = sum(block(r0, min(r0 + BLOCK, nlocal)) for r0 in range(0, nlocal, BLOCK))
+        nbr = np.empty(int(1.1 * total) + 64, dtype=np.uint32)
+    at = 0
+    for r0 in range(0, nlocal, BLOCK):
+        r1 = min(r0 + BLOCK, nlocal)
+        need = at + block(r0, r1)
+        if need > len(nbr):
+            grown = np.empty(max(int(1.1 * need), int(1.25 * len(nbr))), dtype=np.uint32)
+            grown[:at] = nbr[:at]
+            nbr = grown
+        at = pack_rows(rows, counts, r1 - r0, nbr, first, r0, at)
+    first[nlocal] = at
+    if len(nbr) > 1.5 * at + 1024:  # far fewer pairs than before (particles left): shrink
+        nbr = nbr[:int(1.1 * at) + 64].copy()
+    return nbr, first, rows.shape[1]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
