@@ -117,42 +117,61 @@ def sph_gradient_correction(x, mass, rho, fixed, nlocal, nbr, first, h, L):
     """Kernel gradient correction (Bonet & Lok 1999): L_i = A_i^-1 with
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, so that
     sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
-    singular (det < 0.1: the free surface) and for fixed particles, L_i = I."""
+    singular (det < 0.1: the free surface) and for fixed particles, L_i = I.
+    A_i = sum_j V_j s_ij d (x) d (d = x_i - x_j, grad W = -s d) is symmetric: six
+    components (xx, xy, xz, yy, yz, zz) are summed, row i's in registers."""
     h2 = h * h
     cg = 45.0 / (math.pi * h ** 6)
-    A = np.zeros((nlocal, 3, 3))
+    A = np.zeros((nlocal, 6))
     for i in range(nlocal):
+        vi = mass[i] / rho[i]
+        a0 = a1 = a2 = a3 = a4 = a5 = 0.0
         for k in range(first[i], first[i + 1]):
             j = nbr[k]
             d0, d1, d2, r2 = separation(x, i, j)
             if r2 < h2 and r2 > 0.0:
-                r = math.sqrt(r2)
-                s = -_spiky_gradient(r, h, cg)  # (x_j - x_i) (x) grad W_ij = s d (x) d
-                d = (d0, d1, d2)
-                for a in range(3):
-                    for b in range(3):
-                        A[i, a, b] += mass[j] / rho[j] * s * d[a] * d[b]
-                        if j < nlocal:
-                            A[j, a, b] += mass[i] / rho[i] * s * d[a] * d[b]
+                s = -_spiky_gradient(math.sqrt(r2), h, cg)
+                w = mass[j] / rho[j] * s
+                a0 += w * d0 * d0
+                a1 += w * d0 * d1
+                a2 += w * d0 * d2
+                a3 += w * d1 * d1
+                a4 += w * d1 * d2
+                a5 += w * d2 * d2
+                if j < nlocal:
+                    w = vi * s
+                    A[j, 0] += w * d0 * d0
+                    A[j, 1] += w * d0 * d1
+                    A[j, 2] += w * d0 * d2
+                    A[j, 3] += w * d1 * d1
+                    A[j, 4] += w * d1 * d2
+                    A[j, 5] += w * d2 * d2
+        A[i, 0] += a0
+        A[i, 1] += a1
+        A[i, 2] += a2
+        A[i, 3] += a3
+        A[i, 4] += a4
+        A[i, 5] += a5
     for i in range(nlocal):
-        a = A[i]
-        det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
-               - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
-               + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+        xx, xy, xz, yy, yz, zz = A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5]
+        c0 = yy * zz - yz * yz  # cofactors of the symmetric matrix
+        c1 = xz * yz - xy * zz
+        c2 = xy * yz - xz * yy
+        det = xx * c0 + xy * c1 + xz * c2
         if fixed[i] or det < 0.1:
             for m in range(9):
                 L[i, m] = 1.0 if m % 4 == 0 else 0.0
             continue
-        # inverse by cofactors: L = adj(A) / det(A)
-        L[i, 0] = (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) / det
-        L[i, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
-        L[i, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
-        L[i, 3] = (a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]) / det
-        L[i, 4] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
-        L[i, 5] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
-        L[i, 6] = (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]) / det
-        L[i, 7] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
-        L[i, 8] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+        # inverse by cofactors: L = adj(A) / det(A), symmetric
+        c4 = xx * zz - xz * xz
+        c5 = xy * xz - xx * yz
+        c8 = xx * yy - xy * xy
+        L[i, 0] = c0 / det
+        L[i, 1] = L[i, 3] = c1 / det
+        L[i, 2] = L[i, 6] = c2 / det
+        L[i, 4] = c4 / det
+        L[i, 5] = L[i, 7] = c5 / det
+        L[i, 8] = c8 / det
 
 
 @njit(cache=True, error_model="numpy")
