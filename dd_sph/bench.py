@@ -70,8 +70,8 @@ def worker(spec):
 
     cfg = config.load(spec["job"], NO_FILES + spec["overrides"])
     sim = Simulation(cfg, out=None, threads=spec["threads"])
-    sim.setup()  # compiles (or loads from the cache) before the clock starts
-    sim.run(spec["steps"])
+    sim.run(2)  # compiles (or loads from the cache) everything a step calls, untimed
+    sim.run(spec["steps"])  # (run() restarts the timers)
     per_rank = sim.comm.gather(sim.timers.breakdown())
     loop = sim.comm.max(sim.timers.loop)
     rss = sim.comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
