@@ -291,10 +291,13 @@ class Simulation:
         # locals in (cell, id) order: a function of positions and ids alone, so a restart
         # rebuilds exactly the lists an uninterrupted run has after the same rebuild.
         # The counting sort is stable, so sorting the id order by cell gives it at once.
+        # the last build's cell arrays go first: peak memory is the rebuild's
+        self._cell = self._head = self._next = self._start = self._order = self.first = None
         by_id = np.argsort(p.id[:n], kind="stable")
         if self.cfg.neighbor.sort:
             cell = np.empty(n, dtype=np.int64)
-            cell_index(p.x[by_id], n, lo, width, self._nc, cell)
+            cell_index(p.x, n, lo, width, self._nc, cell)
+            cell = cell[by_id]  # (gathering 8 bytes a particle, not the 24 of x[by_id])
             start = np.empty(ncells + 1, dtype=np.int64)
             order = np.empty(n, dtype=np.int64)
             sorted_cells(cell, n, ncells, start, order)
