@@ -33,6 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from .errors import UserError
+
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 NO_FILES = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0",
             "output.front_column_width=0.0"]
@@ -116,8 +118,14 @@ def run_case(job, overrides, steps, ranks, threads, env_extra=None):
 
 # ---------------------------------------------------------------------------- LAMMPS
 def find_lammps(given=None):
+    """The ``lmp`` to compare with: the one given (which must exist), else the first found."""
+    if given:
+        if not Path(given).is_file():
+            raise UserError(f"--lammps {given}: no such file (omit it to look for lmp on the "
+                            "PATH, in $DD_SPH_LMP or in .venv-bench/bin)")
+        return Path(given)
     root = Path(__file__).resolve().parents[1]
-    for name in (given, os.environ.get("DD_SPH_LMP"), shutil.which("lmp"),
+    for name in (os.environ.get("DD_SPH_LMP"), shutil.which("lmp"),
                  root / ".venv-bench" / "bin" / "lmp"):
         if name and Path(name).is_file():
             return Path(name)
@@ -153,7 +161,7 @@ def lj_cases(tiny):
     return [(c, s, r, t) for c, s in sizes for r, t in layouts]
 
 
-def compile_times(tiny):
+def compile_times():
     """Wall time of a small LJ, SPH and granular run each on an empty, then a warm cache."""
     out = {}
     with tempfile.TemporaryDirectory() as cache:
@@ -174,7 +182,6 @@ def _small_jobs():
 def measure(tiny=False, lammps=None, repeat=1):
     rows = []
     lmp = find_lammps(lammps)
-    base = None
     with tempfile.TemporaryDirectory() as folder:
         for cells, steps, ranks, threads in lj_cases(tiny):
             for check in (False, True):
@@ -189,9 +196,8 @@ def measure(tiny=False, lammps=None, repeat=1):
                         row["lammps"] = run_lammps(lmp, cells, steps, ranks, threads, check, folder)
                         row["lammps_ratio"] = row["s_per_step"] / row["lammps"]
                     rows.append(row)
-        if base is None:
-            small, _ = run_case(JOBS / "lj_melt.toml", ["system.cells=[10, 10, 10]"], 2, 1, 1)
-            base = small["rss"]
+        small, _ = run_case(JOBS / "lj_melt.toml", ["system.cells=[10, 10, 10]"], 2, 1, 1)
+        base = small["rss"]
         for row in rows:
             row["rss_above_small_per_atom"] = (row["rss"] - base) / row["natoms"]
         if not tiny:
@@ -208,7 +214,7 @@ def measure(tiny=False, lammps=None, repeat=1):
                 rows.append({"case": f"{name} {rec['natoms']}", "ranks": ranks, "threads": 1,
                              **_rates(rec)})
     _efficiencies(rows)
-    return {"rows": rows, "compile": compile_times(tiny), "lammps": str(lmp) if lmp else None,
+    return {"rows": rows, "compile": compile_times(), "lammps": str(lmp) if lmp else None,
             "tiny": tiny, "date": time.strftime("%Y-%m-%d %H:%M:%S"),
             "cpus": os.cpu_count()}
 
@@ -268,7 +274,13 @@ def main(argv=None):
     if args.worker:
         worker(json.loads(args.worker))
         return 0
-    result = measure(args.tiny, args.lammps, args.repeat)
+    try:
+        if args.repeat < 1:
+            raise UserError(f"--repeat {args.repeat}: runs of each case must be >= 1")
+        result = measure(args.tiny, args.lammps, args.repeat)
+    except UserError as e:
+        print(f"ERROR: {e}", file=sys.stderr)
+        return 2
     print(table(result))
     Path(args.json).write_text(json.dumps(result, indent=1))
     print(f"wrote {args.json}")

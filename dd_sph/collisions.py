@@ -9,12 +9,8 @@ returns the highest point of its lowest surface after the bounce.
 import math
 
 from . import config
+from .forces.granular import grain_mass
 from .simulation import Simulation
-
-
-def _mass(density, r):
-    return density * 4.0 / 3.0 * math.pi * r ** 3
-
 
 def head_on(law, v0, dt, r1=1e-3, r2=1e-3, gap=2e-4, density=2500.0, duration=None):
     """(restitution, contact time) of grains of radii r1, r2 meeting at relative speed v0.
@@ -25,7 +21,7 @@ def head_on(law, v0, dt, r1=1e-3, r2=1e-3, gap=2e-4, density=2500.0, duration=No
     L = 20.0 * max(r1, r2) + gap
     x1 = [5.0 * r1, L / 2, L / 2]
     x2 = [5.0 * r1 + r1 + r2 + gap, L / 2, L / 2]
-    m1, m2 = _mass(density, r1), _mass(density, r2)
+    m1, m2 = float(grain_mass(density, r1)), float(grain_mass(density, r2))
     v1, v2 = v0 * m2 / (m1 + m2), -v0 * m1 / (m1 + m2)  # centre of mass at rest
     cfg = config.from_dict({
         "granular": {"density": density, **law, "gravity": [0.0, 0.0, 0.0]},

@@ -410,6 +410,14 @@ class Config:
             return "granular"
         return "sph" if self.sph is not None else "lj"
 
+    def _check_box_and_thermostat(self, box_need, runs):
+        """Jobs that place their particles in a given box, with no thermostat (SPH, grains)."""
+        if self.box.edges is None:
+            raise ConfigError(f"box.edges is missing: {box_need}")
+        if self.thermostat.kind != "none":
+            raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: {runs} runs have no "
+                              "thermostat")
+
     def validate(self):
         laws = [k for k in ("lj", "sph", "granular") if getattr(self, k) is not None]
         if len(laws) > 1:
@@ -423,11 +431,7 @@ class Config:
                                       "particles with [grains]")
             if self.grains is None:
                 raise ConfigError("[granular] needs [grains] with [[grains.blocks]] or grains.positions")
-            if self.box.edges is None:
-                raise ConfigError("box.edges is missing: a granular job needs the box size")
-            if self.thermostat.kind != "none":
-                raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: granular runs have "
-                                  "no thermostat")
+            self._check_box_and_thermostat("a granular job needs the box size", "granular")
             g, periodic = self.granular.gravity, self.box.periodic
             if any(g) and all(periodic[d] for d in range(3) if g[d] != 0.0):
                 axes = [("xyz")[d] for d in range(3) if g[d] != 0.0]
@@ -443,10 +447,7 @@ class Config:
                                   "and [walls]")
             if self.fluid is None:
                 raise ConfigError("[sph] needs [fluid] with dx and [[fluid.blocks]]")
-            if self.box.edges is None:
-                raise ConfigError("box.edges is missing: an SPH job needs the tank's inner size")
-            if self.thermostat.kind != "none":
-                raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: SPH runs have no thermostat")
+            self._check_box_and_thermostat("an SPH job needs the tank's inner size", "SPH")
             cfg = self if self.walls is not None else dataclasses.replace(self, walls=WallsConfig())
         else:
             for sec in ("fluid", "walls"):

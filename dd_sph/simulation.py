@@ -411,7 +411,7 @@ class Simulation:
         p = self.p
         with self.timers.section("pair"):
             self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time,
-                                           energy=energy)
+                                           self.dt, energy)
         k = first_nonfinite(p.f, p.n_local)
         self._bad_force = float(p.id[k]) if k >= 0 else -1.0
         self.force_step = self.step
@@ -610,8 +610,7 @@ class Simulation:
                                      p_max)
         if self.cfg.law == "granular":
             r = self.result
-            g = self.law.gravity
-            g = np.where(self.box.periodic, 0.0, g)  # no height along a periodic axis
+            g = np.where(self.box.periodic, 0.0, self.law.gravity)  # no height along periodic axes
             pe_grav = -float((p.mass[:n, None] * (p.x[:n] - self.box.lo) * g).sum())
             ke, pe, contacts, walls = self.comm.sum_array(np.array(
                 [ke_local, pe_grav + r["epot"], r["contacts"], float(r["wall_contacts"])]))
@@ -620,7 +619,8 @@ class Simulation:
                                           walls, overlap)
         if self.result["epot"] is None:  # forces of this step were computed without them
             with self.timers.section("pair"):
-                self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time)
+                self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time,
+                                               self.dt)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 (p.mass[:n, None] * p.v[:n]).sum(axis=0)])
         s = self.comm.sum_array(local)

@@ -55,7 +55,6 @@ class Thermo:
         return cls("sph", step=step, time=time_, dt=dt, natoms=natoms, ke=ke, pe=pe,
                    p_mean=p_mean, front=front, rho_max=rho_max, p_max=p_max)
 
-
     @classmethod
     def granular(cls, step, time_, natoms, ke, pe, contacts, wall_contacts, overlap):
         return cls("granular", step=step, time=time_, natoms=natoms, ke=ke, pe=pe,

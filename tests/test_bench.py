@@ -12,8 +12,7 @@ def test_bench_smoke_run_writes_valid_json(tmp_path):
     out = tmp_path / "bench.json"
     # env: Python's copy of the environment, without what MPI_Init (run by other test
     # modules in this process) set underneath it, which would make the children's fail
-    r = subprocess.run([sys.executable, "-m", "dd_sph.bench", "--tiny", "--json", str(out),
-                        "--lammps", str(tmp_path / "no-such-lmp")],
+    r = subprocess.run([sys.executable, "-m", "dd_sph.bench", "--tiny", "--json", str(out)],
                        capture_output=True, text=True, timeout=600, env=dict(os.environ))
     assert r.returncode == 0, r.stderr[-3000:]
     assert "s/atom-step" in r.stdout and "JIT compile" in r.stdout
@@ -27,3 +26,16 @@ def test_bench_smoke_run_writes_valid_json(tmp_path):
         assert 0 < row["efficiency"] <= 2.5  # against 1 x 1 of the same case
         assert abs(sum(row["breakdown"].values()) - 100.0) < 1.0
     assert result["compile"]["cold"] > 0 and result["compile"]["warm"] > 0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--lammps", "/no/such/lmp"], ["--lammps /no/such/lmp: no such file"]),
+    (["--repeat", "0"], ["--repeat 0", ">= 1"]),
+])
+def test_bench_bad_options_stop_with_a_message(capsys, args, words):
+    from dd_sph.bench import main
+
+    assert main(["--tiny", *args]) == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err, err

@@ -260,6 +260,12 @@ GRAIN_JOB = str(JOBS / "granular_column.toml")
     (["lj.shift=true"], ["[lj] and [granular] are given"]),
     (["system.lattice=\"fcc\""], ["[system] does not belong to a granular job"]),
     (["box.periodic=[true, true, true]"], ["only acts along periodic axes (z)", "fall forever"]),
+    (["grains.blocks[0].hi=[0.002, 0.0152, 0.0785]"], ["grains.blocks[0]", "at least the spacing"]),
+    (["grains.positions=[[0.04, 0.005, 0.05]]", "grains.radii=[-0.001]"],
+     ["grains.radii[0] = -0.001: must be > 0"]),
+    (["granular.young=0.0"], ["granular.young = 0.0: must be > 0"]),
+    (["neighbor.every=0"], ["neighbor.every = 0: must be >= 1"]),
+    (["sph.k=400.0", "lj.shift=true"], ["[lj], [sph], [granular] are given"]),
 ])
 def test_bad_granular_input_is_refused_with_a_message(capsys, override, words):
     argv = ["run", GRAIN_JOB, "--set", "output.dir=\"\"", "--set", "output.every=0",
@@ -271,10 +277,16 @@ def test_bad_granular_input_is_refused_with_a_message(capsys, override, words):
         assert w in err, err
 
 
-def test_grains_without_granular_are_refused(capsys):
-    cfg = {"grains": {"positions": [[0.1, 0.1, 0.1]]}, "box": {"edges": [1.0, 1.0, 1.0]}}
-    with pytest.raises(config.ConfigError, match=r"\[grains\] belongs to granular jobs"):
-        config.from_dict(cfg)
+@pytest.mark.parametrize("tables, words", [
+    ({"grains": {"positions": [[0.1, 0.1, 0.1]]}, "box": {"edges": [1.0, 1.0, 1.0]}},
+     r"\[grains\] belongs to granular jobs"),
+    ({"granular": {}, "box": {"edges": [1.0, 1.0, 1.0]}}, r"\[granular\] needs \[grains\]"),
+    ({"granular": {}, "grains": {"positions": [[0.1, 0.1, 0.1]]}},
+     "box.edges is missing: a granular job needs the box size"),
+])
+def test_a_granular_job_without_its_sections_is_refused(tables, words):
+    with pytest.raises(config.ConfigError, match=words):
+        config.from_dict(tables)
 
 
 def test_a_grain_thrown_through_a_wall_is_named():

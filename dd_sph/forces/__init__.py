@@ -3,7 +3,7 @@
 A law class has ``cutoff``, ``default_skin``, ``integrator`` (``verlet`` or
 ``euler``), ``default_dt``, ``extra_fields`` (per-particle arrays it needs), ``forward_fields``
 (what the halo refreshes every step), ``velocity_dependent`` (the step then
-predicts the velocities ``vt`` the forces see) and ``compute(p, nbr, first, forward, t)``
+predicts the velocities ``vt`` the forces see) and ``compute(p, nbr, first, forward, t, dt, energy)``
 (the half list in CSR: the neighbours of local ``i`` are ``nbr[first[i]:first[i + 1]]``).
 Adding a law is its own file and one line here.
 """

@@ -217,6 +217,11 @@ def hertz_eta(e, tol=1e-10):
     return 0.5 * (lo + hi)
 
 
+def grain_mass(density, radius):
+    """density 4/3 pi R^3."""
+    return density * 4.0 / 3.0 * math.pi * np.asarray(radius, dtype=np.float64) ** 3
+
+
 def hooke_gamma_rel(e):
     """gamma / sqrt(K m_eff) = 2 beta_hat for a restitution e of the linear spring-dashpot."""
     le = math.log(e)
@@ -257,20 +262,21 @@ class Granular:
         self.walls = np.array([not periodic[d] for d in range(3) for _ in range(2)], dtype=np.bool_)
         lo = np.asarray(cfg.box.origin, dtype=np.float64)
         self.lo, self.hi = lo, lo + np.asarray(cfg.box.edges, dtype=np.float64)
-        m_min = g.density * 4.0 / 3.0 * math.pi * r_min ** 3
+        m_min = float(grain_mass(g.density, r_min))
         if self.hertz:  # a tenth of the Rayleigh time of the smallest grain
             self.default_dt = 0.1 * rayleigh_time(r_min, g.density, g.young, g.poisson)
         else:  # a 50th of the undamped contact time of two of the lightest grains
             self.default_dt = math.pi * math.sqrt(0.5 * m_min / g.stiffness) / 50.0
-        self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else self.default_dt
 
     def mass_of(self, radius):
-        return self.density * 4.0 / 3.0 * math.pi * np.asarray(radius) ** 3
+        return grain_mass(self.density, radius)
 
-    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
-        """Forces on the locals; returns this rank's contact energy, contacts, worst overlap."""
-        epot, contacts, walls, worst = granular_forces(
+    def compute(self, p, nbr, first, forward, t, dt, energy=True):
+        """Forces on the locals; returns this rank's contact energy, contacts, worst overlap
+        (``dt`` weighs the linear dashpot at the start and end of a contact)."""
+        epot, contacts, wall_contacts, worst = granular_forces(
             p.x, p.vt, p.radius, p.mass, p.n_local, nbr, first, self.hertz, self.K, self.gamma,
-            self.gamma_rel, self.kcoef, self.A, self.eta, self.dt, self.walls, self.lo, self.hi,
+            self.gamma_rel, self.kcoef, self.A, self.eta, dt, self.walls, self.lo, self.hi,
             self.gravity, p.f)
-        return {"epot": epot, "contacts": contacts, "wall_contacts": walls, "overlap": worst}
+        return {"epot": epot, "contacts": contacts, "wall_contacts": wall_contacts,
+                "overlap": worst}

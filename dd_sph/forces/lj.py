@@ -164,9 +164,9 @@ class LJ:
         self.cutoff = self.tables.cutoff
         self.ntypes = cfg.lj.ntypes
 
-    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
+    def compute(self, p, nbr, first, forward, t, dt, energy=True):
         """Forces on the locals; with ``energy``, this rank's potential energy and virial
-        too (else None: they cost a fifth of the loop and most steps print nothing)."""
+        too (else None: they cost a tenth of the pair loop and most steps print nothing)."""
         tb = self.tables
         nchunks = numba.get_num_threads()
         bounds = row_chunks(first, p.n_local, nchunks)

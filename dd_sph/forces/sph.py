@@ -302,7 +302,7 @@ class SPH:
             return self.gravity
         return self.gravity * 0.5 * (math.sin((t / tr - 0.5) * math.pi) + 1.0)
 
-    def compute(self, p, nbr, first, forward, t=0.0, energy=True):
+    def compute(self, p, nbr, first, forward, t, dt, energy=True):
         """The SPH stage sequence; returns this rank's largest |a| and |v| (mobile particles)."""
         n = p.n_local
         sph_density(p.x, p.mass, n, nbr, first, self.h, p.rho)
