@@ -53,12 +53,13 @@ def random_fluid(n=500, seed=1):
     return x, v, mass
 
 
-def density(x, mass, nbr, nn, h):
+def density(x, mass, nbr, nn, h, fixed=None):
     """The density, and the pairs within h with their kernel factors, as the SPH stage makes them."""
-    n, m = len(x), int(nn[len(x)]) - int(nn[0])
+    n, m = len(x), int(nn[len(x)]) - int(nn[0]) + 1
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     grad, lap = np.empty(m), np.empty(m)
-    sph_density(x, mass, n, nbr, nn, h, rho, near, near_first, grad, lap)
+    fixed = np.zeros(n, np.int8) if fixed is None else fixed
+    sph_density(x, mass, fixed, n, nbr, nn, h, rho, near, near_first, grad, lap)
     return rho, (near, near_first, grad, lap)
 
 
@@ -85,6 +86,15 @@ def test_density_equals_brute_force_sum():
     r = np.sqrt(r2[i, j])
     assert np.allclose(grad[: len(j)], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
     assert np.allclose(lap[: len(j)], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
+    # with a floor of fixed particles: the same density, and the pairs of two fixed ones left out
+    fixed = (x[:, 1] < 0.5).astype(np.int8)
+    rho_f, (near, near_first, _, _) = density(x, mass, nbr, nn, h, fixed)
+    assert np.array_equal(rho_f, rho)
+    i = np.repeat(np.arange(len(x)), np.diff(near_first[: len(x) + 1]))
+    j = near[: near_first[len(x)]]
+    both = fixed[a].astype(bool) & fixed[b].astype(bool)
+    assert 0 < both.sum() < len(a)
+    assert {(min(p, q), max(p, q)) for p, q in zip(i, j)} == set(zip(a[~both], b[~both]))
 
 
 def test_pair_forces_are_antisymmetric_momentum_conserved():
@@ -149,7 +159,7 @@ def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():
 
 def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller):
     """The force equations of dd_sph/forces/sph.py summed over all pairs with numpy:
-    Bonet-Lok L_i (identity where fixed or det A_i < 0.1), then
+    Bonet-Lok L_i (identity where fixed or det A_i < 0.1), then, over the pairs not both fixed,
     F_i = m_i g + sum_j [m_i m_j (P_ij + Pi_ij) s_ij (L_i + L_j)/2 d_ij + mu V_i V_j lapW (v_j - v_i)]
     with d = x_i - x_j, -grad W = s d, P_ij = p_i/rho_i^2 + p_j/rho_j^2 (Monaghan) or
     (p_i + p_j) / (2 rho_i rho_j) (Müller), Pi_ij = -alpha c mu_ij / rho_bar for approaching pairs."""
@@ -157,11 +167,12 @@ def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller):
     r2 = (d ** 2).sum(-1)
     inside = (r2 < h * h) & (r2 > 0)
     r = np.sqrt(np.where(inside, r2, 1.0))
+    moves = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))
     cg = 45 / (np.pi * h ** 6)
     s = np.where(inside, cg * (h - r) ** 2 / r, 0.0)
     lap = np.where(inside, cg * (h - r), 0.0)
     vol = mass / rho
-    A = np.einsum("j,ij,ija,ijb->iab", vol, s, d, d)
+    A = np.einsum("j,ij,ija,ijb->iab", vol, s * moves, d, d)
     L = np.array([np.eye(3) if fixed[i] or np.linalg.det(A[i]) < 0.1 else np.linalg.inv(A[i])
                   for i in range(len(x))])
     mm = mass[:, None] * mass[None, :]
@@ -176,6 +187,7 @@ def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller):
     Pi = np.where(vr < 0, -alpha * c * mu_ij / (0.5 * (rho[:, None] + rho[None, :])), 0.0)
     e = 0.5 * np.einsum("ijab,ijb->ija", L[:, None] + L[None, :], d)
     f = (mm * (P + Pi) * s)[..., None] * e - (mu * vol[:, None] * vol[None, :] * lap)[..., None] * dv
+    f *= moves[..., None]  # two fixed particles: no force (a wall's F is the fluid's on it)
     return f.sum(1) + np.where(fixed[:, None] == 1, 0.0, mass[:, None] * g)
 
 
@@ -187,7 +199,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller):
     h, mu, alpha, c, g = 0.45, 0.3, 0.4, 12.0, np.array([0.0, -9.81, 0.0])
     fixed = (x[:, 1] < 0.3).astype(np.int8)  # a floor of fixed particles
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    rho, pairs = density(x, mass, nbr, nn, h)
+    rho, pairs = density(x, mass, nbr, nn, h, fixed)
     p = 30.0 * (rho - rho.mean())
     vol, q = volumes(mass, rho, p)
     L = np.empty((len(x), 9))
