@@ -325,6 +325,8 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.build(p)
         self._build_list(lo, width, nc)
+        if hasattr(self.law, "rebuilt"):  # a law that derives its own lists from this one
+            self.law.rebuilt(p, self.nbr, self.first)
         self.x_built = p.x[:p.n_local].astype(np.float32)
         self.built_step = self.step
         self.dangerous += self._moved_before

@@ -63,6 +63,27 @@ def test_hydrostatic_tank_pressure_and_density():
     assert np.mean(spread) < 0.03, np.mean(spread)
 
 
+def test_densities_of_walls_and_fluid_stay_the_summation_after_rebuilds():
+    """The pairs of two fixed particles are summed once per list build; after a run
+    with rebuilds, every local's density still equals sum_j m_j W(r_ij) over all rows
+    (locals and ghosts, the periodic images among them), walls under the fluid too."""
+    sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES]),
+                     out=None).run(300)
+    assert sim.nbuilds > 1
+    sim._rebuild()
+    sim.law.compute(sim.p, sim.nbr, sim.first, sim._forward, sim.time, sim.dt)
+    p, h = sim.p, sim.law.h
+    n, nt = p.n_local, p.n_total
+    wet = np.zeros(n, bool)
+    for rows in np.array_split(np.arange(0, n, 7), 8):  # every 7th local (walls among them)
+        r2 = ((p.x[rows, None, :] - p.x[None, :nt, :]) ** 2).sum(-1)
+        w = np.where(r2 < h * h, 315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3, 0.0)
+        assert np.allclose(p.rho[rows], w @ p.mass[:nt], rtol=1e-12)  # poly6 summed
+        wet[rows] = (r2[:, p.fixed[:nt] == 0] < h * h).any(1)
+    wall = p.fixed[:n] == 1
+    assert 0 < (wall & wet).sum() < wall[::7].sum()  # walls with fluid near and without
+
+
 def test_dam_break_front_follows_martin_and_moyce(tmp_path):
     out = tmp_path / "dam"
     sets = [a for s in COARSE_DAM + [f"output.dir=\"{out}\""] for a in ("--set", s)]

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from dd_sph.forces.sph import (lattice_mass, poly6, sph_density, sph_forces, sph_volumes,
-                               spiky_gradient_factor, viscosity_laplacian)
+from dd_sph.forces.sph import (lattice_mass, poly6, sph_density, sph_fixed_pairs, sph_forces,
+                               sph_volumes, spiky_gradient_factor, viscosity_laplacian)
 from test_neighbour_lists import build
 
 
@@ -59,7 +59,9 @@ def density(x, mass, nbr, nn, h, fixed=None):
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     grad, lap = np.empty(m), np.empty(m)
     fixed = np.zeros(n, np.int8) if fixed is None else fixed
-    sph_density(x, mass, fixed, n, nbr, nn, h, rho, near, near_first, grad, lap)
+    nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
+    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, nbr_m, first_m, rho_start)
+    sph_density(x, mass, n, nbr_m, first_m, h, rho_start, rho, near, near_first, grad, lap)
     return rho, (near, near_first, grad, lap)
 
 
@@ -86,10 +88,11 @@ def test_density_equals_brute_force_sum():
     r = np.sqrt(r2[i, j])
     assert np.allclose(grad[: len(j)], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
     assert np.allclose(lap[: len(j)], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
-    # with a floor of fixed particles: the same density, and the pairs of two fixed ones left out
+    # with a floor of fixed particles: the same density (their pairs summed once per build,
+    # in another order), and the pairs of two fixed ones left out of the kept pairs
     fixed = (x[:, 1] < 0.5).astype(np.int8)
     rho_f, (near, near_first, _, _) = density(x, mass, nbr, nn, h, fixed)
-    assert np.array_equal(rho_f, rho)
+    assert np.allclose(rho_f, expect, rtol=1e-13)
     i = np.repeat(np.arange(len(x)), np.diff(near_first[: len(x) + 1]))
     j = near[: near_first[len(x)]]
     both = fixed[a].astype(bool) & fixed[b].astype(bool)

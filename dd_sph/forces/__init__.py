@@ -5,6 +5,8 @@ A law class has ``cutoff``, ``default_skin``, ``integrator`` (``verlet`` or
 (what the halo refreshes every step), ``velocity_dependent`` (the step then
 predicts the velocities ``vt`` the forces see) and ``compute(p, nbr, first, forward, t, dt, energy)``
 (the half list in CSR: the neighbours of local ``i`` are ``nbr[first[i]:first[i + 1]]``).
+A law may also have ``rebuilt(p, nbr, first)``, called after every list build with the
+new list (SPH sums the pairs of two fixed particles there, once per build).
 Adding a law is its own file and one line here.
 """
 from .granular import Granular

@@ -81,16 +81,51 @@ def viscosity_laplacian(r, h):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_density(x, mass, fixed, nlocal, nbr, first, h, rho, near, near_first, grad, lap):
-    """rho_i = m_i W(0) + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half list).
+def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_start):
+    """Once per list build: split off the pairs of two fixed particles, whose distance
+    never changes. Their density terms are summed here, with each local's own term,
+    into ``rho_start`` (rho_start_i = m_i W(0) + sum_{j, i and j fixed} m_j W(r_ij)); the
+    other pairs are copied, row by row, to ``nbr_m`` (row i's are
+    ``nbr_m[first_m[i]:first_m[i + 1]]``), the list the density pass of every step walks.
+    A wall thus costs its density, forces and gradient sums only where fluid is near
+    (the pairs of two fixed particles would only move what never moves)."""
+    h2 = h * h
+    c = 315.0 / (64.0 * math.pi * h ** 9)
+    for i in range(nlocal):
+        rho_start[i] = mass[i] * _poly6(0.0, h2, c)
+    m = 0
+    for i in range(nlocal):
+        first_m[i] = m
+        xi, yi, zi, mi, wall = x[i, 0], x[i, 1], x[i, 2], mass[i], fixed[i] != 0
+        acc = 0.0
+        for k in range(first[i], first[i + 1]):
+            j = nbr[k]
+            if wall and fixed[j] != 0:
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                w = _poly6(dx * dx + dy * dy + dz * dz, h2, c)
+                acc += mass[j] * w
+                if j < nlocal:
+                    rho_start[j] += mi * w
+            else:
+                nbr_m[m] = j
+                m += 1
+        rho_start[i] += acc
+    first_m[nlocal] = m
+
+
+@njit(cache=True, error_model="numpy")
+def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, grad, lap):
+    """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
+    list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
+    and the start values that hold those and the particle's own term).
 
     It also writes the pairs with 0 < r_ij < h, row by row, to ``near`` (row i's are
     ``near[near_first[i]:near_first[i + 1]]``), with their spiky gradient factor
     ``grad`` (-grad W = grad * (x_i - x_j)) and viscosity Laplacian ``lap``, so that the
     later pair loops of the step visit only those (the Verlet list also holds the
-    skin's pairs, half of it) and take no square root. Pairs of two fixed particles
-    are left out of ``near``: they count for the walls' density, but their forces and
-    gradient sums would only move what never moves.
+    skin's pairs, half of it) and take no square root.
     The loop has no branch on the distance, which half of the list's pairs would
     mispredict (15 % faster): W takes max(h^2 - r^2, 0), ``rho`` is written for every
     row j, ghosts too (``rho`` holds ``len(rho)`` >= every j rows; the ghosts' are
@@ -103,13 +138,13 @@ def sph_density(x, mass, fixed, nlocal, nbr, first, h, rho, near, near_first, gr
     c = 315.0 / (64.0 * math.pi * h ** 9)
     cg = 45.0 / (math.pi * h ** 6)
     for i in range(nlocal):
-        rho[i] = mass[i] * _poly6(0.0, h2, c)
+        rho[i] = rho_start[i]
     for i in range(nlocal, len(rho)):
         rho[i] = 0.0
     m = 0
     for i in range(nlocal):
         near_first[i] = m
-        xi, yi, zi, mi, mobile = x[i, 0], x[i, 1], x[i, 2], mass[i], fixed[i] == 0
+        xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
         acc = 0.0
         for k in range(first[i], first[i + 1]):
             j = nbr[k]
@@ -126,7 +161,7 @@ def sph_density(x, mass, fixed, nlocal, nbr, first, h, rho, near, near_first, gr
             near[m] = j
             grad[m] = cg * u * u / r
             lap[m] = cg * u
-            m += (r2 < h2) & (r2 > 0.0) & (mobile | (fixed[j] == 0))
+            m += (r2 < h2) & (r2 > 0.0)
         rho[i] += acc
     near_first[nlocal] = m
 
@@ -352,11 +387,16 @@ class SPH:
         self.gravity_ramp = s.gravity_ramp
         self.gravity = np.array(s.gravity, dtype=np.float64)
         self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
-        # this step's pairs within h and their kernel factors (sph_density)
+        # the list without the pairs of two fixed particles and the density's start values
+        # (sph_fixed_pairs, at every build); this step's pairs within h and their kernel
+        # factors (sph_density)
+        self._nbr = np.empty(0, dtype=np.int32)
+        self._first = np.empty(0, dtype=np.int64)
+        self._rho_start = np.empty(0)
         self._near = np.empty(0, dtype=np.int32)
         self._grad = np.empty(0)
         self._lap = np.empty(0)
-        self._near_first = np.empty(1, dtype=np.int64)
+        self._near_first = np.empty(0, dtype=np.int64)
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
 
@@ -369,19 +409,30 @@ class SPH:
             return self.gravity
         return self.gravity * 0.5 * (math.sin((t / tr - 0.5) * math.pi) + 1.0)
 
-    def compute(self, p, nbr, first, forward, t, dt, energy=True):
-        """The SPH stage sequence; returns this rank's largest |a| and |v| (mobile particles)."""
+    def rebuilt(self, p, nbr, first):
+        """After every list build: the pairs of two fixed particles summed once into the
+        density's start values, the others kept as this law's list (:func:`sph_fixed_pairs`)."""
         n = p.n_local
-        pairs = int(first[n]) - int(first[0])
-        if len(self._near) <= pairs:  # the Verlet list's storage and one row, grown with it
+        if len(self._nbr) < len(nbr):  # grown with the Verlet list's storage, never per step
+            self._nbr = np.empty(len(nbr), dtype=nbr.dtype)
             self._near = np.empty(len(nbr) + 1, dtype=nbr.dtype)
             self._grad = np.empty(len(nbr) + 1)
             self._lap = np.empty(len(nbr) + 1)
-        if len(self._near_first) < n + 1:
+        if len(self._first) < n + 1:
+            self._first = np.empty(n + 1, dtype=first.dtype)
             self._near_first = np.empty(n + 1, dtype=np.int64)
+            self._rho_start = np.empty(n)
+        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self._nbr, self._first,
+                        self._rho_start)
+
+    def compute(self, p, nbr, first, forward, t, dt, energy=True):
+        """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
+        ``first`` are the Verlet list it was made from); returns this rank's largest |a|
+        and |v| (mobile particles)."""
+        n = p.n_local
         near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
-        sph_density(p.x, p.mass, p.fixed, n, nbr, first, self.h, p.rho, near, near_first, grad,
-                    lap)
+        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self._rho_start, p.rho,
+                    near, near_first, grad, lap)
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         forward(("rho", "p"))
         if len(self._vol) < p.n_total:
