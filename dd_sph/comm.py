@@ -6,15 +6,20 @@ makes the ghosts at a rebuild and replays the same plan between rebuilds
 ``Halo`` / ``Gather``: first one swap per x face with the left and right rank
 (the sender applies the periodic shift, ``pbc[iswap]`` in LAMMPS), then the y
 and z faces, which are swaps with itself and also image the x ghosts, so that
-edge and corner images exist. ``Migration`` hands particles that left the slab
+edge and corner images exist. ``reverse`` replays the plan backwards and adds what
+the ghost rows gathered to their sources (``reverse_comm``), for laws that hold each
+local-ghost pair once (``newton``). ``Migration`` hands particles that left the slab
 to the rank that owns them. On one rank every swap is with itself and a send
 is a copy.
 """
+import math
 import os
 import sys
 import traceback
 
 import numpy as np
+
+from .kernels.rows import add_rows, gather_rows
 
 # A process started without a launcher (one rank, `python script.py`) is an Open MPI
 # singleton, which by default first starts a runtime daemon so that it could spawn more
@@ -127,12 +132,13 @@ class _Swap:
     """One exchange of the plan: local rows ``src`` go to ``dest`` shifted by ``shift``;
     ``count`` rows from ``source`` land at rows ``start:start + count``."""
 
-    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buf")
+    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buf", "back")
 
     def __init__(self, src, shift, dest, source, tag):
         self.src, self.shift, self.dest, self.source, self.tag = src, shift, dest, source, tag
         self.start = self.count = 0
         self.buf = {}  # persistent send buffers of forward(), one per field
+        self.back = {}  # persistent receive buffers of reverse(), one per row shape
 
 
 class HaloPlan:
@@ -183,15 +189,25 @@ class HaloPlan:
         self.swaps.append(s)
 
     def _move(self, p, s, name, keep=True):
-        """One field of one swap; ``keep`` holds on to the send buffer (forward's fields:
-        no allocation per step), else it is a temporary (the fields only a build sends)."""
+        """One field of one swap. ``keep``: forward's fields (float rows), moved by the
+        rows kernel, straight into the ghost rows on a swap with this rank itself, else
+        through a persistent send buffer (no allocation per step); the fields only a
+        build sends go through a temporary."""
         a = getattr(p, name)
-        buf = s.buf.get(name)
-        if buf is None or buf.shape[0] != len(s.src):
-            buf = np.empty((len(s.src),) + a.shape[1:], dtype=a.dtype)
-            if keep:
-                s.buf[name] = buf
-        np.take(a, s.src, axis=0, out=buf)
+        if keep:
+            rows = _rows(a)
+            if s.dest == self.comm.rank and s.source == self.comm.rank:
+                # (the sources all lie before the ghosts)
+                gather_rows(rows, s.src, rows[s.start:s.start + s.count])
+                if name == "x":
+                    a[s.start:s.start + s.count] += s.shift
+                return
+            buf = s.buf.get(name)
+            if buf is None or buf.shape[0] != len(s.src):
+                buf = s.buf[name] = np.empty((len(s.src),) + a.shape[1:], dtype=a.dtype)
+            gather_rows(rows, s.src, _rows(buf))
+        else:
+            buf = np.take(a, s.src, axis=0)
         if name == "x":
             buf += s.shift
         self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
@@ -205,6 +221,35 @@ class HaloPlan:
         for s in self.swaps:
             for name in fields:
                 self._move(p, s, name)
+
+    def reverse(self, arrays):
+        """Add each array's ghost rows to the rows they were made from, replaying the plan
+        backwards (LAMMPS' ``reverse_comm``): a ghost imaged again across y or z first
+        hands its sum to its x-ghost source, which then hands everything to its owner.
+        ``arrays``: per-row sums (forces, densities) that hold every row this rank has.
+        Afterwards the locals hold their whole sums (the ghost rows: partial sums, scratch).
+        """
+        for s in reversed(self.swaps):
+            for a in arrays:
+                rows = _rows(a)
+                ghosts = rows[s.start:s.start + s.count]
+                if s.dest == self.comm.rank and s.source == self.comm.rank:
+                    add_rows(rows, s.src, ghosts)
+                    continue
+                key = (rows.shape[1], a.dtype.str)
+                back = s.back.get(key)
+                if back is None or back.shape[0] != len(s.src):
+                    back = s.back[key] = np.empty((len(s.src), rows.shape[1]), dtype=a.dtype)
+                # the ghosts go back to where they came from; this rank's rows that another
+                # rank holds as ghosts come back from there
+                self.comm.sendrecv(ghosts, s.source, back, s.dest,
+                                   TAG_TO_LEFT + TAG_TO_RIGHT - s.tag)
+                add_rows(rows, s.src, back)
+
+
+def _rows(a):
+    """The 2D view (rows, values per row) of a field's contiguous array."""
+    return a.reshape(a.shape[0], math.prod(a.shape[1:]))
 
 
 class Migration:

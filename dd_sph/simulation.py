@@ -14,6 +14,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numba
 import numpy as np
@@ -135,6 +136,9 @@ class Simulation:
         if state is None and cfg.law == "lj" and not cfg.system.velocities:
             self._thermalise(cfg.system.temperature)  # generated velocities: exactly T
         self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
+        # what the law sees of the halo; a law with ``newton`` holds each local-ghost pair once
+        self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse)
+        self.newton = getattr(self.law, "newton", False)
         self.migration = Migration(self.comm, self.slabs)
         self.balancer = (Balancer(cfg.balance, self.comm, self.slabs, self.rlist, bounds_loaded)
                          if cfg.balance.mode != "off" and self.comm.size > 1 else None)
@@ -326,7 +330,7 @@ class Simulation:
             self.halo.build(p)
         self._build_list(lo, width, nc)
         if hasattr(self.law, "rebuilt"):  # a law that derives its own lists from this one
-            self.law.rebuilt(p, self.nbr, self.first)
+            self.law.rebuilt(p, self.nbr, self.first, self.ghosts)
         self.x_built = p.x[:p.n_local].astype(np.float32)
         self.built_step = self.step
         self.dangerous += self._moved_before
@@ -372,7 +376,7 @@ class Simulation:
             sorted_cells(cell, nt, ncells, start, order)
         self.nbr, self.first, self._maxn = verlet_list(
             p.x, p.n_local, cell, nc, CELL_REACH, linked, head, nxt, start, order,
-            self.rlist ** 2, self._maxn, self.nbr)
+            self.rlist ** 2, self._maxn, self.nbr, p.id, self.newton)
         if self.comm.max(self.nbr is None):  # every rank stops with the same message
             raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "
                             "list's 32-bit offsets hold; use more ranks")
@@ -460,11 +464,15 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.forward(self.p, fields)
 
+    def _reverse(self, arrays):
+        with self.timers.section("comm"):
+            self.halo.reverse(arrays)
+
     def _forces(self, energy=True):
         p = self.p
         before = self.timers.t["pair"]  # (the halo forwards inside count as comm)
         with self.timers.section("pair"):
-            self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time,
+            self.result = self.law.compute(p, self.nbr, self.first, self.ghosts, self.time,
                                            self.dt, energy)
         self._force_time += self.timers.t["pair"] - before
         k = first_nonfinite(p.f, p.n_local)
@@ -708,7 +716,7 @@ class Simulation:
                                           walls, overlap)
         if self.result["epot"] is None:  # forces of this step were computed without them
             with self.timers.section("pair"):
-                self.result = self.law.compute(p, self.nbr, self.first, self._forward, self.time,
+                self.result = self.law.compute(p, self.nbr, self.first, self.ghosts, self.time,
                                                self.dt)
         local = np.concatenate([[ke_local, self.result["epot"], self.result["virial"]],
                                 momentum(p.v, p.mass, n)])

@@ -77,6 +77,23 @@ def check_halo(mpi_comm, periodic_x):
     corner = len(x) - 3
     count = comm.sum(int(np.sum(p.id[p.n_local:p.n_total] == corner)))
     assert count == (7 if periodic_x else 3)
+    # reverse adds what the ghost rows hold to their owners, through the same images:
+    # every particle receives the sum, over all ranks, of the values of its ghosts
+    vals = np.random.default_rng(4 + comm.rank).normal(size=(p.n_total, 3))
+    vals[:p.n_local] = 0.0
+    scalar = vals[:, 0].copy()
+    mine = dict(zip(p.id[:p.n_local].tolist(), range(p.n_local)))
+    sent = comm.mpi.allgather((p.id[g].copy(), vals[g].copy()))
+    halo.reverse((vals, scalar))
+    expect = np.zeros((p.n_local, 3))
+    for ids, v in sent:
+        for i, row in zip(ids.tolist(), v):
+            if i in mine:
+                expect[mine[i]] += row
+    assert np.abs(vals[:p.n_local] - expect).max() < 1e-12
+    assert np.abs(scalar[:p.n_local] - expect[:, 0]).max() < 1e-12
+    imaged = set(np.concatenate([ids for ids, _ in sent]).tolist())
+    assert comm.sum(int(np.count_nonzero(expect[:, 0]))) == len(imaged) > 0
 
 
 def check_migration(mpi_comm):

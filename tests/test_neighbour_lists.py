@@ -151,6 +151,32 @@ def test_periodic_lists_equal_minimum_image_brute_force(layout, seed):
     assert got == min_image_directed_pairs(x, ids, edges, rc + skin)
 
 
+@pytest.mark.parametrize("layout", ["linked", "sorted"])
+def test_a_newton_list_holds_every_pair_once_over_locals_and_ghosts(layout):
+    """With ``newton`` (the SPH law's list) a local-ghost pair is kept only in the row of
+    the smaller id: every minimum-image pair is in the list exactly once."""
+    rc, skin = 1.2, 0.3
+    edges = np.array([3.1, 3.9, 3.05])
+    x = random_positions(300, edges, 21)
+    cfg = make_config(system={"lattice": "none", "positions": x.tolist(), "temperature": 0.0},
+                      box={"edges": edges.tolist()},
+                      lj={"pairs": [{"types": [0, 0], "cutoff": rc}]},
+                      neighbor={"skin": skin, "cell_list": layout})
+    sim = Simulation(cfg, out=None)
+    sim.newton = True
+    sim._rebuild()
+    p = sim.p
+    got = sorted((min(a, b), max(a, b)) for a, b in
+                 ((int(p.id[i]), int(p.id[sim.nbr[k]])) for i in range(p.n_local)
+                  for k in range(sim.first[i], sim.first[i + 1])))
+    ghost_pairs = sum(int(np.count_nonzero(sim.nbr[sim.first[i]:sim.first[i + 1]] >= p.n_local))
+                      for i in range(p.n_local))
+    assert ghost_pairs > 100  # pairs across the periodic faces are in it
+    expect = [(a, b) for a, b in min_image_directed_pairs(x, np.arange(len(x)), edges, rc + skin)
+              if a < b]
+    assert got == expect
+
+
 def _melt(every, check, temperature=1.44):
     from conftest import make_config
     from dd_sph.simulation import Simulation

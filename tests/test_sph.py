@@ -8,12 +8,13 @@ import pytest
 
 from dd_sph import config
 from dd_sph.dam_break import experiment
-from dd_sph.forces.sph import sph_gradient_correction, spiky_gradient_factor
+from dd_sph.forces.sph import spiky_gradient_factor
 from dd_sph.simulation import Simulation
 from conftest import NO_FILES
 from mpirun import run_parallel, run_python
 from test_neighbour_lists import build
-from test_sph_kernels import density, volumes
+from test_sph_kernels import (brute_force_correction, brute_force_forces, correction, density,
+                              volumes)
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 COARSE_DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
@@ -27,9 +28,8 @@ def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles()
     h = 0.2
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.ones(3), maxn=400)
     rho, (near, near_first, grad_w, _) = density(x, mass, nbr, nn, h)
-    L = np.empty((len(x), 9))
     vol, _ = volumes(mass, rho, rho)
-    sph_gradient_correction(x, vol, np.zeros(len(x), np.int8), len(x), near, near_first, grad_w, L)
+    L = correction(x, vol, np.zeros(len(x), np.int8), near, near_first, grad_w)
     grad = np.array([0.3, -1.7, 2.2])
     fval = x @ grad
     d = x[:, None, :] - x[None, :, :]
@@ -63,23 +63,33 @@ def test_hydrostatic_tank_pressure_and_density():
     assert np.mean(spread) < 0.03, np.mean(spread)
 
 
-def test_densities_of_walls_and_fluid_stay_the_summation_after_rebuilds():
-    """The pairs of two fixed particles are summed once per list build; after a run
-    with rebuilds, every local's density still equals sum_j m_j W(r_ij) over all rows
-    (locals and ghosts, the periodic images among them), walls under the fluid too."""
+def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_after_rebuilds():
+    """The pairs of two fixed particles are summed once per list build, and each
+    local-ghost pair is in the list once (its share of the ghost goes back to the owner,
+    ``reverse``); after a run with rebuilds, every local's density still equals
+    sum_j m_j W(r_ij) over all rows (locals and ghosts, the periodic images among them),
+    walls under the fluid too, and its L and F the equations summed over all rows."""
     sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES]),
                      out=None).run(300)
     assert sim.nbuilds > 1
     sim._rebuild()
-    sim.law.compute(sim.p, sim.nbr, sim.first, sim._forward, sim.time, sim.dt)
-    p, h = sim.p, sim.law.h
+    sim.law.compute(sim.p, sim.nbr, sim.first, sim.ghosts, sim.time, sim.dt)
+    p, law = sim.p, sim.law
     n, nt = p.n_local, p.n_total
+    assert np.count_nonzero(sim.nbr[:sim.first[n]] >= n) > n  # pairs with ghosts are in it
+    x, mass, fixed, rho = p.x[:nt], p.mass[:nt], p.fixed[:nt], p.rho[:nt]
+    L = p.L[:nt].reshape(nt, 3, 3)  # the ghosts' are their owners' (forwarded)
     wet = np.zeros(n, bool)
-    for rows in np.array_split(np.arange(0, n, 7), 8):  # every 7th local (walls among them)
-        r2 = ((p.x[rows, None, :] - p.x[None, :nt, :]) ** 2).sum(-1)
-        w = np.where(r2 < h * h, 315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3, 0.0)
-        assert np.allclose(p.rho[rows], w @ p.mass[:nt], rtol=1e-12)  # poly6 summed
-        wet[rows] = (r2[:, p.fixed[:nt] == 0] < h * h).any(1)
+    for rows in np.array_split(np.arange(0, n, 7), 16):  # every 7th local (walls among them)
+        r2 = ((x[rows, None, :] - x[None, :, :]) ** 2).sum(-1)
+        w = np.where(r2 < law.h ** 2, 315.0 / (64.0 * np.pi * law.h ** 9) * (law.h ** 2 - r2) ** 3, 0.0)
+        assert np.allclose(rho[rows], w @ mass, rtol=1e-12)  # poly6 summed
+        wet[rows] = (r2[:, fixed == 0] < law.h ** 2).any(1)
+        assert np.allclose(L[rows], brute_force_correction(x, mass / rho, fixed, law.h, rows),
+                           rtol=1e-9, atol=1e-9)
+        f = brute_force_forces(x, p.v[:nt], mass, rho, p.p[:nt], fixed, law.h, law.mu,
+                               law.gravity_at(sim.time), law.alpha, law.c, False, rows, L)
+        assert np.allclose(p.f[rows], f, rtol=1e-9, atol=1e-9 * np.abs(f).max())
     wall = p.fixed[:n] == 1
     assert 0 < (wall & wet).sum() < wall[::7].sum()  # walls with fluid near and without
 
@@ -108,14 +118,15 @@ def test_sph_run_does_not_depend_on_rank_count(tmp_path):
     job = tmp_path / "job.json"
     job.write_text(json.dumps(raw))
     got = {}
-    for n in (1, 2):
+    for n in (1, 2, 3):
         out = tmp_path / f"out{n}.npz"
         r = run_parallel("run_and_dump.py", [job, out, 50], n)
         assert r.returncode == 0, r.stderr[-3000:]
         got[n] = dict(np.load(out))
-    assert np.array_equal(got[1]["id"], got[2]["id"])
-    assert np.abs(got[1]["x"] - got[2]["x"]).max() < 1e-9
-    assert np.abs(got[1]["v"] - got[2]["v"]).max() < 1e-9
+    for n in (2, 3):
+        assert np.array_equal(got[1]["id"], got[n]["id"])
+        assert np.abs(got[1]["x"] - got[n]["x"]).max() < 1e-9
+        assert np.abs(got[1]["v"] - got[n]["v"]).max() < 1e-9
     moved = np.abs(got[1]["v"]).max()
     assert moved > 1e-3  # the column has started to fall
 

@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from dd_sph.forces.sph import (lattice_mass, poly6, sph_density, sph_fixed_pairs, sph_forces,
-                               sph_volumes, spiky_gradient_factor, viscosity_laplacian)
+from dd_sph.forces.sph import (lattice_mass, poly6, sph_correction_inverse, sph_correction_sums,
+                               sph_density, sph_fixed_pairs, sph_forces, sph_volumes,
+                               spiky_gradient_factor, viscosity_laplacian)
 from test_neighbour_lists import build
 
 
@@ -65,6 +66,14 @@ def density(x, mass, nbr, nn, h, fixed=None):
     return rho, (near, near_first, grad, lap)
 
 
+def correction(x, vol, fixed, near, near_first, grad):
+    """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
+    A, L = np.empty((len(x), 6)), np.empty((len(x), 9))
+    sph_correction_sums(x, vol, len(x), near, near_first, grad, A)
+    sph_correction_inverse(A, fixed, len(x), L)
+    return L
+
+
 def volumes(mass, rho, p):
     vol, q = np.empty(len(rho)), np.empty(len(rho))
     sph_volumes(mass, rho, p, len(rho), vol, q)
@@ -109,7 +118,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     f = np.empty_like(x)
     for muller in (True, False):
         sph_forces(x, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
-                   len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
+                   len(x), len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
                    np.zeros((1, 9)), f)
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
@@ -121,10 +130,10 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nn2 = np.array([0, 1, 1], dtype=np.uint32)
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), one, one, one, *volumes(one, one, one), np.zeros(2, np.int8),
-               2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
+               2, 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
     sph_forces(x2, np.array([[1.0, 0, 0], [0, 0, 0]]), one, one, 0 * one,
-               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0,
+               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, 2, *pairs2, 0.3, 1.0,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
 
@@ -160,44 +169,58 @@ def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():
     assert adaptive.dt == pytest.approx(0.25 * adaptive.law.h / (20.0 + adaptive.result["vmax"]), rel=0.05)
 
 
-def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller):
+def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller, rows=None, L=None):
     """The force equations of dd_sph/forces/sph.py summed over all pairs with numpy:
     Bonet-Lok L_i (identity where fixed or det A_i < 0.1), then, over the pairs not both fixed,
     F_i = m_i g + sum_j [m_i m_j (P_ij + Pi_ij) s_ij (L_i + L_j)/2 d_ij + mu V_i V_j lapW (v_j - v_i)]
     with d = x_i - x_j, -grad W = s d, P_ij = p_i/rho_i^2 + p_j/rho_j^2 (Monaghan) or
-    (p_i + p_j) / (2 rho_i rho_j) (Müller), Pi_ij = -alpha c mu_ij / rho_bar for approaching pairs."""
-    d = x[:, None, :] - x[None, :, :]
-    r2 = (d ** 2).sum(-1)
-    inside = (r2 < h * h) & (r2 > 0)
-    r = np.sqrt(np.where(inside, r2, 1.0))
-    moves = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))
-    cg = 45 / (np.pi * h ** 6)
-    s = np.where(inside, cg * (h - r) ** 2 / r, 0.0)
-    lap = np.where(inside, cg * (h - r), 0.0)
+    (p_i + p_j) / (2 rho_i rho_j) (Müller), Pi_ij = -alpha c mu_ij / rho_bar for approaching pairs.
+    ``rows``: only those F_i (against every j), with the given ``L`` (n, 3, 3) of every j."""
+    rows = np.arange(len(x)) if rows is None else rows
+    if L is None:
+        L = brute_force_correction(x, mass / rho, fixed, h, np.arange(len(x)))
+    d, r2, inside, s, lap = pair_terms(x, h, rows)
+    moves = inside & ~(fixed[rows, None].astype(bool) & fixed[None, :].astype(bool))
     vol = mass / rho
-    A = np.einsum("j,ij,ija,ijb->iab", vol, s * moves, d, d)
-    L = np.array([np.eye(3) if fixed[i] or np.linalg.det(A[i]) < 0.1 else np.linalg.inv(A[i])
-                  for i in range(len(x))])
-    mm = mass[:, None] * mass[None, :]
+    mm = mass[rows, None] * mass[None, :]
     if muller:
-        P = (p[:, None] + p[None, :]) / (2 * rho[:, None] * rho[None, :])
+        P = (p[rows, None] + p[None, :]) / (2 * rho[rows, None] * rho[None, :])
     else:
-        P = (p / rho ** 2)[:, None] + (p / rho ** 2)[None, :]
-    dv = v[:, None, :] - v[None, :, :]
+        P = (p / rho ** 2)[rows, None] + (p / rho ** 2)[None, :]
+    dv = v[rows, None, :] - v[None, :, :]
     vr = (dv * d).sum(-1)
     hs = h / 2
     mu_ij = hs * vr / (r2 + 0.01 * hs * hs)
-    Pi = np.where(vr < 0, -alpha * c * mu_ij / (0.5 * (rho[:, None] + rho[None, :])), 0.0)
-    e = 0.5 * np.einsum("ijab,ijb->ija", L[:, None] + L[None, :], d)
-    f = (mm * (P + Pi) * s)[..., None] * e - (mu * vol[:, None] * vol[None, :] * lap)[..., None] * dv
+    Pi = np.where(vr < 0, -alpha * c * mu_ij / (0.5 * (rho[rows, None] + rho[None, :])), 0.0)
+    e = 0.5 * np.einsum("ijab,ijb->ija", L[rows][:, None] + L[None, :], d)
+    f = (mm * (P + Pi) * s)[..., None] * e - (mu * vol[rows, None] * vol[None, :] * lap)[..., None] * dv
     f *= moves[..., None]  # two fixed particles: no force (a wall's F is the fluid's on it)
-    return f.sum(1) + np.where(fixed[:, None] == 1, 0.0, mass[:, None] * g)
+    return f.sum(1) + np.where(fixed[rows, None] == 1, 0.0, mass[rows, None] * g)
+
+
+def pair_terms(x, h, rows):
+    """d = x_i - x_j, r^2, 0 < r < h, the spiky factor s (-grad W = s d) and lap W, rows i."""
+    d = x[rows, None, :] - x[None, :, :]
+    r2 = (d ** 2).sum(-1)
+    inside = (r2 < h * h) & (r2 > 0)
+    r = np.sqrt(np.where(inside, r2, 1.0))
+    cg = 45 / (np.pi * h ** 6)
+    return (d, r2, inside, np.where(inside, cg * (h - r) ** 2 / r, 0.0),
+            np.where(inside, cg * (h - r), 0.0))
+
+
+def brute_force_correction(x, vol, fixed, h, rows):
+    """Bonet-Lok L_i = A_i^-1, A_i = sum_j V_j s_ij d (x) d over the pairs not both fixed
+    (identity where i is fixed or det A_i < 0.1), for ``rows``, as (len(rows), 3, 3)."""
+    d, _, inside, s, _ = pair_terms(x, h, rows)
+    moves = inside & ~(fixed[rows, None].astype(bool) & fixed[None, :].astype(bool))
+    A = np.einsum("j,ij,ija,ijb->iab", vol, s * moves, d, d)
+    return np.array([np.eye(3) if fixed[i] or np.linalg.det(a) < 0.1 else np.linalg.inv(a)
+                     for i, a in zip(rows, A)])
 
 
 @pytest.mark.parametrize("muller", [False, True])
 def test_forces_equal_a_brute_force_sum_of_the_equations(muller):
-    from dd_sph.forces.sph import sph_gradient_correction
-
     x, v, mass = random_fluid(600, seed=5)
     h, mu, alpha, c, g = 0.45, 0.3, 0.4, 12.0, np.array([0.0, -9.81, 0.0])
     fixed = (x[:, 1] < 0.3).astype(np.int8)  # a floor of fixed particles
@@ -205,11 +228,10 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller):
     rho, pairs = density(x, mass, nbr, nn, h, fixed)
     p = 30.0 * (rho - rho.mean())
     vol, q = volumes(mass, rho, p)
-    L = np.empty((len(x), 9))
-    sph_gradient_correction(x, vol, fixed, len(x), pairs[0], pairs[1], pairs[2], L)
+    L = correction(x, vol, fixed, *pairs[:3])
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
-    sph_forces(x, v, mass, rho, p, vol, q, fixed, len(x), *pairs, h, mu, g, muller, alpha, c,
-               True, L, f)
+    sph_forces(x, v, mass, rho, p, vol, q, fixed, len(x), len(x), *pairs, h, mu, g, muller,
+               alpha, c, True, L, f)
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())

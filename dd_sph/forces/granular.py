@@ -271,7 +271,7 @@ class Granular:
     def mass_of(self, radius):
         return grain_mass(self.density, radius)
 
-    def compute(self, p, nbr, first, forward, t, dt, energy=True):
+    def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """Forces on the locals; returns this rank's contact energy, contacts, worst overlap
         (``dt`` weighs the linear dashpot at the start and end of a contact)."""
         epot, contacts, wall_contacts, worst = granular_forces(

@@ -192,7 +192,7 @@ class LJ:
         tb = self.tables
         return float(n @ tb.etail @ n) / volume, float(n @ tb.wtail @ n) / volume
 
-    def compute(self, p, nbr, first, forward, t, dt, energy=True):
+    def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """Forces on the locals; with ``energy``, this rank's potential energy and virial
         too (else None: they cost a tenth of the pair loop and most steps print nothing)."""
         tb = self.tables

@@ -88,11 +88,16 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_s
     other pairs are copied, row by row, to ``nbr_m`` (row i's are
     ``nbr_m[first_m[i]:first_m[i + 1]]``), the list the density pass of every step walks.
     A wall thus costs its density, forces and gradient sums only where fluid is near
-    (the pairs of two fixed particles would only move what never moves)."""
+    (the pairs of two fixed particles would only move what never moves).
+    ``rho_start`` has a row for every ``j``: the ghost rows gather the ghosts' share,
+    which the caller adds to their owners (``reverse``; the list holds each local-ghost
+    pair once)."""
     h2 = h * h
     c = 315.0 / (64.0 * math.pi * h ** 9)
     for i in range(nlocal):
         rho_start[i] = mass[i] * _poly6(0.0, h2, c)
+    for i in range(nlocal, len(rho_start)):
+        rho_start[i] = 0.0
     m = 0
     for i in range(nlocal):
         first_m[i] = m
@@ -106,8 +111,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_s
                 dz = zi - x[j, 2]
                 w = _poly6(dx * dx + dy * dy + dz * dz, h2, c)
                 acc += mass[j] * w
-                if j < nlocal:
-                    rho_start[j] += mi * w
+                rho_start[j] += mi * w
             else:
                 nbr_m[m] = j
                 m += 1
@@ -126,10 +130,10 @@ def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first
     ``grad`` (-grad W = grad * (x_i - x_j)) and viscosity Laplacian ``lap``, so that the
     later pair loops of the step visit only those (the Verlet list also holds the
     skin's pairs, half of it) and take no square root.
+    ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
+    ghost row gathers the ghost's share, which the caller adds to its owner (``reverse``).
     The loop has no branch on the distance, which half of the list's pairs would
-    mispredict (15 % faster): W takes max(h^2 - r^2, 0), ``rho`` is written for every
-    row j, ghosts too (``rho`` holds ``len(rho)`` >= every j rows; the ghosts' are
-    scratch until the halo forwards theirs), and every pair is written to ``near`` at
+    mispredict (15 % faster): W takes max(h^2 - r^2, 0), and every pair is written to ``near`` at
     the running count ``m``, which only a kept pair advances (``near``, ``grad``,
     ``lap`` hold one row more than the list).
     As in every pair loop here, row i's values are read into locals once: the stores
@@ -187,16 +191,17 @@ def sph_volumes(mass, rho, p, n, vol, q):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_gradient_correction(x, vol, fixed, nlocal, near, near_first, grad, L):
-    """Kernel gradient correction (Bonet & Lok 1999): L_i = A_i^-1 with
-    A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, so that
-    sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
-    singular (det < 0.1: the free surface) and for fixed particles, L_i = I.
+def sph_correction_sums(x, vol, nlocal, near, near_first, grad, A):
+    """The matrices of the kernel gradient correction (Bonet & Lok 1999)
+    A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
+    (ghost rows gather the ghosts' share, which the caller adds to their owners).
     A_i = sum_j V_j s_ij d (x) d (d = x_i - x_j, grad W = -s d) is symmetric: the six
     components (xx, xy, xz, yy, yz, zz) of s d (x) d are formed once per pair and added
     to row i (in registers) with V_j and to row j with V_i. ``near``, ``grad``: the pairs
     within the support and their s, from :func:`sph_density`."""
-    A = np.zeros((nlocal, 6))
+    for i in range(len(A)):
+        for m in range(6):
+            A[i, m] = 0.0
     for i in range(nlocal):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         vi = vol[i]
@@ -216,19 +221,25 @@ def sph_gradient_correction(x, vol, fixed, nlocal, near, near_first, grad, L):
             a3 += vj * t3
             a4 += vj * t4
             a5 += vj * t5
-            if j < nlocal:
-                A[j, 0] += vi * t0
-                A[j, 1] += vi * t1
-                A[j, 2] += vi * t2
-                A[j, 3] += vi * t3
-                A[j, 4] += vi * t4
-                A[j, 5] += vi * t5
+            A[j, 0] += vi * t0
+            A[j, 1] += vi * t1
+            A[j, 2] += vi * t2
+            A[j, 3] += vi * t3
+            A[j, 4] += vi * t4
+            A[j, 5] += vi * t5
         A[i, 0] += a0
         A[i, 1] += a1
         A[i, 2] += a2
         A[i, 3] += a3
         A[i, 4] += a4
         A[i, 5] += a5
+
+
+@njit(cache=True, error_model="numpy")
+def sph_correction_inverse(A, fixed, nlocal, L):
+    """L_i = A_i^-1 (from :func:`sph_correction_sums`), so that
+    sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
+    singular (det < 0.1: the free surface) and for fixed particles, L_i = I."""
     for i in range(nlocal):
         xx, xy, xz, yy, yz, zz = A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5]
         c0 = yy * zz - yz * yz  # cofactors of the symmetric matrix
@@ -252,14 +263,15 @@ def sph_gradient_correction(x, vol, fixed, nlocal, near, near_first, grad, L):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad, lap, h, mu,
-               gravity, muller, alpha, c, correct, L, f):
-    """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles.
+def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, ntotal, near, near_first, grad, lap,
+               h, mu, gravity, muller, alpha, c, correct, L, f):
+    """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
+    and the pair forces' share of the ghosts in rows ``nlocal .. ntotal - 1`` (which the
+    caller adds to their owners).
 
     ``muller``: the pair pressure term m_i m_j (p_i + p_j) / (2 rho_i rho_j) of Müller's
     eq. (10); else Monaghan's m_i m_j (p_i / rho_i^2 + p_j / rho_j^2); ``vol`` and ``q``
-    from :func:`sph_volumes` (m_i m_j / (rho_i rho_j) = V_i V_j). Returns the largest
-    |a| and |v| of the mobile locals (for the time step). ``alpha`` > 0 adds Monaghan's
+    from :func:`sph_volumes` (m_i m_j / (rho_i rho_j) = V_i V_j). ``alpha`` > 0 adds Monaghan's
     artificial viscosity m_i m_j Pi_ij to the pair pressure term of approaching pairs.
     ``correct`` applies (L_i + L_j) / 2 to the pressure gradient (antisymmetric, so
     momentum is kept). ``near``, ``grad``, ``lap``: the pairs within the support and
@@ -272,6 +284,9 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
     for i in range(nlocal):
         for d in range(3):
             f[i, d] = 0.0 if fixed[i] else mass[i] * gravity[d]
+    for i in range(nlocal, ntotal):
+        for d in range(3):
+            f[i, d] = 0.0
     l0 = l1 = l2 = l4 = l5 = l8 = 0.0
     half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
     for i in range(nlocal):
@@ -320,13 +335,17 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
             fx += gx
             fy += gy
             fz += gz
-            if j < nlocal:
-                f[j, 0] -= gx
-                f[j, 1] -= gy
-                f[j, 2] -= gz
+            f[j, 0] -= gx
+            f[j, 1] -= gy
+            f[j, 2] -= gz
         f[i, 0] += fx
         f[i, 1] += fy
         f[i, 2] += fz
+
+
+@njit(cache=True, error_model="numpy")
+def sph_speeds(f, v, mass, fixed, nlocal):
+    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step)."""
     amax = 0.0
     vmax = 0.0
     for i in range(nlocal):
@@ -361,9 +380,10 @@ def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
 
 
 class SPH:
-    """The SPH law as the simulation uses it: density (and the pairs within h) -> EOS ->
-    halo forward(rho, p) -> V = m / rho, p / rho^2 -> gradient correction -> forward(L) ->
-    pressure, viscosity and body forces."""
+    """The SPH law as the simulation uses it: density (and the pairs within h) ->
+    reverse(rho) -> EOS -> forward(rho, p) -> V = m / rho, p / rho^2 -> correction sums ->
+    reverse(A) -> L = A^-1 -> forward(L) -> pressure, viscosity and body forces ->
+    reverse(F)."""
 
     integrator = "euler"
     velocity_dependent = False  # the Euler step needs no predicted velocity
@@ -371,6 +391,7 @@ class SPH:
     extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ()),
                     "L": (np.float64, (9,))}
     forward_fields = ("x", "v")  # the viscous term needs the ghosts' velocities
+    newton = True  # each local-ghost pair once over all ranks; ghost rows go back (reverse)
 
     def __init__(self, cfg):
         s = cfg.sph
@@ -399,6 +420,7 @@ class SPH:
         self._near_first = np.empty(0, dtype=np.int64)
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
+        self._A = np.empty((0, 6))  # the gradient correction's matrices, ghosts included
 
     def gravity_at(self, t):
         """Body force at time t: ramped up smoothly over ``gravity_ramp`` seconds
@@ -409,10 +431,10 @@ class SPH:
             return self.gravity
         return self.gravity * 0.5 * (math.sin((t / tr - 0.5) * math.pi) + 1.0)
 
-    def rebuilt(self, p, nbr, first):
+    def rebuilt(self, p, nbr, first, ghosts):
         """After every list build: the pairs of two fixed particles summed once into the
         density's start values, the others kept as this law's list (:func:`sph_fixed_pairs`)."""
-        n = p.n_local
+        n, nt = p.n_local, p.n_total
         if len(self._nbr) < len(nbr):  # grown with the Verlet list's storage, never per step
             self._nbr = np.empty(len(nbr), dtype=nbr.dtype)
             self._near = np.empty(len(nbr) + 1, dtype=nbr.dtype)
@@ -421,30 +443,41 @@ class SPH:
         if len(self._first) < n + 1:
             self._first = np.empty(n + 1, dtype=first.dtype)
             self._near_first = np.empty(n + 1, dtype=np.int64)
-            self._rho_start = np.empty(n)
-        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self._nbr, self._first,
-                        self._rho_start)
-
-    def compute(self, p, nbr, first, forward, t, dt, energy=True):
-        """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
-        ``first`` are the Verlet list it was made from); returns this rank's largest |a|
-        and |v| (mobile particles)."""
-        n = p.n_local
-        near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
-        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self._rho_start, p.rho,
-                    near, near_first, grad, lap)
-        sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
-        forward(("rho", "p"))
-        if len(self._vol) < p.n_total:
+        if len(self._rho_start) < nt:  # rows for the ghosts too, as the particles have
+            self._rho_start = np.empty(len(p.x))
             self._vol = np.empty(len(p.x))
             self._q = np.empty(len(p.x))
-        sph_volumes(p.mass, p.rho, p.p, p.n_total, self._vol, self._q)
+            self._A = np.empty((len(p.x), 6))
+        rho_start = self._rho_start[:nt]
+        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self._nbr, self._first,
+                        rho_start)
+        ghosts.reverse((rho_start,))
+
+    def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
+        """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
+        ``first`` are the Verlet list it was made from). Each local-ghost pair is in the
+        list once over all ranks (``newton``): what the pair loops add to ghost rows (rho,
+        the correction's A, F) is added to the owners with ``ghosts.reverse`` before it
+        is used. Returns this rank's largest |a| and |v| (mobile particles)."""
+        n, nt = p.n_local, p.n_total
+        near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
+        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self._rho_start, p.rho[:nt],
+                    near, near_first, grad, lap)
+        ghosts.reverse((p.rho,))
+        sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
+        ghosts.forward(("rho", "p"))
+        sph_volumes(p.mass, p.rho, p.p, nt, self._vol, self._q)
         if self.correct:
-            sph_gradient_correction(p.x, self._vol, p.fixed, n, near, near_first, grad, p.L)
-            forward(("L",))
-        amax, vmax = sph_forces(p.x, p.v, p.mass, p.rho, p.p, self._vol, self._q, p.fixed, n,
-                                near, near_first, grad, lap, self.h, self.mu, self.gravity_at(t),
-                                self.muller, self.alpha, self.c, self.correct, p.L, p.f)
+            A = self._A[:nt]
+            sph_correction_sums(p.x, self._vol, n, near, near_first, grad, A)
+            ghosts.reverse((A,))
+            sph_correction_inverse(A, p.fixed, n, p.L)
+            ghosts.forward(("L",))
+        sph_forces(p.x, p.v, p.mass, p.rho, p.p, self._vol, self._q, p.fixed, n, nt, near,
+                   near_first, grad, lap, self.h, self.mu, self.gravity_at(t), self.muller,
+                   self.alpha, self.c, self.correct, p.L, p.f)
+        ghosts.reverse((p.f,))
+        amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return {"amax": amax, "vmax": vmax}
 
     def time_step(self, amax, vmax):

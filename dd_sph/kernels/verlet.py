@@ -2,8 +2,11 @@
 
 The list holds, for each local ``i``, every ``j`` with ``|x_i - x_j| < r_c + skin``
 (Verlet 1967): each local pair once (``j > i``, Newton's third law) and every
-local-ghost pair (the ghost's owner computes its own copy of the pair). It stays
-valid while no particle has moved more than ``skin / 2`` since the build.
+local-ghost pair (the ghost's owner computes its own copy of the pair). With
+``newton`` (LAMMPS' ``newton_pair on``) a local-ghost pair is held once over all
+ranks and images instead, in the row of the particle with the smaller id, and the
+law adds the ghost's share back to its owner (``HaloPlan.reverse``). It stays valid
+while no particle has moved more than ``skin / 2`` since the build.
 
 It is stored compressed (CSR): ``nbr[first[i]:first[i + 1]]``. Rows are built a
 block at a time into a scratch of fixed width; a row that overflows reports its true
@@ -16,8 +19,8 @@ from .pairs import separation
 
 
 @njit(inline="always")
-def _take(i, j, x, nlocal, rlist2, rows, r, count):
-    if j == i or (j < nlocal and j < i):
+def _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count):
+    if j == i or (j < nlocal and j < i) or (newton and j >= nlocal and ids[j] < ids[i]):
         return count
     if separation(x, i, j)[3] < rlist2:
         if count < rows.shape[1]:
@@ -27,8 +30,8 @@ def _take(i, j, x, nlocal, rlist2, rows, r, count):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2,
-                rows, counts):
+def verlet_rows(x, r0, r1, nlocal, ids, newton, cell, nc, reach, linked, head, nxt, start,
+                order, rlist2, rows, counts):
     """Rows ``r0 .. r1 - 1`` of the half list into the scratch ``rows[i - r0]``.
 
     Cells are at least ``r_list / reach`` wide, so neighbours lie within ``reach`` cells
@@ -37,7 +40,9 @@ def verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start, or
     cell layout: ``head``/``nxt`` (linked list) or ``start``/``order`` (sorted), where
     the cells along z of a stencil row are consecutive, one run of ``order``. Rows
     longer than the scratch are truncated but counted in ``counts``; returns the
-    largest count.
+    largest count. ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the other copy
+    of the pair, ghost ``i`` in row ``j``, is dropped on ``j``'s rank; a periodic axis
+    holds twice the range, so a particle never meets its own image).
     """
     nx, ny, nz = nc[0], nc[1], nc[2]
     for i in prange(r0, r1):
@@ -56,11 +61,12 @@ def verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start, or
                     for az in range(z0, z1):
                         j = head[row + az]
                         while j >= 0:
-                            count = _take(i, j, x, nlocal, rlist2, rows, r, count)
+                            count = _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count)
                             j = nxt[j]
                 else:
                     for k in range(start[row + z0], start[row + z1]):
-                        count = _take(i, order[k], x, nlocal, rlist2, rows, r, count)
+                        count = _take(i, order[k], x, nlocal, ids, newton, rlist2, rows,
+                                      r, count)
         counts[r] = count
     most = 0
     for r in range(r1 - r0):
@@ -85,12 +91,13 @@ SPARE = 1.03  # room for more pairs at later builds (in.lj: under 1 % more over 
 
 
 def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2,
-                width=64, nbr=None):
+                width=64, nbr=None, ids=None, newton=False):
     """The half list of the first ``nlocal`` particles against all of ``x``, compressed:
     the neighbours of ``i`` are ``nbr[first[i]:first[i + 1]]``.
 
     Every local pair once (``j > i``, Newton's third law) and every local-ghost pair
-    (the ghost's owner computes its own copy). Rows are built ``BLOCK`` at a time into a
+    (the ghost's owner computes its own copy; with ``newton``, only the copy in the row
+    of the smaller of the ``ids``: see the module). Rows are built ``BLOCK`` at a time into a
     scratch of ``width`` columns, which grows (and the block is built again) when a row
     overflows, then packed: the list costs 4 bytes per pair, where a padded table would
     cost its longest row (twice the mean: rows at a slab face hold all their ghost
@@ -101,14 +108,16 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rli
     beyond, ``nbr`` and ``first`` are None (the caller stops).
     """
     first = np.empty(nlocal + 1, dtype=np.uint32)
+    if ids is None:
+        ids = np.empty(0, dtype=np.int64)  # only read with ``newton``
     rows = np.empty((min(BLOCK, max(nlocal, 1)), width), dtype=np.int32)
     counts = np.empty(len(rows), dtype=np.int64)
 
     def block(r0, r1):
         nonlocal rows
         while True:
-            most = verlet_rows(x, r0, r1, nlocal, cell, nc, reach, linked, head, nxt, start,
-                               order, rlist2, rows, counts)
+            most = verlet_rows(x, r0, r1, nlocal, ids, newton, cell, nc, reach, linked, head,
+                               nxt, start, order, rlist2, rows, counts)
             if most <= rows.shape[1]:
                 return int(counts[:r1 - r0].sum())
             # overflow: grow and build again, never truncate
