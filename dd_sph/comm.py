@@ -219,8 +219,9 @@ class HaloPlan:
         already refreshed x-ghost source. No allocation after the first call.
         """
         for s in self.swaps:
-            for name in fields:
-                self._move(p, s, name)
+            if s.dest >= 0 or s.source >= 0:  # (a wall on both sides: nothing to swap)
+                for name in fields:
+                    self._move(p, s, name)
 
     def reverse(self, arrays):
         """Add each array's ghost rows to the rows they were made from, replaying the plan
@@ -230,6 +231,8 @@ class HaloPlan:
         Afterwards the locals hold their whole sums (the ghost rows: partial sums, scratch).
         """
         for s in reversed(self.swaps):
+            if s.dest < 0 and s.source < 0:
+                continue
             for a in arrays:
                 rows = _rows(a)
                 ghosts = rows[s.start:s.start + s.count]
