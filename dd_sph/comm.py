@@ -166,7 +166,8 @@ class HaloPlan:
                 _Swap(np.flatnonzero(xs >= hi - w) if right >= 0 else np.zeros(0, np.int64),
                       shift_r, right, left, TAG_TO_RIGHT)]
         for s in pair:
-            self._build_swap(p, s)
+            if s.dest >= 0 or s.source >= 0:  # (a wall on both sides: no swap at all)
+                self._build_swap(p, s)
         for d in (1, 2):
             if not box.periodic[d]:
                 continue
@@ -219,9 +220,8 @@ class HaloPlan:
         already refreshed x-ghost source. No allocation after the first call.
         """
         for s in self.swaps:
-            if s.dest >= 0 or s.source >= 0:  # (a wall on both sides: nothing to swap)
-                for name in fields:
-                    self._move(p, s, name)
+            for name in fields:
+                self._move(p, s, name)
 
     def reverse(self, arrays):
         """Add each array's ghost rows to the rows they were made from, replaying the plan
@@ -231,8 +231,6 @@ class HaloPlan:
         Afterwards the locals hold their whole sums (the ghost rows: partial sums, scratch).
         """
         for s in reversed(self.swaps):
-            if s.dest < 0 and s.source < 0:
-                continue
             for a in arrays:
                 rows = _rows(a)
                 ghosts = rows[s.start:s.start + s.count]

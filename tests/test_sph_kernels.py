@@ -118,7 +118,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     f = np.empty_like(x)
     for muller in (True, False):
         sph_forces(x, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
-                   len(x), len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
+                   len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
                    np.zeros((1, 9)), f)
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
@@ -130,10 +130,10 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nn2 = np.array([0, 1, 1], dtype=np.uint32)
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), one, one, one, *volumes(one, one, one), np.zeros(2, np.int8),
-               2, 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
+               2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
     sph_forces(x2, np.array([[1.0, 0, 0], [0, 0, 0]]), one, one, 0 * one,
-               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, 2, *pairs2, 0.3, 1.0,
+               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
 
@@ -231,7 +231,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller):
     L = correction(x, vol, fixed, *pairs[:3])
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
-    sph_forces(x, v, mass, rho, p, vol, q, fixed, len(x), len(x), *pairs, h, mu, g, muller,
-               alpha, c, True, L, f)
+    sph_forces(x, v, mass, rho, p, vol, q, fixed, len(x), *pairs, h, mu, g, muller, alpha, c,
+               True, L, f)
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())

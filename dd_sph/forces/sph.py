@@ -263,11 +263,11 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, ntotal, near, near_first, grad, lap,
-               h, mu, gravity, muller, alpha, c, correct, L, f):
+def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad, lap, h, mu,
+               gravity, muller, alpha, c, correct, L, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
-    and the pair forces' share of the ghosts in rows ``nlocal .. ntotal - 1`` (which the
-    caller adds to their owners).
+    and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
+    adds to their owners).
 
     ``muller``: the pair pressure term m_i m_j (p_i + p_j) / (2 rho_i rho_j) of Müller's
     eq. (10); else Monaghan's m_i m_j (p_i / rho_i^2 + p_j / rho_j^2); ``vol`` and ``q``
@@ -284,7 +284,7 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, ntotal, near, near_fir
     for i in range(nlocal):
         for d in range(3):
             f[i, d] = 0.0 if fixed[i] else mass[i] * gravity[d]
-    for i in range(nlocal, ntotal):
+    for i in range(nlocal, len(f)):
         for d in range(3):
             f[i, d] = 0.0
     l0 = l1 = l2 = l4 = l5 = l8 = 0.0
@@ -473,9 +473,9 @@ class SPH:
             ghosts.reverse((A,))
             sph_correction_inverse(A, p.fixed, n, p.L)
             ghosts.forward(("L",))
-        sph_forces(p.x, p.v, p.mass, p.rho, p.p, self._vol, self._q, p.fixed, n, nt, near,
+        sph_forces(p.x, p.v, p.mass, p.rho, p.p, self._vol, self._q, p.fixed, n, near,
                    near_first, grad, lap, self.h, self.mu, self.gravity_at(t), self.muller,
-                   self.alpha, self.c, self.correct, p.L, p.f)
+                   self.alpha, self.c, self.correct, p.L, p.f[:nt])
         ghosts.reverse((p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return {"amax": amax, "vmax": vmax}

@@ -1,8 +1,10 @@
 """Row copies of the halo: the ghosts' rows from their sources and their sums back.
 
-Rows are those of a 2D view ``(n, width)`` of a field (a 1D field is ``(n, 1)``). Numpy's
-fancy indexing moves one element at a time through a general iterator; these loops move
-the rows of the halo four to eight times faster.
+Rows are those of a 2D view ``(n, width)`` of a field (a 1D field is ``(n, 1)``).
+Measured on 15 000 of 65 000 rows: the gather runs at 0.8 (1 column) to 2.2 (9 columns)
+times the speed of ``np.take``, and on a swap with this rank itself it writes straight
+into the ghost rows (``np.take`` into rows of its own source array would go through a
+copy); the add runs 2.5 to 9 times as fast as numpy's ``a[rows] += b``.
 """
 from numba import njit
 
