@@ -45,6 +45,15 @@ from numba import njit
 
 EOS_KINDS = ("linear", "tait")
 
+# The pair loops let the compiler fuse a * b + c into one FMA instruction (LLVM's
+# ``contract``, which GCC applies by default where the CPU has FMA). It rounds once
+# instead of twice, so a sum changes in its last bits, never more; nothing is
+# reordered, approximated or assumed finite, and each pair term is still formed once and
+# added to both particles with opposite signs. Measured on the dam break at h = 2.6 dx:
+# density 10 %, correction sums 19 %, forces 13 % faster. (The LJ pair loop gains
+# nothing from it and keeps plain rounding.)
+FUSED = {"contract"}
+
 
 @njit(inline="always")
 def _poly6(r2, h2, c):
@@ -119,7 +128,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_s
     first_m[nlocal] = m
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, grad, lap):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
@@ -190,7 +199,7 @@ def sph_volumes(mass, rho, p, n, vol, q):
         q[i] = p[i] / (rho[i] * rho[i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_correction_sums(x, vol, nlocal, near, near_first, grad, A):
     """The matrices of the kernel gradient correction (Bonet & Lok 1999)
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
@@ -262,7 +271,7 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         L[i, 8] = c8 / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad, lap, h, mu,
                gravity, muller, alpha, c, correct, L, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
