@@ -354,13 +354,13 @@ class Simulation:
         cell = cell[by_id]  # (gathering 4 bytes a particle, not the 24 of x[by_id])
         start = np.empty(ncells + 1, dtype=CELL_INT)
         order = np.empty(n, dtype=CELL_INT)
-        sorted_cells(cell, n, ncells, start, order)
+        sorted_cells(cell, 0, n, ncells, start, order)
         p.permute_locals(by_id[order])
 
     def _build_list(self, lo, width, nc):
         """Cell list of locals and ghosts, then the half Verlet list from it (the cell
         arrays are dropped at the end: between builds only the list is kept)."""
-        p, nt, ncells = self.p, self.p.n_total, int(np.prod(nc))
+        p, n, nt, ncells = self.p, self.p.n_local, self.p.n_total, int(np.prod(nc))
         self._check_index_range(nt, ncells)
         cell = np.empty(nt, dtype=CELL_INT)
         cell_index(p.x, nt, lo, width, nc, cell)
@@ -368,14 +368,17 @@ class Simulation:
         empty = np.empty(1, dtype=CELL_INT)  # the other layout's arrays are not needed
         head = np.empty(ncells, dtype=CELL_INT) if linked else empty
         nxt = np.empty(nt, dtype=CELL_INT) if linked else empty
-        start = empty if linked else np.empty(ncells + 1, dtype=CELL_INT)
-        order = empty if linked else np.empty(nt, dtype=CELL_INT)
+        start, gstart = ((empty, empty) if linked else
+                         (np.empty(ncells + 1, dtype=CELL_INT), np.empty(ncells + 1, dtype=CELL_INT)))
+        order, gorder = ((empty, empty) if linked else
+                         (np.empty(n, dtype=CELL_INT), np.empty(nt - n, dtype=CELL_INT)))
         if linked:
             linked_cells(cell, nt, ncells, head, nxt)
-        else:
-            sorted_cells(cell, nt, ncells, start, order)
+        else:  # the locals' list and the ghosts' (the locals' is in index order: sorted)
+            sorted_cells(cell, 0, n, ncells, start, order)
+            sorted_cells(cell, n, nt, ncells, gstart, gorder)
         self.nbr, self.first, self._maxn = verlet_list(
-            p.x, p.n_local, cell, nc, CELL_REACH, linked, head, nxt, start, order,
+            p.x, n, cell, nc, CELL_REACH, linked, head, nxt, start, order, gstart, gorder,
             self.rlist ** 2, self._maxn, self.nbr, p.id, self.newton)
         if self.comm.max(self.nbr is None):  # every rank stops with the same message
             raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "

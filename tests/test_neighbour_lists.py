@@ -30,20 +30,29 @@ def build(x, nlocal, rlist, layout, lo, hi, maxn=200, reach=1):
     cell_index(x, n, np.asarray(lo, float), width, nc, cell)
     head = np.empty(ncells, dtype=CELL_INT)
     nxt = np.empty(n, dtype=CELL_INT)
-    start = np.empty(ncells + 1, dtype=CELL_INT)
-    order = np.empty(n, dtype=CELL_INT)
+    start, gstart = np.empty(ncells + 1, dtype=CELL_INT), np.empty(ncells + 1, dtype=CELL_INT)
+    order, gorder = np.empty(nlocal, dtype=CELL_INT), np.empty(n - nlocal, dtype=CELL_INT)
     if layout == "linked":
         linked_cells(cell, n, ncells, head, nxt)
     else:
-        sorted_cells(cell, n, ncells, start, order)
+        sorted_cells(cell, 0, nlocal, ncells, start, order)
+        sorted_cells(cell, nlocal, n, ncells, gstart, gorder)
     nbr, first, width = verlet_list(x, nlocal, cell, nc, reach, layout == "linked", head, nxt,
-                                    start, order, rlist ** 2, maxn)
+                                    start, order, gstart, gorder, rlist ** 2, maxn)
     most = int(np.diff(first).max(initial=0))
     return nbr, first, most, cell, (head, nxt, start, order, ncells)
 
 
+def in_cell_order(x, nlocal, lo, hi, rlist, reach):
+    """The locals reordered by cell (stable), as the simulation keeps them."""
+    nc, width = grid_shape(lo, hi, rlist, reach)
+    cell = np.empty(nlocal, dtype=CELL_INT)
+    cell_index(x, nlocal, np.asarray(lo, float), width, nc, cell)
+    return np.concatenate([x[:nlocal][np.argsort(cell, kind="stable")], x[nlocal:]])
+
+
 @pytest.mark.parametrize("reach", [1, 2, 3])
-@pytest.mark.parametrize("layout", ["linked", "sorted"])
+@pytest.mark.parametrize("layout", ["linked", "sorted", "sorted, locals by cell"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_verlet_kernel_equals_brute_force(layout, seed, reach):
     edges = np.array([7.3, 6.1, 9.0])
@@ -55,6 +64,8 @@ def test_verlet_kernel_equals_brute_force(layout, seed, reach):
     x[20] = 0.0
     x[21] = edges * (1 - 1e-16)
     nlocal = 450  # the rest play ghosts: always paired, never paired among themselves
+    if layout == "sorted, locals by cell":  # the build's j > i ranges (locals in index order)
+        x, layout = in_cell_order(x, nlocal, np.zeros(3), edges, rlist, reach), "sorted"
     nbr, first, most, *_ = build(x, nlocal, rlist, layout, np.zeros(3), edges, reach=reach)
     assert first[nlocal] <= len(nbr)
     assert list_pairs(nbr, first, nlocal) == brute_half_pairs(x, nlocal, rlist)
@@ -103,9 +114,13 @@ def test_sorted_cells_is_a_stable_counting_sort():
     cell = np.random.default_rng(3).integers(0, 50, 1000).astype(CELL_INT)
     start = np.empty(51, dtype=CELL_INT)
     order = np.empty(1000, dtype=CELL_INT)
-    sorted_cells(cell, 1000, 50, start, order)
+    sorted_cells(cell, 0, 1000, 50, start, order)
     assert np.array_equal(order, np.argsort(cell, kind="stable"))
     assert np.array_equal(np.diff(start), np.bincount(cell, minlength=50))
+    part = np.empty(600, dtype=CELL_INT)  # a range of the particles (the ghosts)
+    sorted_cells(cell, 400, 1000, 50, start, part)
+    assert np.array_equal(part, 400 + np.argsort(cell[400:], kind="stable"))
+    assert np.array_equal(np.diff(start), np.bincount(cell[400:], minlength=50))
 
 
 def min_image_directed_pairs(x, ids, edges, rlist):

@@ -12,7 +12,8 @@ faces are ghosts, never wrapped cell indices. Two layouts:
   ``old = atomic_xchg(head, c, i); next[i] = old``;
 * sorted (CSR): a counting sort gives ``start[ncells + 1]`` and ``order[n]``,
   the particles of cell ``c`` being ``order[start[c]:start[c + 1]]``; the
-  stable order is also the permutation that reorders particles by cell.
+  stable order is also the permutation that reorders particles by cell. The
+  Verlet build keeps one for the locals and one for the ghosts.
 """
 import numpy as np
 from numba import njit, prange
@@ -62,15 +63,16 @@ def linked_cells(cell, n, ncells, head, nxt):
 
 
 @njit(cache=True, error_model="numpy")
-def sorted_cells(cell, n, ncells, start, order):
-    """Counting sort of the first ``n`` particles by cell (stable: ties keep index order)."""
+def sorted_cells(cell, i0, i1, ncells, start, order):
+    """Counting sort of the particles ``i0 .. i1 - 1`` by cell (stable: ties keep index
+    order): cell ``c`` holds ``order[start[c]:start[c + 1]]`` (particle indices)."""
     start[:] = 0
-    for i in range(n):
+    for i in range(i0, i1):
         start[cell[i] + 1] += 1
     for c in range(ncells):
         start[c + 1] += start[c]
     cursor = start[:ncells].copy()
-    for i in range(n):
+    for i in range(i0, i1):
         c = cell[i]
         order[cursor[c]] = i
         cursor[c] += 1

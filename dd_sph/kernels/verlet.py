@@ -29,49 +29,111 @@ def _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count):
     return count
 
 
+@njit(inline="always")
+def _stencil(c, nc, reach):
+    """The stencil of cell ``c``: its x and y ranges and the z range of each (ax, ay) row."""
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    cz = c % nz
+    cy = (c // nz) % ny
+    cx = c // (ny * nz)
+    return (max(cx - reach, 0), min(cx + reach + 1, nx), max(cy - reach, 0),
+            min(cy + reach + 1, ny), max(cz - reach, 0), min(cz + reach + 1, nz))
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_rows(x, r0, r1, nlocal, ids, newton, cell, nc, reach, linked, head, nxt, start,
-                order, rlist2, rows, counts):
-    """Rows ``r0 .. r1 - 1`` of the half list into the scratch ``rows[i - r0]``.
+def verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head, nxt, rlist2,
+                       rows, counts):
+    """Rows ``r0 .. r1 - 1`` of the half list into the scratch ``rows[i - r0]``, from the
+    linked cell list ``head``/``nxt`` of locals and ghosts.
 
     Cells are at least ``r_list / reach`` wide, so neighbours lie within ``reach`` cells
     along each axis: a (2 reach + 1)^3 stencil. Half-width cells (``reach = 2``) look
-    at 125/8 = 15.6 instead of 27 cell volumes of candidates. ``linked`` selects the
-    cell layout: ``head``/``nxt`` (linked list) or ``start``/``order`` (sorted), where
-    the cells along z of a stencil row are consecutive, one run of ``order``. Rows
-    longer than the scratch are truncated but counted in ``counts``; returns the
-    largest count. ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the other copy
-    of the pair, ghost ``i`` in row ``j``, is dropped on ``j``'s rank; a periodic axis
-    holds twice the range, so a particle never meets its own image).
+    at 125/8 = 15.6 instead of 27 cell volumes of candidates. Rows longer than the
+    scratch are truncated but counted in ``counts``; returns the largest count.
+    ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the other copy of the pair,
+    ghost ``i`` in row ``j``, is dropped on ``j``'s rank; a periodic axis holds twice the
+    range, so a particle never meets its own image).
     """
-    nx, ny, nz = nc[0], nc[1], nc[2]
+    ny, nz = nc[1], nc[2]
     for i in prange(r0, r1):
-        c = cell[i]
-        cz = c % nz
-        cy = (c // nz) % ny
-        cx = c // (ny * nz)
-        z0 = max(cz - reach, 0)
-        z1 = min(cz + reach + 1, nz)
+        x0, x1, y0, y1, z0, z1 = _stencil(cell[i], nc, reach)
         r = i - r0
         count = 0
-        for ax in range(max(cx - reach, 0), min(cx + reach + 1, nx)):
-            for ay in range(max(cy - reach, 0), min(cy + reach + 1, ny)):
+        for ax in range(x0, x1):
+            for ay in range(y0, y1):
                 row = (ax * ny + ay) * nz
-                if linked:
-                    for az in range(z0, z1):
-                        j = head[row + az]
-                        while j >= 0:
-                            count = _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count)
-                            j = nxt[j]
-                else:
-                    for k in range(start[row + z0], start[row + z1]):
-                        count = _take(i, order[k], x, nlocal, ids, newton, rlist2, rows,
-                                      r, count)
+                for az in range(z0, z1):
+                    j = head[row + az]
+                    while j >= 0:
+                        count = _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count)
+                        j = nxt[j]
         counts[r] = count
+    return _largest(counts, r1 - r0)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start, order,
+                       gstart, gorder, in_cell_order, rlist2, rows, counts):
+    """As :func:`verlet_rows_linked`, from the sorted cell lists of the locals
+    (``start``/``order``) and of the ghosts (``gstart``/``gorder``), kept apart so that a
+    row meets the local pairs j > i without looking at the others: with the locals
+    ``in_cell_order`` (the simulation sorts them by cell at each build, so ``order`` is
+    the identity), the locals of a stencil row's z run that come after ``i`` are the
+    index range from ``i + 1``. The cells along z of a stencil row are consecutive, one
+    run of each list.
+
+    Branch free: every candidate is written at the running count, which only a kept one
+    advances (whether a candidate lies within the list range is a coin toss the branch
+    predictor would lose; at the scratch's last column once a row overflows, which the
+    count still reports). Measured against one sorted list of locals and ghosts whose
+    candidates were each tested with branches: the dam break in its surge (25 180
+    particles, 1 rank) builds its list, cell sorts included, in 0.63-0.67 of the time
+    (22.1-22.6 -> 14.0-14.9 ms), in.lj at 32 000 atoms in 0.53 (the branches alone: 0.9).
+    """
+    ny, nz = nc[1], nc[2]
+    last = rows.shape[1] - 1
+    for i in prange(r0, r1):
+        x0, x1, y0, y1, z0, z1 = _stencil(cell[i], nc, reach)
+        r = i - r0
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        idi = ids[i] if newton else 0
+        count = 0
+        for ax in range(x0, x1):
+            for ay in range(y0, y1):
+                row = (ax * ny + ay) * nz
+                k0 = max(start[row + z0], i + 1) if in_cell_order else start[row + z0]
+                for k in range(k0, start[row + z1]):
+                    j = k if in_cell_order else order[k]
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    dz = zi - x[j, 2]
+                    rows[r, min(count, last)] = j
+                    count += (dx * dx + dy * dy + dz * dz < rlist2) & (j > i)
+                for k in range(gstart[row + z0], gstart[row + z1]):
+                    j = gorder[k]
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    dz = zi - x[j, 2]
+                    rows[r, min(count, last)] = j
+                    count += (dx * dx + dy * dy + dz * dz < rlist2) & (not newton or ids[j] > idi)
+        counts[r] = count
+    return _largest(counts, r1 - r0)
+
+
+@njit(inline="always")
+def _largest(counts, m):
     most = 0
-    for r in range(r1 - r0):
+    for r in range(m):
         most = max(most, counts[r])
     return most
+
+
+@njit(cache=True, error_model="numpy")
+def _is_identity(order):
+    for k in range(len(order)):
+        if order[k] != k:
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -90,8 +152,8 @@ MAX_PAIRS = 2 ** 32 - 1
 SPARE = 1.03  # room for more pairs at later builds (in.lj: under 1 % more over 1000 steps)
 
 
-def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rlist2,
-                width=64, nbr=None, ids=None, newton=False):
+def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gstart, gorder,
+                rlist2, width=64, nbr=None, ids=None, newton=False):
     """The half list of the first ``nlocal`` particles against all of ``x``, compressed:
     the neighbours of ``i`` are ``nbr[first[i]:first[i + 1]]``.
 
@@ -103,6 +165,9 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rli
     cost its longest row (twice the mean: rows at a slab face hold all their ghost
     pairs) for every particle. ``nbr`` (the last build's array) is reused; without one,
     the rows are counted first, so that the array is allocated once, at its size.
+    The cells: ``linked`` and ``head``/``nxt`` over locals and ghosts, else the sorted lists
+    of the locals (``start``/``order``) and of the ghosts (``gstart``/``gorder``), from
+    :func:`dd_sph.kernels.cells.sorted_cells`.
     Returns ``(nbr, first, width)``; both are 32-bit (unsigned: the pair loops then
     index with no negative-index wraparound test), so a rank holds at most 2^32 - 1 pairs;
     beyond, ``nbr`` and ``first`` are None (the caller stops).
@@ -112,12 +177,18 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, rli
         ids = np.empty(0, dtype=np.int64)  # only read with ``newton``
     rows = np.empty((min(BLOCK, max(nlocal, 1)), width), dtype=np.int32)
     counts = np.empty(len(rows), dtype=np.int64)
+    in_cell_order = not linked and _is_identity(order)
 
     def block(r0, r1):
         nonlocal rows
         while True:
-            most = verlet_rows(x, r0, r1, nlocal, ids, newton, cell, nc, reach, linked, head,
-                               nxt, start, order, rlist2, rows, counts)
+            if linked:
+                most = verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head,
+                                          nxt, rlist2, rows, counts)
+            else:
+                most = verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start,
+                                          order, gstart, gorder, in_cell_order, rlist2, rows,
+                                          counts)
             if most <= rows.shape[1]:
                 return int(counts[:r1 - r0].sum())
             # overflow: grow and build again, never truncate
