@@ -84,11 +84,12 @@ def verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start, o
 
     Branch free: every candidate is written at the running count, which only a kept one
     advances (whether a candidate lies within the list range is a coin toss the branch
-    predictor would lose; at the scratch's last column once a row overflows, which the
-    count still reports). Measured against one sorted list of locals and ghosts whose
-    candidates were each tested with branches: the dam break in its surge (25 180
-    particles, 1 rank) builds its list, cell sorts included, in 0.63-0.67 of the time
-    (22.1-22.6 -> 14.0-14.9 ms), in.lj at 32 000 atoms in 0.53 (the branches alone: 0.9).
+    predictor would lose); once a row overflows the scratch, the writes stay in its last
+    column and the count still tells. Measured against one sorted list of locals and
+    ghosts whose candidates were each tested with branches: the dam break in its surge
+    (25 180 particles, 1 rank) builds its list in 0.63-0.67 of the time (22.1-22.6 ->
+    14.0-14.9 ms, its two cell sorts counted and the old one's not; the branches alone:
+    0.9), and in.lj's whole rebuilds at 32 000 atoms take 0.54 of theirs.
     """
     ny, nz = nc[1], nc[2]
     last = rows.shape[1] - 1
