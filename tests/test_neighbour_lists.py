@@ -71,8 +71,11 @@ def test_verlet_kernel_equals_brute_force(layout, seed, reach):
     assert list_pairs(nbr, first, nlocal) == brute_half_pairs(x, nlocal, rlist)
 
 
-def test_rows_longer_than_the_scratch_grow_it_and_lose_nothing():
+@pytest.mark.parametrize("by_cell", [False, True])
+def test_rows_longer_than_the_scratch_grow_it_and_lose_nothing(by_cell):
     x = random_positions(300, [4.0, 4.0, 4.0], 5)
+    if by_cell:
+        x = in_cell_order(x, 300, np.zeros(3), np.full(3, 4.0), 1.5, 1)
     nbr, first, most, *_ = build(x, 300, 1.5, "sorted", np.zeros(3), np.full(3, 4.0), maxn=3)
     full = brute_half_pairs(x, 300, 1.5)
     counts = np.bincount([i for i, _ in full], minlength=300)
@@ -86,6 +89,7 @@ def test_a_list_of_many_blocks_is_exact():
     edges = np.full(3, 16.0)
     x = random_positions(3 * BLOCK + 123, edges, 8)
     nlocal = 2 * BLOCK + 77
+    x = in_cell_order(x, nlocal, np.zeros(3), edges, 1.2, 2)
     nbr, first, *_ = build(x, nlocal, 1.2, "sorted", np.zeros(3), edges, maxn=4, reach=2)
     assert list_pairs(nbr, first, nlocal) == brute_half_pairs(x, nlocal, 1.2)
 
