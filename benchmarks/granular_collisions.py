@@ -8,7 +8,7 @@ the contact's start within a step (dt = t_c / (n + k/6), k = 0..5).
 import math
 
 from dd_sph.collisions import drop, head_on
-from dd_sph.forces.granular import hooke_gamma_rel
+from dd_sph.models.granular import hooke_gamma_rel
 
 RHO, R = 2500.0, 1e-3
 M = RHO * 4 / 3 * math.pi * R ** 3

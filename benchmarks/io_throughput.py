@@ -17,7 +17,7 @@ import numpy as np
 
 from dd_sph.comm import Comm
 from dd_sph.domain import Box
-from dd_sph.io.h5md import TrajectoryWriter, segment_name
+from dd_sph.io.h5md import BASE_ELEMENTS, TrajectoryWriter, segment_name
 
 n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
 folder = Path(sys.argv[2] if len(sys.argv) > 2 else "output/bench_io")
@@ -34,7 +34,7 @@ nbytes = n * (8 + 4 + 24 + 24 + 8)
 box = Box.from_edges([1.0, 1.0, 1.0])
 rates = []
 for k in range(3):
-    w = TrajectoryWriter(comm, folder, list(local), n, box, "bench", si_units=False, segment=k)
+    w = TrajectoryWriter(comm, folder, BASE_ELEMENTS, n, box, "bench", units={}, segment=k)
     comm.barrier()
     t0 = time.perf_counter()
     w.write(0, 0.0, local, {})

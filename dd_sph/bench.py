@@ -83,14 +83,17 @@ def worker(spec):
     sim = Simulation(cfg, out=None, threads=spec["threads"])
     sim.run(2)  # compiles (or loads from the cache) everything a step calls, untimed
     sim.run(spec["steps"])  # (run() restarts the timers)
-    per_rank = sim.comm.gather(sim.timers.breakdown())
+    per_rank = sim.comm.gather((sim.timers.breakdown(), sim.timers.loop))
     loop = sim.comm.max(sim.timers.loop)
     rss = sim.comm.gather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     if sim.comm.rank == 0:
-        sections = {k: sum(d[k] for d in per_rank) / len(per_rank) for k in per_rank[0]}
+        # each rank's shares of its own loop, averaged, in seconds of the slowest loop: the
+        # sections add up to the loop even when a rank's loop ended later than another's
+        sections = {k: loop * sum(d[k] / max(t, 1e-300) for d, t in per_rank) / len(per_rank)
+                    for k in per_rank[0][0]}
         print("BENCH " + json.dumps({"loop": loop, "steps": spec["steps"], "natoms": sim.natoms,
                                      "sections": sections, "rss": sum(rss),
-                                     "builds": sim.nbuilds}), flush=True)
+                                     "builds": sim.neighbors.builds}), flush=True)
 
 
 def _env(threads):

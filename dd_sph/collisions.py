@@ -9,7 +9,7 @@ returns the highest point of its lowest surface after the bounce.
 import math
 
 from . import config
-from .forces.granular import grain_mass
+from .models.granular import grain_mass
 from .simulation import Simulation
 
 def head_on(law, v0, dt, r1=1e-3, r2=1e-3, gap=2e-4, density=2500.0, duration=None):

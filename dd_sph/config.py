@@ -173,7 +173,7 @@ class Block:
     hi: Vec3 = _required("upper corner [x, y, z]")
 
 
-def _check_blocks(key, blocks, least, spacing, overlap):
+def check_blocks(key, blocks, least, spacing, overlap):
     """Blocks ``key[k]`` with lo < hi and every edge at least ``least``, the lattice spacing
     (``spacing`` names it; a thinner block holds no layer of particles), none overlapping
     another (``overlap`` says why not)."""
@@ -207,7 +207,7 @@ class FluidConfig:
         _positive("fluid.dx", self.dx)
         if not self.blocks:
             raise ConfigError("fluid.blocks is empty: give at least one [[fluid.blocks]] with lo and hi")
-        _check_blocks("fluid.blocks", self.blocks, self.dx, f"fluid.dx = {self.dx:g}",
+        check_blocks("fluid.blocks", self.blocks, self.dx, f"fluid.dx = {self.dx:g}",
                       "their particles would coincide; make the blocks touch instead")
 
 
@@ -288,7 +288,7 @@ class GrainsConfig:
         if not self.blocks and not self.positions:
             raise ConfigError("grains has neither [[grains.blocks]] nor grains.positions: give the grains")
         s = self.lattice_spacing
-        _check_blocks("grains.blocks", self.blocks, s, f"the spacing {s:g}",
+        check_blocks("grains.blocks", self.blocks, s, f"the spacing {s:g}",
                       "their grains would overlap")
         for key, seq in (("radii", self.radii), ("velocities", self.velocities)):
             if seq and len(seq) != len(self.positions):
@@ -424,18 +424,31 @@ class CheckpointConfig:
         _nonnegative("checkpoint.every", self.every)
 
 
+# the engine's tables; a model declares its own (dd_sph/models: ``Model.tables``)
+ENGINE = ("box", "neighbor", "balance", "integrator", "thermostat", "run", "output", "checkpoint")
+
+
+def _registry():
+    from .models import REGISTRY  # (the models' tables are defined in this module)
+    return REGISTRY
+
+
+def model_tables():
+    """``{table: the first model class that has it}`` over the registered models."""
+    owners = {}
+    for cls in _registry().values():
+        for name in cls.tables:
+            owners.setdefault(name, cls)
+    return owners
+
+
 @dataclass(frozen=True)
 class Config:
-    """A whole job: `lj` with `system` (MD), `sph` with `fluid` and `walls`, or `granular` with `grains`."""
+    """A whole job: the engine's tables and those of one model, ``law`` (``lj``, ``sph``,
+    ``granular`` or a registered one), in ``tables``; ``cfg.<table>`` reads either
+    (None for a table of another model)."""
 
-    system: SystemConfig | None = None
     box: BoxConfig = field(default_factory=BoxConfig)
-    lj: LJConfig | None = None
-    sph: SPHConfig | None = None
-    fluid: FluidConfig | None = None
-    walls: WallsConfig | None = None
-    granular: GranularConfig | None = None
-    grains: GrainsConfig | None = None
     neighbor: NeighborConfig = field(default_factory=NeighborConfig)
     balance: BalanceConfig = field(default_factory=BalanceConfig)
     integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
@@ -443,104 +456,82 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    law: str = "lj"
+    tables: dict = field(default_factory=dict)
+
+    def __getattr__(self, name):
+        tables = self.__dict__.get("tables")
+        if tables is not None:
+            if name in tables:
+                return tables[name]
+            if name in model_tables():
+                return None
+        raise AttributeError(name)
 
     @property
-    def law(self):
-        """The force law's name: ``lj``, ``sph`` or ``granular``."""
-        if self.granular is not None:
-            return "granular"
-        return "sph" if self.sph is not None else "lj"
+    def model(self):
+        """The class of the job's model."""
+        return _registry()[self.law]
 
-    def _check_box_and_thermostat(self, box_need, runs):
-        """Jobs that place their particles in a given box, with no thermostat (SPH, grains)."""
-        if self.box.edges is None:
-            raise ConfigError(f"box.edges is missing: {box_need}")
-        if self.thermostat.kind != "none":
-            raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: {runs} runs have no "
-                              "thermostat")
+    def sections(self):
+        """``(name, table)`` of every table of the job: the model's, then the engine's."""
+        return list(self.tables.items()) + [(name, getattr(self, name)) for name in ENGINE]
 
     def validate(self):
-        laws = [k for k in ("lj", "sph", "granular") if getattr(self, k) is not None]
-        if len(laws) > 1:
-            names = [f"[{k}]" for k in laws]
-            given = f"both {names[0]} and {names[1]}" if len(names) == 2 else ", ".join(names)
-            raise ConfigError(f"{given} are given: a job has one force law")
-        if self.granular is not None:
-            for sec in ("system", "fluid", "walls"):
-                if getattr(self, sec) is not None:
-                    raise ConfigError(f"[{sec}] does not belong to a granular job: it places its "
-                                      "particles with [grains]")
-            if self.grains is None:
-                raise ConfigError("[granular] needs [grains] with [[grains.blocks]] or grains.positions")
-            self._check_box_and_thermostat("a granular job needs the box size", "granular")
-            g, periodic = self.granular.gravity, self.box.periodic
-            if any(g) and all(periodic[d] for d in range(3) if g[d] != 0.0):
-                axes = [("xyz")[d] for d in range(3) if g[d] != 0.0]
-                raise ConfigError(f"granular.gravity = {list(g)} only acts along periodic axes "
-                                  f"({', '.join(axes)}): the grains would fall forever; make a "
-                                  "face a floor with box.periodic (e.g. [true, true, false])")
-            cfg = self
-        elif self.grains is not None:
-            raise ConfigError("[grains] belongs to granular jobs; this job has no [granular] section")
-        elif self.sph is not None:
-            if self.system is not None:
-                raise ConfigError("[system] is for MD jobs; an SPH job places particles with [fluid] "
-                                  "and [walls]")
-            if self.fluid is None:
-                raise ConfigError("[sph] needs [fluid] with dx and [[fluid.blocks]]")
-            self._check_box_and_thermostat("an SPH job needs the tank's inner size", "SPH")
-            cfg = self if self.walls is not None else dataclasses.replace(self, walls=WallsConfig())
-        else:
-            for sec in ("fluid", "walls"):
-                if getattr(self, sec) is not None:
-                    raise ConfigError(f"[{sec}] belongs to SPH jobs; this job has no [sph] section")
-            cfg = dataclasses.replace(self, system=self.system or SystemConfig(),
-                                      lj=self.lj or LJConfig())
-        for f in dataclasses.fields(cfg):
-            sec = getattr(cfg, f.name)
-            if sec is not None:
-                sec.validate()
-        if not cfg.output.dir:
-            for key, value in (("output.every", cfg.output.every),
-                               ("checkpoint.every", cfg.checkpoint.every),
-                               ("output.front_column_width", cfg.output.front_column_width)):
+        model = self.model
+        if self.box.edges is None and model.box_need:
+            raise ConfigError(f"box.edges is missing: {model.box_need}")
+        if self.thermostat.kind != "none" and not model.thermostat:
+            raise ConfigError(f"thermostat.kind = {self.thermostat.kind!r}: {model.job} runs "
+                              "have no thermostat")
+        for _, sec in self.sections():
+            sec.validate()
+        if not self.output.dir:
+            for key, value in (("output.every", self.output.every),
+                               ("checkpoint.every", self.checkpoint.every),
+                               ("output.front_column_width", self.output.front_column_width)):
                 if value:
                     raise ConfigError(f"{key} = {value} but output.dir is empty: set output.dir "
                                       "to the folder for the files")
-        if cfg.sph is not None:
-            for d, (edge, periodic) in enumerate(zip(cfg.box.edges, cfg.box.periodic)):
-                cells = edge / cfg.fluid.dx
-                if not math.isfinite(cells):
-                    raise ConfigError(f"box.edges[{d}] = {edge:g} is more than 1e308 times "
-                                      f"fluid.dx = {cfg.fluid.dx:g}: far more particles than "
-                                      "can be made; make fluid.dx larger")
-                if abs(cells - round(cells)) > 1e-6 * max(cells, 1.0):
-                    raise ConfigError(f"box.edges[{d}] = {edge:g} is not a whole number of "
-                                      f"fluid.dx = {cfg.fluid.dx:g} ({cells:.6g}): the wall and "
-                                      "periodic lattices need it")
-            cfg._check_tank()
-        return cfg
+        model.validate(self)
+        return self
 
-    def _check_tank(self):
-        """The SPH geometry that set-up would meet late or never: obstacles that overlap,
-        stick out of the tank (its walls stand outside it, so an obstacle outside would put
-        wall particles outside the box) or are thinner than dx (no particle, yet fluid
-        entering one stops the run); open faces on a periodic axis, which has no wall."""
-        f, w, b = self.fluid, self.walls, self.box
-        _check_blocks("walls.obstacles", w.obstacles, f.dx, f"fluid.dx = {f.dx:g}",
-                      "their wall particles would coincide; make the obstacles touch instead")
-        top = [o + e for o, e in zip(b.origin, b.edges)]
-        slack = 1e-6 * f.dx  # (origin + edges may round below a corner given as their sum)
-        for k, ob in enumerate(w.obstacles):
-            if any(low < o - slack or high > t + slack
-                   for low, high, o, t in zip(ob.lo, ob.hi, b.origin, top)):
-                raise ConfigError(f"walls.obstacles[{k}] = {list(ob.lo)}..{list(ob.hi)} is not "
-                                  f"inside the tank {list(b.origin)}..{top} (box.origin to "
-                                  "box.origin + box.edges): an obstacle stands in the tank")
-        for face in w.open:
-            if b.periodic["xyz".index(face[0])]:
-                raise ConfigError(f"walls.open = {face!r} has no effect: box.periodic makes "
-                                  f"{face[0]} periodic, so there is no wall to open")
+
+def _select_model(raw):
+    """The model class of the job's tables ``raw``, or None when they name no system."""
+    registry = _registry()
+    given = [name for name in registry if name in raw]
+    if len(given) > 1:
+        names = [f"[{k}]" for k in given]
+        both = f"both {names[0]} and {names[1]}" if len(names) == 2 else ", ".join(names)
+        raise ConfigError(f"{both} are given: a job has one force law")
+    if given:
+        return registry[given[0]]
+    for cls in registry.values():
+        if any(t in raw for t in cls.implied_by):
+            return cls
+    for name, owner in model_tables().items():
+        if name in raw:  # a model's table without the model's own
+            raise ConfigError(f"[{name}] belongs to {owner.job} jobs; this job has no "
+                              f"[{owner.name}] section")
+    return None
+
+
+def _model_tables(cls, raw):
+    """The job's tables of the model ``cls``, built from ``raw`` or made with defaults."""
+    owners = model_tables()
+    for name in raw:
+        if name in owners and name not in cls.tables:
+            raise ConfigError(cls.foreign(name, owners[name]))
+    tables = {}
+    for name, table in cls.tables.items():
+        if name in raw:
+            tables[name] = _build(table, raw[name], name)
+        elif name in cls.needs:
+            raise ConfigError(cls.needs[name])
+        else:
+            tables[name] = table()
+    return tables
 
 
 def idle_keys(cfg):
@@ -554,58 +545,24 @@ def idle_keys(cfg):
         for name in names:
             idle.setdefault(f"{section}.{name}", reason)
 
-    law = cfg.law
-    if law != "sph":
-        add("integrator", ("cfl", "viscous", "force"),
-            f"belongs to SPH jobs (their adaptive time step); this job is {law}: leave it out")
-        add("output", ("front_column_width",),
-            f"belongs to SPH jobs (the dam-break front); this job is {law}: leave it out")
-    elif cfg.integrator.dt is not None:
-        add("integrator", ("cfl", "viscous", "force"),
-            f"has no effect: integrator.dt = {cfg.integrator.dt:g} fixes the time step (leave "
-            "integrator.dt out for the adaptive one)")
-    if law != "lj":
-        add("thermostat", ("temperature", "tau", "seed"),
-            f"belongs to MD jobs (the Bussi thermostat); this job is {law}: leave it out")
+    model = cfg.model
+    for cls in _registry().values():
+        for key, whose in cls.owned_keys.items():
+            if key not in model.owned_keys:
+                section, name = key.split(".")
+                add(section, (name,), f"belongs to {whose}; this job is {cfg.law}: leave it out")
     # (the settings of a feature that is switched off, thermostat.tau with kind = "none" or
     # balance.threshold with mode = "off", are kept: switching it off with --set must work)
     if cfg.run.time > 0:
         add("run", ("steps",), f"has no effect: run.time = {cfg.run.time:g} sets the length of "
             "the run (set run.time = 0 to run a number of steps)")
-    if cfg.system is not None:
-        _idle_system_keys(cfg.system, add)
-    if cfg.granular is not None:
-        model = cfg.granular.model
-        other = "hertz" if model == "hooke" else "hooke"
-        add("granular", _MODEL_KEYS[other],
-            f"belongs to model = {other!r}; this job has granular.model = {model!r}")
-    if cfg.grains is not None and not cfg.grains.blocks:
-        add("grains", ("spacing", "jitter", "seed"),
-            "has no effect: there are no [[grains.blocks]] (explicit grains are placed as "
-            "given): leave it out")
+    model.idle(cfg, add)
     return idle
 
-
-_MODEL_KEYS = {"hooke": ("stiffness", "damping"), "hertz": ("young", "poisson", "dissipation")}
 
 # a key given at the value that switches its feature off says nothing untrue of any job
 # (the "no files" overrides of the benchmarks and tests set it on every job)
 _OFF = {"output.front_column_width": 0.0}
-
-
-def _idle_system_keys(s, add):
-    """[system] keys that a lattice or explicit particles leave unused."""
-    if s.lattice != "none":
-        add("system", ("positions", "velocities", "types"),
-            f'has no effect: system.lattice = {s.lattice!r} places the particles; set '
-            'system.lattice = "none" to give them')
-        return
-    add("system", ("density", "cells"),
-        'has no effect with system.lattice = "none" (the particles are system.positions): '
-        "leave it out")
-    if s.velocities:
-        add("system", ("temperature", "seed"),
-            "has no effect: the given system.velocities are used as they are; leave it out")
 
 
 def _refuse_idle(raw, cfg):
@@ -625,22 +582,19 @@ def to_toml(cfg):
     they take their defaults, and a file that gave them would be refused."""
     idle = idle_keys(cfg)
     lines = []
-    for sec in dataclasses.fields(cfg):
-        obj = getattr(cfg, sec.name)
-        if obj is None:
-            continue
-        lines.append(f"[{sec.name}]")
+    for name, obj in cfg.sections():
+        lines.append(f"[{name}]")
         tables = []
         for f in dataclasses.fields(obj):
             value = getattr(obj, f.name)
-            if value is None or f"{sec.name}.{f.name}" in idle:
+            if value is None or f"{name}.{f.name}" in idle:
                 continue
             if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
-                tables += [(f"{sec.name}.{f.name}", item) for item in value]
+                tables += [(f"{name}.{f.name}", item) for item in value]
                 continue
             lines.append(f"{f.name} = {_toml_value(value)}")
-        for name, item in tables:
-            lines.append(f"[[{name}]]")
+        for key, item in tables:
+            lines.append(f"[[{key}]]")
             lines += [f"{g.name} = {_toml_value(getattr(item, g.name))}" for g in dataclasses.fields(item)]
         lines.append("")
     return "\n".join(lines)
@@ -673,13 +627,15 @@ def _toml_string(text):
 
 
 def reference():
-    """The configuration reference as Markdown, generated from the dataclasses above."""
+    """The configuration reference as Markdown, generated from the tables' dataclasses:
+    the engine's, then each registered model's."""
+    hints = typing.get_type_hints(Config)
+    sections = [(name, hints[name]) for name in ENGINE]
+    sections += [(name, cls) for name, cls in
+                 ((n, owner.tables[n]) for n, owner in model_tables().items())]
     lines = []
-    for sec in dataclasses.fields(Config):
-        cls = typing.get_type_hints(Config)[sec.name]
-        if typing.get_origin(cls) in (typing.Union, types.UnionType):
-            cls = next(a for a in typing.get_args(cls) if a is not type(None))
-        lines += [f"### `[{sec.name}]`", "", (cls.__doc__ or "").strip().replace("``", "`"), "",
+    for name, cls in sections:
+        lines += [f"### `[{name}]`", "", (cls.__doc__ or "").strip().replace("``", "`"), "",
                   "| key | type | default | meaning |", "| --- | --- | --- | --- |"]
         lines += _reference_rows(cls, "")
         lines.append("")
@@ -764,19 +720,20 @@ def loads(data, source, overrides=()):
     return from_dict(raw, f"job file {source}")
 
 
-# the sections of a force law and of its particles: a job with none of them names no system
-# (one with [fluid] or [grains] alone is told which law they belong to)
-SYSTEMS = ("system", "lj", "sph", "granular", "fluid", "walls", "grains")
-
-
 def from_dict(raw, source="the job"):
     """Build and validate a :class:`Config` from nested dicts (a parsed TOML file), refusing
     a job that names no system (``source`` names the job then) and the keys ``raw`` gives
     that would have no effect (:func:`idle_keys`)."""
-    cfg = _build(Config, raw, "")
-    if all(getattr(cfg, name) is None for name in SYSTEMS):
+    if not isinstance(raw, dict):
+        raise ConfigError(f"job file must be a table, got {raw!r}")
+    owners = model_tables()
+    engine = {k: v for k, v in raw.items() if k not in owners}
+    cfg = _build(Config, engine, "", allowed=list(ENGINE) + list(owners))
+    model = _select_model(raw)
+    if model is None:
         raise ConfigError(f"{source} names no system: give [system] and [lj] (MD), [sph] with "
                           "[fluid], or [granular] with [grains]")
+    cfg = dataclasses.replace(cfg, law=model.name, tables=_model_tables(model, raw))
     cfg = cfg.validate()
     _refuse_idle(raw, cfg)
     return cfg
@@ -820,18 +777,21 @@ def _indexed(part, item):
     return m.group(1), (int(m.group(2)) if m.group(2) is not None else None)
 
 
-def _build(cls, table, prefix):
+def _build(cls, table, prefix, allowed=None):
+    """An instance of the dataclass ``cls`` from the TOML table ``table`` (``allowed``: the
+    keys named in the message for an unknown one, default the fields)."""
     if not isinstance(table, dict):
         raise ConfigError(f"{prefix or 'job file'} must be a table, got {table!r}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
+    allowed = allowed or names
     kwargs = {}
     for key, value in table.items():
         where = f"{prefix}.{key}" if prefix else key
-        if key not in names:
-            near = difflib.get_close_matches(key, names, n=1)
+        if key not in names or key not in allowed:
+            near = difflib.get_close_matches(key, allowed, n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise ConfigError(f"unknown key {where!r}{hint}; allowed: {', '.join(names)}")
+            raise ConfigError(f"unknown key {where!r}{hint}; allowed: {', '.join(allowed)}")
         kwargs[key] = _convert(hints[key], value, where)
     for f in dataclasses.fields(cls):
         if _is_required(f) and f.name not in kwargs:

@@ -3,7 +3,7 @@
 Every per-particle field is one contiguous array with a capacity of at least
 ``n_local + n_ghost`` rows; capacity grows geometrically so that steady runs
 allocate nothing. The base fields below are always there; a force law adds
-its own (SPH: ``rho``, ``p``, ``fixed``). Ghosts are always the tail and are
+its own (``Model.fields``; SPH: ``rho``, ``p``, ``fixed``, ``L``). Ghosts are always the tail and are
 dropped before locals are reordered, migrated or compacted.
 """
 import numpy as np

@@ -31,57 +31,33 @@ from decimal import Decimal
 from . import setups
 from .domain import Box
 from .errors import UserError
-from .forces import make_law
 
-SETUP_BYTES = {"lj": 250, "sph": 370, "granular": 330}
-WALL_SITE_BYTES = 64  # a site of the outer box while the walls are cut from it
-RUN_BYTES = {"lj": 360, "sph": 300, "granular": 280}
-PAIR_BYTES = {"lj": 5, "sph": 24, "granular": 5}
 MAX_PARTICLES = 2 ** 62  # ids and counts are 64-bit integers; leave them headroom
+
+
+def _model(cfg):
+    from .models import REGISTRY  # (the models use this module's counters)
+    return REGISTRY[cfg.law]
 
 
 def parts(cfg):
     """The particles of the validated job ``cfg`` by origin: ``(what, keys that set it,
     count)`` in the order the simulation makes them; a count is ``math.inf`` where a float
     cannot even hold the sites along an edge."""
-    if cfg.law == "sph":
-        return _sph_parts(cfg)
-    if cfg.law == "granular":
-        g = cfg.grains
-        spacing = f", grains.spacing = {g.spacing:g}" if g.spacing is not None else ""
-        blocks = sum(_block_count(b, g.lattice_spacing) for b in g.blocks)
-        return [("grains of blocks", f"grains.radius = {list(g.radius)}{spacing}", blocks),
-                ("explicit grains", "grains.positions", len(g.positions))]
-    s = cfg.system
-    if s.lattice == "none":
-        return [("explicit", "system.positions", len(s.positions))]
-    return [(f"{s.lattice} lattice", f"system.cells = {list(s.cells)}",
-             len(setups.BASES[s.lattice]) * math.prod(s.cells))]
+    return _model(cfg).parts(cfg)
 
 
-def _sph_parts(cfg):
-    """Fluid blocks, then walls and obstacles, as the simulation's SPH set-up makes them."""
-    f, w, tank = cfg.fluid, cfg.walls, _tank(cfg)
-    walls = _beyond(setups.wall_count, tank.lo, tank.hi, tank.periodic, w.open, w.layers, f.dx)
-    return [("fluid", f"fluid.dx = {f.dx:g}", _fluid_count(cfg)),
-            ("wall", f"walls.layers = {w.layers}", walls),
-            ("obstacle", "walls.obstacles", sum(_block_count(b, f.dx) for b in w.obstacles))]
-
-
-def _fluid_count(cfg):
-    return sum(_block_count(b, cfg.fluid.dx) for b in cfg.fluid.blocks)
-
-
-def _tank(cfg):
+def tank(cfg):
     b = cfg.box
     return Box.from_edges(b.edges, b.origin, b.periodic)
 
 
-def _block_count(block, spacing):
-    return _beyond(lambda: math.prod(setups.block_shape(block.lo, block.hi, spacing)))
+def block_count(block, spacing):
+    """The lattice sites of spacing ``spacing`` in ``block`` (as setups.cubic_block makes)."""
+    return beyond(lambda: math.prod(setups.block_shape(block.lo, block.hi, spacing)))
 
 
-def _beyond(counter, *args):
+def beyond(counter, *args):
     """``counter(*args)``, or ``math.inf`` when an edge over its spacing overflows a float."""
     try:
         return counter(*args)
@@ -99,21 +75,17 @@ def bytes_per_rank(cfg, nranks):
     """``(set-up, run)``: the bytes one rank of ``nranks`` needs while the system is set up
     (the whole system, on every rank) and while it runs (its share), for a job of at most
     :data:`MAX_PARTICLES`; see the module's notes for the figures."""
-    n = count(cfg)
-    setup = SETUP_BYTES[cfg.law] * n
-    if cfg.law == "sph":
-        w, tank = cfg.walls, _tank(cfg)
-        sites = setups.wall_lattice_sites(tank.lo, tank.hi, tank.periodic, w.open, w.layers,
-                                          cfg.fluid.dx)
-        setup = max(setup, WALL_SITE_BYTES * sites + 24 * _fluid_count(cfg))  # (+ the fluid's x)
-    per_particle = RUN_BYTES[cfg.law] + math.ceil(PAIR_BYTES[cfg.law] * _pairs(cfg, n))
+    n, model = count(cfg), _model(cfg)
+    setup = model.setup_bytes(cfg, n)
+    per_particle = (model.run_bytes_per_particle
+                    + math.ceil(model.bytes_per_pair * _pairs(cfg, n)))
     return setup, per_particle * -(-n // nranks)
 
 
 def _pairs(cfg, n):
     """Pairs a particle has in the half neighbour list: half the particles within the list
     range r_c + skin at the job's number density, at most ``n``."""
-    law = make_law(cfg)
+    law = _model(cfg)(cfg)
     skin = cfg.neighbor.skin if cfg.neighbor.skin is not None else law.default_skin
     try:
         pairs = 0.5 * 4.0 / 3.0 * math.pi * (law.cutoff + skin) ** 3 * _density(cfg, n)
@@ -124,12 +96,9 @@ def _pairs(cfg, n):
 
 def _density(cfg, n):
     """Particles per unit volume where they are packed: the lattice's, else the box's mean."""
-    if cfg.law == "sph":
-        return cfg.fluid.dx ** -3.0
-    if cfg.law == "granular" and cfg.grains.blocks:
-        return cfg.grains.lattice_spacing ** -3.0
-    if cfg.law == "lj" and cfg.system.lattice != "none":
-        return cfg.system.density
+    packed = _model(cfg).packing_density(cfg)
+    if packed is not None:
+        return packed
     edges = cfg.box.edges
     return n / math.prod(edges) if edges is not None else 0.0
 
@@ -159,7 +128,7 @@ def check_fits(cfg, nranks, ranks_on_node, available=None):
     made = f"the job makes {_sci(n, 2)} particles ({_origins(cfg)})"
     if n > MAX_PARTICLES:
         raise UserError(f"{made}, more than the 2^62 ({_sci(MAX_PARTICLES, 2)}) that particle "
-                        f"ids hold, and would need at least {_sci(SETUP_BYTES[cfg.law] * n)} "
+                        f"ids hold, and would need at least {_sci(_model(cfg).setup_bytes_per_particle * n)} "
                         "bytes per rank: make fewer particles")
     setup, run = bytes_per_rank(cfg, nranks)
     rank = max(setup, run)

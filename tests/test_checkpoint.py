@@ -89,9 +89,9 @@ def test_the_checkpoint_holds_the_state_it_was_written_from_under_checksums(writ
         assert np.array_equal(state["particles"][k], a), k
     assert (state["step"], state["time"], state["dt"]) == (10, sim.time, sim.dt)
     assert (state["natoms"], state["nranks"], state["law"]) == (384, 1, "lj")
-    assert state["builds"] == sim.builds_total and state["segment"] == sim.segment
+    assert state["builds"] == sim.builds_total and state["segment"] == sim.output.segment
     assert state["config"] == sim.config_text
-    assert state["thermostat"] == sim.thermostat.rng.bit_generator.state
+    assert state["thermostat"] == sim.integrator.thermostat.rng.bit_generator.state
     assert np.array_equal(state["bounds"], sim.slabs.bounds)
     assert np.array_equal(state["box_lo"], sim.box.lo)
     assert np.array_equal(state["box_hi"], sim.box.hi)

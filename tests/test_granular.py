@@ -11,7 +11,7 @@ from dd_sph import config
 from dd_sph.cli import main
 from dd_sph.collisions import drop, head_on
 from dd_sph.errors import UserError
-from dd_sph.forces.granular import granular_forces, hooke_gamma_rel
+from dd_sph.models.granular import granular_forces, hooke_gamma_rel
 from dd_sph.simulation import Simulation
 from mpirun import run_python
 

@@ -180,7 +180,7 @@ def test_bussi_thermostat_samples_the_canonical_kinetic_energy():
     sim = melt((4, 4, 4), thermostat={"kind": "bussi", "temperature": t0, "tau": tau, "seed": 3},
                run={"thermo_every": 1})
     sim.run(6000)
-    nf = sim.ndof
+    nf = sim.model.ndof
     assert nf == 3 * 256 - 3
     temps = np.array([t.temp for t in sim.history if t.step >= 1000])  # 5 time units melted
     # T decorrelates in ~10 steps (integrated autocorrelation time, measured 7..14 over
@@ -222,13 +222,13 @@ def test_bussi_thermostat_holds_the_temperature():
     # and it is a canonical thermostat, not a velocity clamp: std(T) = T0 sqrt(2 / N_f).
     # Measured over six seeds 0.93..1.09 of that (spread 0.055, this seed 1.000); the same
     # rescaling without its noise gives 0.60
-    assert temps.std() / (1.2 * np.sqrt(2.0 / sim.ndof)) == pytest.approx(1.0, abs=0.2)
+    assert temps.std() / (1.2 * np.sqrt(2.0 / sim.model.ndof)) == pytest.approx(1.0, abs=0.2)
 
 
 def test_tail_corrections_match_nist_reference_configurations():
     # NIST's Lennard-Jones reference configurations (800 atoms in a 10 sigma cube) list the
     # tail energy -1.9849E+02 at r_c = 3 sigma and -8.3769E+01 at r_c = 4 sigma
-    from dd_sph.forces.lj import LJ
+    from dd_sph.models.lj import LJ
 
     for rc, expect in ((3.0, -198.49), (4.0, -83.769)):
         law = LJ(make_config(lj={"pairs": [{"types": [0, 0], "cutoff": rc}], "tail": True}))
@@ -271,15 +271,15 @@ def test_tail_correction_stands_in_for_the_pairs_beyond_the_cutoff():
     t = sim.observe()
     x, edge, n = sim.gather()["x"], sim.box.edges[0], sim.natoms
     far = make_config(lj={"pairs": [{"types": [0, 0], "cutoff": 4.3}], "tail": True})
-    from dd_sph.forces.lj import LJ
+    from dd_sph.models.lj import LJ
 
     e_far, w_far = pair_sums(x, edge, 4.3)
     et_far, wt_far = LJ(far).tail([n], edge ** 3)
     e_near, w_near = pair_sums(x, edge, 3.0)
-    et_near, wt_near = sim.law.tail([n], edge ** 3)
+    et_near, wt_near = sim.model.tail([n], edge ** 3)
     # the run's own figures carry the correction
     assert t.epair == pytest.approx((e_near + et_near) / n, rel=1e-9)
-    assert t.press == pytest.approx((sim.ndof * t.temp + w_near + wt_near) / (3 * edge ** 3),
+    assert t.press == pytest.approx((sim.model.ndof * t.temp + w_near + wt_near) / (3 * edge ** 3),
                                     rel=1e-9)
     # the shell 3..4.3 sigma holds ~58 % of the r_c = 3 correction; agree to 5 % of it
     assert (e_far + et_far) / n == pytest.approx(t.epair, abs=0.05 * abs(et_near) / n)

@@ -145,8 +145,8 @@ def simulation_directed_pairs(sim):
     """Every (id_i, id_j) the lists of a Simulation hold, local pairs in both directions."""
     p, out = sim.p, []
     for i in range(p.n_local):
-        for k in range(sim.first[i], sim.first[i + 1]):
-            j = sim.nbr[k]
+        for k in range(sim.neighbors.first[i], sim.neighbors.first[i + 1]):
+            j = sim.neighbors.nbr[k]
             out.append((int(p.id[i]), int(p.id[j])))
             if j < p.n_local:
                 out.append((int(p.id[j]), int(p.id[i])))
@@ -168,9 +168,9 @@ def test_periodic_lists_equal_minimum_image_brute_force(layout, seed):
                       lj={"pairs": [{"types": [0, 0], "cutoff": rc}]},
                       neighbor={"skin": skin, "cell_list": layout})
     sim = Simulation(cfg, out=None)
-    sim._maxn = 4  # force the overflow path: grown and rebuilt, never truncated
+    sim.neighbors._maxn = 4  # force the overflow path: grown and rebuilt, never truncated
     sim.setup()
-    assert sim._maxn > 4
+    assert sim.neighbors._maxn > 4
     ids = np.arange(len(x))
     got = simulation_directed_pairs(sim)
     assert len(got) == len(set(got))
@@ -189,13 +189,13 @@ def test_a_newton_list_holds_every_pair_once_over_locals_and_ghosts(layout):
                       lj={"pairs": [{"types": [0, 0], "cutoff": rc}]},
                       neighbor={"skin": skin, "cell_list": layout})
     sim = Simulation(cfg, out=None)
-    sim.newton = True
+    sim.neighbors.newton = True
     sim._rebuild()
     p = sim.p
     got = sorted((min(a, b), max(a, b)) for a, b in
-                 ((int(p.id[i]), int(p.id[sim.nbr[k]])) for i in range(p.n_local)
-                  for k in range(sim.first[i], sim.first[i + 1])))
-    ghost_pairs = sum(int(np.count_nonzero(sim.nbr[sim.first[i]:sim.first[i + 1]] >= p.n_local))
+                 ((int(p.id[i]), int(p.id[sim.neighbors.nbr[k]])) for i in range(p.n_local)
+                  for k in range(sim.neighbors.first[i], sim.neighbors.first[i + 1])))
+    ghost_pairs = sum(int(np.count_nonzero(sim.neighbors.nbr[sim.neighbors.first[i]:sim.neighbors.first[i + 1]] >= p.n_local))
                       for i in range(p.n_local))
     assert ghost_pairs > 100  # pairs across the periodic faces are in it
     expect = [(a, b) for a, b in min_image_directed_pairs(x, np.arange(len(x)), edges, rc + skin)
@@ -218,14 +218,14 @@ def test_every_20_without_check_rebuilds_on_schedule_and_counts_late_builds():
     """LAMMPS bench/in.lj's neigh_modify every 20 check no: builds at steps 20, 40, ...;
     a hot melt moves skin/2 sooner, and those builds are counted as dangerous."""
     sim = _melt(20, False)
-    assert sim.nbuilds == 10
-    assert sim.dangerous > 0
+    assert sim.neighbors.builds == 10
+    assert sim.neighbors.dangerous > 0
 
 
 def test_rare_checks_give_the_same_run_when_nothing_moves_far():
     """Checked every 5 steps, a cold solid (nobody moves skin/2) gives the every-step run."""
     a, b = _melt(5, True, 0.05), _melt(1, True, 0.05)
-    assert a.nbuilds == b.nbuilds == 0
+    assert a.neighbors.builds == b.neighbors.builds == 0
     # (no build was needed: nobody is farther than skin/2 from its lattice site)
     x, a_ = np.asarray(a.gather()["x"]), a.box.edges
     d = x - Simulation(a.cfg, out=None).gather()["x"]
@@ -347,4 +347,4 @@ def test_a_move_just_below_half_the_skin_keeps_the_list_and_just_above_rebuilds(
         else:
             sim.run(1)
             assert sim.step == 1
-            assert (sim.nbuilds, sim.built_step) == ((1, 1) if rebuilds else (0, 0)), distance
+            assert (sim.neighbors.builds, sim.neighbors.built_step) == ((1, 1) if rebuilds else (0, 0)), distance

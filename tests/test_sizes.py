@@ -6,6 +6,7 @@ import pytest
 from conftest import make_config
 from dd_sph import setups, sizes
 from dd_sph.errors import UserError
+from dd_sph.models import LJ, SPH
 from dd_sph.simulation import Simulation
 
 DAM = dict(sph={}, fluid={"dx": 0.01, "blocks": [{"lo": [0.1, -0.2, 0.3], "hi": [0.2, 0.0, 0.35]},
@@ -42,7 +43,7 @@ def test_an_sph_tank_is_counted_as_made():
     cfg = make_config(**DAM)
     sim = Simulation(cfg, out=None)
     fluid, walls, obstacle = (n for _, _, n in sizes.parts(cfg))
-    assert fluid == sim.n_fluid
+    assert fluid == sim.model.n_fluid
     assert obstacle == 3 * 4 * 5
     assert fluid + walls + obstacle == sizes.count(cfg) == sim.natoms
 
@@ -75,7 +76,7 @@ def test_a_job_too_big_for_the_node_is_refused_at_once(tables, words):
 def test_the_set_up_or_the_share_decides_what_a_rank_needs():
     cfg = make_config(system={"cells": [20, 20, 20]})  # 32000 atoms
     setup, run = sizes.bytes_per_rank(cfg, 1)
-    assert setup == 32000 * sizes.SETUP_BYTES["lj"]
+    assert setup == 32000 * LJ.setup_bytes_per_particle
     assert 500 * 32000 < run < 600 * 32000  # r_c = 2.5, skin 0.3: about 39 pairs an atom
     assert sizes.bytes_per_rank(cfg, 8)[1] == pytest.approx(run / 8, rel=1e-3)
     sizes.check_fits(cfg, 1, 1, available=run)
@@ -93,8 +94,8 @@ def test_sph_pairs_grow_with_the_support():
     n = sizes.count(base)
     per_base, per_wide = (sizes.bytes_per_rank(c, 1)[1] / n for c in (base, wide))
     pairs = 0.5 * 4 / 3 * 3.141592653589793 * 2.4 ** 3  # h = 2 dx, skin 0.2 h
-    assert per_base == pytest.approx(sizes.RUN_BYTES["sph"] + sizes.PAIR_BYTES["sph"] * pairs, abs=1)
-    assert per_wide == pytest.approx(sizes.RUN_BYTES["sph"] + sizes.PAIR_BYTES["sph"] * pairs * 3.375,
+    assert per_base == pytest.approx(SPH.run_bytes_per_particle + SPH.bytes_per_pair * pairs, abs=1)
+    assert per_wide == pytest.approx(SPH.run_bytes_per_particle + SPH.bytes_per_pair * pairs * 3.375,
                                      abs=1)
 
 
@@ -103,7 +104,7 @@ def test_the_walls_set_up_costs_their_whole_box():
     outer box, which is what set-up costs."""
     cfg = make_config(sph={}, fluid={"dx": 0.01, "blocks": [{"lo": [0, 0, 0], "hi": [0.02, 0.02, 0.02]}]},
                       box={"edges": [1.0, 1.0, 1.0], "periodic": [False, False, False]})
-    assert sizes.bytes_per_rank(cfg, 1)[0] >= sizes.WALL_SITE_BYTES * 106 ** 3
+    assert sizes.bytes_per_rank(cfg, 1)[0] >= SPH.wall_site_bytes * 106 ** 3
 
 
 def test_available_memory_is_known_here():

@@ -8,7 +8,7 @@ import pytest
 
 from dd_sph import config
 from dd_sph.dam_break import experiment
-from dd_sph.forces.sph import spiky_gradient_factor
+from dd_sph.models.sph import spiky_gradient_factor
 from dd_sph.simulation import Simulation
 from conftest import NO_FILES
 from mpirun import run_parallel, run_python
@@ -47,7 +47,7 @@ def test_hydrostatic_tank_pressure_and_density():
     cfg = config.load(JOBS / "hydrostatic_tank.toml", NO_FILES)
     sim = Simulation(cfg, out=None)
     sim.run(None, until=1.0)  # gravity is on fully from 0.5 s
-    dx, h, rho0, g = cfg.fluid.dx, sim.law.h, cfg.sph.rho0, 9.81
+    dx, h, rho0, g = cfg.fluid.dx, sim.model.h, cfg.sph.rho0, 9.81
     ratios, spread = [], []
     for _ in range(20):  # average the acoustic ringing over 0.5 s
         sim.run(None, until=sim.time + 0.025)
@@ -73,12 +73,12 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
     walls under the fluid too, and its L and F the equations summed over all rows."""
     sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES]),
                      out=None).run(300)
-    assert sim.nbuilds > 1
+    assert sim.neighbors.builds > 1
     sim._rebuild()
-    sim.law.compute(sim.p, sim.nbr, sim.first, sim.ghosts, sim.time, sim.dt)
-    p, law = sim.p, sim.law
+    sim.model.compute(sim.p, sim.neighbors.nbr, sim.neighbors.first, sim.ghosts, sim.time, sim.dt)
+    p, law = sim.p, sim.model
     n, nt = p.n_local, p.n_total
-    assert np.count_nonzero(sim.nbr[:sim.first[n]] >= n) > n  # pairs with ghosts are in it
+    assert np.count_nonzero(sim.neighbors.nbr[:sim.neighbors.first[n]] >= n) > n  # pairs with ghosts are in it
     x, mass, fixed, rho = p.x[:nt], p.mass[:nt], p.fixed[:nt], p.rho[:nt]
     L = p.L[:nt].reshape(nt, 3, 3)  # the ghosts' are their owners' (forwarded)
     wet = np.zeros(n, bool)
@@ -177,6 +177,6 @@ def test_a_wall_crossing_is_caught_at_the_step_it_happens_not_at_the_next_rebuil
     p = sim.p
     i = int(np.flatnonzero((p.fixed[:p.n_local] == 0) & (p.x[:p.n_local, 0] < 0.006))[0])
     p.x[i, 0] = -0.0005
-    sim.x_built[i] = p.x[i]  # as if it had moved there since the last build: no rebuild is due
+    sim.neighbors.x_built[i] = p.x[i]  # as if it had moved there since the last build: no rebuild is due
     with pytest.raises(UserError, match=f"particle {p.id[i]} crossed the wall at x- at step 4"):
         sim.run(1)

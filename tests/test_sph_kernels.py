@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dd_sph.forces.sph import (lattice_mass, poly6, sph_correction_inverse, sph_correction_sums,
+from dd_sph.models.sph import (lattice_mass, poly6, sph_correction_inverse, sph_correction_sums,
                                sph_density, sph_fixed_pairs, sph_forces, sph_volumes,
                                spiky_gradient_factor, viscosity_laplacian)
 from test_neighbour_lists import build
@@ -147,7 +147,7 @@ def test_lattice_mass_gives_rest_density_on_the_lattice():
 
 
 def test_time_step_is_the_smallest_of_the_three_limits():
-    from dd_sph.forces.sph import time_step
+    from dd_sph.models.sph import time_step
     h, c, mu, rho0 = 0.02, 20.0, 0.5, 1000.0
     cfl = 0.25 * h / (c + 1.0)
     visc = 0.125 * h * h * rho0 / mu
@@ -169,7 +169,7 @@ def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():
     # dt is set from the last force computation: with mu = 0.5 and |a| ~ g the viscous
     # (0.1 s) and force (~0.01 s) limits are far above the CFL one (~2.5e-4 s), so dt is
     # 0.25 h / (c + vmax) of that computation's vmax, the same formula: exact to rounding
-    h, c, vmax = adaptive.law.h, adaptive.law.c, adaptive.result["vmax"]
+    h, c, vmax = adaptive.model.h, adaptive.model.c, adaptive.result.maxima["vmax"]
     assert c == pytest.approx(20.0, rel=1e-12) and vmax > 0.0
     assert adaptive.dt == pytest.approx(0.25 * h / (c + vmax), rel=1e-14)
 

@@ -313,6 +313,24 @@ def read_checkpoint(path, law, extra_fields):
     return load_checkpoint(path, fields_of)
 
 
+def check_matches(state, path, natoms, box):
+    """Refuse a checkpoint whose particle count or box is not this job's."""
+    if int(state["natoms"]) != natoms:
+        raise UserError(f"checkpoint {path} holds {int(state['natoms'])} particles but "
+                        f"this job makes {natoms}: restart with the job that wrote it")
+    lo, hi = np.asarray(state["box_lo"]), np.asarray(state["box_hi"])
+    tol = 1e-12 * box.edges.max()
+    same = (np.allclose(lo, box.lo, rtol=1e-12, atol=tol)
+            and np.allclose(hi, box.hi, rtol=1e-12, atol=tol)
+            and tuple(bool(b) for b in state["periodic"]) == box.periodic)
+    if not same:
+        raise UserError(f"checkpoint {path} was written for the box {lo.tolist()}.."
+                        f"{hi.tolist()} (periodic {[bool(b) for b in state['periodic']]}), "
+                        f"but this job's box is {box.lo.tolist()}..{box.hi.tolist()}"
+                        f" (periodic {list(box.periodic)}): restart with the job that "
+                        "wrote it")
+
+
 def load_checkpoint(path, fields_of):
     """The verified state of ``path``; ``fields_of(law)`` gives the extra particle fields
     of the law the file names (or raises the :class:`UserError` that refuses it).

@@ -27,13 +27,8 @@ from ..comm import gather_by_id, to_id_blocks
 from ..errors import OutputError, output_error
 from .folder import check_space
 
-# particle field -> H5MD element name
-NAMES = {"x": "position", "v": "velocity", "id": "id", "type": "species", "mass": "mass",
-         "rho": "density", "p": "pressure", "radius": "radius", "rank": "rank"}
-SI_UNITS = {"position": "m", "velocity": "m s-1", "mass": "kg", "density": "kg m-3",
-            "pressure": "Pa", "radius": "m", "time": "s", "edges": "m", "offset": "m",
-            "kinetic_energy": "J", "potential_energy": "J", "total_energy": "J",
-            "surge_front": "m", "pressure_max": "Pa"}
+# base particle field -> H5MD element name (a model names its own fields)
+BASE_ELEMENTS = {"id": "id", "type": "species", "x": "position", "v": "velocity", "mass": "mass"}
 VERSION = "0.1.0"
 abandoned = []  # files whose writes failed, kept open until the process ends
 
@@ -56,16 +51,20 @@ def utf8_text(text):
 
 
 class TrajectoryWriter:
-    """Appends frames to the current segment; ``close_segment`` ends it (at checkpoints)."""
+    """Appends frames to the current segment; ``close_segment`` ends it (at checkpoints).
 
-    def __init__(self, comm, folder, fields, natoms, box, config_text, si_units, segment=0):
+    ``elements`` maps the particle fields to write to their H5MD element names (each
+    frame passes those fields); ``units`` maps element and observable names to units
+    (empty: reduced units, none written)."""
+
+    def __init__(self, comm, folder, elements, natoms, box, config_text, units, segment=0):
         self.comm = comm
         self.folder = folder
-        self.fields = [f for f in fields if f in NAMES]
+        self.elements = dict(elements)
         self.natoms = natoms
         self.box = box
         self.config_text = config_text
-        self.units = SI_UNITS if si_units else {}
+        self.units = units
         self.segment = segment
         self.file = None
         self._opened = False
@@ -76,16 +75,16 @@ class TrajectoryWriter:
         self.collective = natoms >= comm.size
 
     # --------------------------------------------------------------- file handling
-    def _open(self):
+    def _open(self, local_fields):
         path = self.path
         if self.parallel:
             self.file = h5py.File(path, "w", driver="mpio", comm=self.comm.mpi)
         elif self.comm.rank == 0:
             self.file = h5py.File(path, "w", rdcc_nbytes=0)
         if self.file is not None:
-            self._layout()
+            self._layout(local_fields)
 
-    def _layout(self):
+    def _layout(self, local_fields):
         f = self.file
         h = f.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -103,9 +102,9 @@ class TrajectoryWriter:
         for name in ("edges", "offset"):
             self._element(box, name, (3,), np.float64)
         group = f["particles/all"]
-        for k in self.fields:
-            shape = (self.natoms,) + _trailing(k)
-            self._element(group, NAMES[k], shape, _dtype(k))
+        for k, name in self.elements.items():
+            a = local_fields[k]  # (every rank's arrays have the same dtype and row shape)
+            self._element(group, name, (self.natoms,) + a.shape[1:], a.dtype)
         f.create_group("observables")
         f.create_dataset("parameters/config", data=utf8_text(self.config_text))
 
@@ -172,7 +171,7 @@ class TrajectoryWriter:
         A new segment also lays out every element: measured about 13 KiB of HDF5
         metadata and step/time chunks per element beyond the frame's own bytes."""
         row = sum(a.dtype.itemsize * int(np.prod(a.shape[1:])) for a in local_fields.values())
-        layout = 0 if self._opened else (16 << 10) * (len(self.fields) + 2 + n_observables)
+        layout = 0 if self._opened else (16 << 10) * (len(self.elements) + 2 + n_observables)
         problem = None
         if self.comm.rank == 0:
             try:
@@ -185,7 +184,7 @@ class TrajectoryWriter:
 
     def _write(self, step, time, local_fields, observables):
         if not self._opened:
-            self._open()
+            self._open(local_fields)
             self._opened = True
         if self.parallel:
             block, first = to_id_blocks(self.comm, local_fields, self.natoms)
@@ -199,8 +198,8 @@ class TrajectoryWriter:
         box = f["particles/all/box"]
         for name, value in (("edges", self.box.edges), ("offset", self.box.lo)):
             self._append(box[name], frame, step, time, root, whole=np.asarray(value))
-        for k in self.fields:
-            self._append(f["particles/all"][NAMES[k]], frame, step, time, root,
+        for k, name in self.elements.items():
+            self._append(f["particles/all"][name], frame, step, time, root,
                          part=(block[k], first))
         obs = f["observables"]
         for name, value in observables.items():
@@ -230,10 +229,3 @@ class TrajectoryWriter:
             else:
                 value[frame] = data
 
-
-def _trailing(k):
-    return (3,) if k in ("x", "v") else ()
-
-
-def _dtype(k):
-    return {"id": np.int64, "type": np.int32, "rank": np.int32}.get(k, np.float64)

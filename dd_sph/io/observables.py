@@ -4,7 +4,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import output_error
-from ..thermo import COLUMNS
 from .folder import write_text
 
 
@@ -17,7 +16,7 @@ class ThermoCSV:
         self.file = None
 
     def write(self, t):
-        keys = [k for k, _, _ in COLUMNS[t.law]]
+        keys = [c.key for c in t.columns]
         try:
             if self.file is None:
                 self.file = open(self.path, "a" if self.append else "w", encoding="utf-8")

@@ -43,7 +43,7 @@ def restart(job, start, out, chunk_rows, fault=None):
     if fault:
         checkpoint._write_rows = failing(fault == "enospc" or sim.comm.rank == 1)
     try:
-        sim._checkpoint(out)
+        sim.output.checkpoint(out)
     except OutputError as e:
         raised = sim.comm.gather(str(e))  # printed by rank 0: the lines do not interleave
         if sim.comm.rank == 0:

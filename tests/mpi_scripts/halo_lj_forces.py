@@ -46,7 +46,7 @@ def main(out):
             report["errors"].append(float(np.abs(g["f"] - f).max()))
             report["fmax"] = max(report["fmax"], float(np.abs(f).max()))
             report["across"] = max(report["across"], across)
-            report["built"].append(sim.built_step)
+            report["built"].append(sim.neighbors.built_step)
             report["steps"].append(sim.step)
 
     check()

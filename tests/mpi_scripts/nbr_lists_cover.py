@@ -24,9 +24,9 @@ from dd_sph.simulation import Simulation
 def listed_pairs(sim):
     """(from, to) ids of every pair this rank's list serves (local pairs both ways)."""
     p, n = sim.p, sim.p.n_local
-    first = sim.first[:n + 1].astype(np.int64)
+    first = sim.neighbors.first[:n + 1].astype(np.int64)
     rows = np.repeat(np.arange(n), np.diff(first))
-    cols = sim.nbr[:first[n]].astype(np.int64)
+    cols = sim.neighbors.nbr[:first[n]].astype(np.int64)
     a, b = p.id[rows].astype(np.int64), p.id[cols].astype(np.int64)
     local = cols < n
     return np.concatenate([a, b[local]]), np.concatenate([b, a[local]])
@@ -79,8 +79,8 @@ class Checker:
         assert np.array_equal(g["id"], np.arange(n))
         src = np.concatenate([s for s, _ in parts])
         dst = np.concatenate([d for _, d in parts])
-        i, j = brute_pairs(g["x"], sim.box, sim.law.cutoff)
-        if sim.newton:  # once over all ranks, in either row
+        i, j = brute_pairs(g["x"], sim.box, sim.model.cutoff)
+        if sim.model.newton:  # once over all ranks, in either row
             have = np.minimum(src, dst) * n + np.maximum(src, dst)
             need = np.minimum(i, j) * n + np.maximum(i, j)
         else:
@@ -103,18 +103,18 @@ def run(cfg, steps):
     checker = Checker(sim)
     sim.setup()
     checker.check()
-    neighbours = sim._neighbours
+    forces = sim._forces  # (called right after the lists are rebuilt or kept)
 
-    def neighbours_then_check():
-        neighbours()
+    def check_then_forces(*args, **kwargs):
         checker.check()
+        forces(*args, **kwargs)
 
-    sim._neighbours = neighbours_then_check
+    sim._forces = check_then_forces
     sim.run(steps)
     return {"checks": checker.steps, "builds": checker.builds, "missing": checker.missing,
             "example": checker.example, "worst_move": checker.worst_move,
             "build_steps": checker.build_steps, "natoms": sim.natoms, "ranks": sim.comm.size,
-            "newton": bool(sim.newton)}
+            "newton": bool(sim.model.newton)}
 
 
 def load(spec):

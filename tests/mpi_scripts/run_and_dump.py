@@ -40,9 +40,9 @@ last = sim.gather()
 sent = sim.comm.sum(sim.migration.sent)
 if sim.comm.rank == 0:
     np.savez(out, id=first["id"], f0=first["f"], x=last["x"], v=last["v"], f=last["f"],
-             builds=sim.nbuilds, sent=sent, natoms=sim.natoms,
+             builds=sim.neighbors.builds, sent=sent, natoms=sim.natoms,
              edges=sim.box.edges,
-             epair=np.array([t.epair if t.law == "lj" else t.ke for t in sim.history]),
+             epair=np.array([t.values.get("epair", t.ke) for t in sim.history]),
              imbalance=np.array([t.imbalance for t in sim.history]),
              rebalances=sim.balancer.count if sim.balancer is not None else 0,
              bounds=sim.slabs.bounds)

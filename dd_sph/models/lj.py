@@ -24,6 +24,10 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from ..config import LJConfig
+from .base import ForceResult
+from .md import PointParticles
+
 
 @dataclass(frozen=True)
 class LJTables:
@@ -166,20 +170,19 @@ def lj_forces(x, typ, nlocal, nbr, first, lj1, lj2, lj3, lj4, cutsq, offset, ene
     return eparts.sum(), wparts.sum()
 
 
-class LJ:
-    """The Lennard-Jones law as the simulation uses it: cutoff, fields, one compute."""
+class LJ(PointParticles):
+    """Lennard-Jones particles: the ``[lj]`` table's pair coefficients over the MD
+    particles of ``[system]`` (a job with ``[system]`` alone is one)."""
 
-    integrator = "verlet"
-    velocity_dependent = False
-    default_dt = 0.005
-    extra_fields = {}
-    forward_fields = ("x",)  # the forces read the ghosts' positions only (LAMMPS forward_comm)
-    default_skin = 0.3
+    name = "lj"
+    tables = {"lj": LJConfig, **PointParticles.tables}
+    implied_by = ("system",)
 
     def __init__(self, cfg):
-        self.tables = LJTables.from_config(cfg.lj)
+        super().__init__(cfg)
+        self.coeffs = LJTables.from_config(cfg.lj)
         self._fbuf = np.empty((1, 0, 3))  # per-thread force buffers, grown on demand
-        self.cutoff = self.tables.cutoff
+        self.cutoff = self.coeffs.cutoff
         self.ntypes = cfg.lj.ntypes
         self.with_tail = cfg.lj.tail
 
@@ -189,17 +192,17 @@ class LJ:
         if not self.with_tail:
             return 0.0, 0.0
         n = np.asarray(counts, dtype=np.float64)
-        tb = self.tables
+        tb = self.coeffs
         return float(n @ tb.etail @ n) / volume, float(n @ tb.wtail @ n) / volume
 
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """Forces on the locals; with ``energy``, this rank's potential energy and virial
-        too (else None: they cost a tenth of the pair loop and most steps print nothing)."""
-        tb = self.tables
+        too (they cost a tenth of the pair loop and most steps print nothing)."""
+        tb = self.coeffs
         nchunks = numba.get_num_threads()
         bounds = row_chunks(first, p.n_local, nchunks)
         if nchunks > 1 and self._fbuf.shape[:2] != (nchunks, len(p.f)):
             self._fbuf = np.empty((nchunks, len(p.f), 3))
         epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, first, tb.lj1, tb.lj2, tb.lj3,
                                  tb.lj4, tb.cutsq, tb.offset, energy, bounds, self._fbuf, p.f)
-        return {"epot": epot, "virial": virial} if energy else {"epot": None, "virial": None}
+        return ForceResult(sums={"epot": epot, "virial": virial}, energy=energy)

@@ -42,6 +42,14 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import setups, sizes
+from ..config import FACES, FluidConfig, SPHConfig, WallsConfig, check_blocks
+from ..domain import Box
+from ..errors import ConfigError, UserError
+from ..integrate import kinetic_energy
+from ..integrators import SymplecticEuler
+from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
+
 
 EOS_KINDS = ("linear", "tait")
 
@@ -388,19 +396,112 @@ def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
     return dt
 
 
-class SPH:
-    """The SPH law as the simulation uses it: density (and the pairs within h) ->
-    reverse(rho) -> EOS -> forward(rho, p) -> V = m / rho, p / rho^2 -> correction sums ->
-    reverse(A) -> L = A^-1 -> forward(L) -> pressure, viscosity and body forces ->
-    reverse(F)."""
+class SPH(Model):
+    """Fluid and wall particles: density -> reverse(rho) -> EOS -> forward(rho, p) ->
+    V = m / rho, p / rho^2 -> correction sums -> reverse(A) -> L = A^-1 -> forward(L) ->
+    pressure, viscosity and body forces -> reverse(F); symplectic Euler with the
+    adaptive time step. Walls (``fixed``, species 1) do not move."""
 
-    integrator = "euler"
-    velocity_dependent = False  # the Euler step needs no predicted velocity
+    name = "sph"
+    fields = {"rho": Field(np.float64, (), "density", "kg m-3"),
+              "p": Field(np.float64, (), "pressure", "Pa"),
+              "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,))}
+    forward = ("x", "v")  # the viscous term needs the ghosts' velocities
+    newton = True
+    columns = (Column("dt", "Dt", ".4g"), Column("ke", "KinEng", ".8g"),
+               Column("front", "Front", ".6g"), Column("rho_max", "RhoMax/rho0", ".6g"),
+               Column("p_max", "Pmax", ".6g"))
+    observables = (Observable("kinetic_energy", "ke", "J"),
+                   Observable("potential_energy", "pe", "J"),
+                   Observable("total_energy", "etotal", "J"),
+                   Observable("pressure", "p_mean", "Pa"), Observable("surge_front", "front", "m"),
+                   Observable("density_max", "rho_max"), Observable("pressure_max", "p_max", "Pa"))
     default_dt = 0.0  # adaptive: the first force computation sets dt
-    extra_fields = {"rho": (np.float64, ()), "p": (np.float64, ()), "fixed": (np.int8, ()),
-                    "L": (np.float64, (9,))}
-    forward_fields = ("x", "v")  # the viscous term needs the ghosts' velocities
-    newton = True  # each local-ghost pair once over all ranks; ghost rows go back (reverse)
+    tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig}
+    needs = {"fluid": "[sph] needs [fluid] with dx and [[fluid.blocks]]"}
+    job = "SPH"
+    box_need = "an SPH job needs the tank's inner size"
+    owned_keys = {**{f"integrator.{k}": "SPH jobs (their adaptive time step)"
+                     for k in ("cfl", "viscous", "force")},
+                  "output.front_column_width": "SPH jobs (the dam-break front)"}
+    setup_bytes_per_particle = 370
+    run_bytes_per_particle = 300
+    bytes_per_pair = 24  # (it keeps three more lists: about 1000 bytes at h = 2 dx)
+    wall_site_bytes = 64  # a site of the outer box while the walls are cut from it
+
+    # ---------------------------------------------------------------- the job file
+    @classmethod
+    def foreign(cls, table, owner):
+        if table in owner.implied_by:
+            return (f"[{table}] is for {owner.job} jobs; an SPH job places particles with "
+                    "[fluid] and [walls]")
+        return super().foreign(table, owner)
+
+    @classmethod
+    def validate(cls, cfg):
+        """The tank: whole numbers of dx along every edge (the wall and periodic lattices
+        need them), obstacles inside it and apart, open faces only where there is a wall."""
+        for d, (edge, periodic) in enumerate(zip(cfg.box.edges, cfg.box.periodic)):
+            cells = edge / cfg.fluid.dx
+            if not math.isfinite(cells):
+                raise ConfigError(f"box.edges[{d}] = {edge:g} is more than 1e308 times "
+                                  f"fluid.dx = {cfg.fluid.dx:g}: far more particles than "
+                                  "can be made; make fluid.dx larger")
+            if abs(cells - round(cells)) > 1e-6 * max(cells, 1.0):
+                raise ConfigError(f"box.edges[{d}] = {edge:g} is not a whole number of "
+                                  f"fluid.dx = {cfg.fluid.dx:g} ({cells:.6g}): the wall and "
+                                  "periodic lattices need it")
+        f, w, b = cfg.fluid, cfg.walls, cfg.box
+        check_blocks("walls.obstacles", w.obstacles, f.dx, f"fluid.dx = {f.dx:g}",
+                     "their wall particles would coincide; make the obstacles touch instead")
+        top = [o + e for o, e in zip(b.origin, b.edges)]
+        slack = 1e-6 * f.dx  # (origin + edges may round below a corner given as their sum)
+        for k, ob in enumerate(w.obstacles):
+            if any(low < o - slack or high > t + slack
+                   for low, high, o, t in zip(ob.lo, ob.hi, b.origin, top)):
+                raise ConfigError(f"walls.obstacles[{k}] = {list(ob.lo)}..{list(ob.hi)} is not "
+                                  f"inside the tank {list(b.origin)}..{top} (box.origin to "
+                                  "box.origin + box.edges): an obstacle stands in the tank")
+        for face in w.open:
+            if b.periodic["xyz".index(face[0])]:
+                raise ConfigError(f"walls.open = {face!r} has no effect: box.periodic makes "
+                                  f"{face[0]} periodic, so there is no wall to open")
+
+    @classmethod
+    def idle(cls, cfg, add):
+        if cfg.integrator.dt is not None:
+            add("integrator", ("cfl", "viscous", "force"),
+                f"has no effect: integrator.dt = {cfg.integrator.dt:g} fixes the time step "
+                "(leave integrator.dt out for the adaptive one)")
+
+    @classmethod
+    def parts(cls, cfg):
+        """Fluid blocks, then walls and obstacles, as :meth:`initial` makes them."""
+        f, w, tank = cfg.fluid, cfg.walls, sizes.tank(cfg)
+        walls = sizes.beyond(setups.wall_count, tank.lo, tank.hi, tank.periodic, w.open,
+                             w.layers, f.dx)
+        return [("fluid", f"fluid.dx = {f.dx:g}", cls._fluid_count(cfg)),
+                ("wall", f"walls.layers = {w.layers}", walls),
+                ("obstacle", "walls.obstacles",
+                 sum(sizes.block_count(b, f.dx) for b in w.obstacles))]
+
+    @staticmethod
+    def _fluid_count(cfg):
+        return sum(sizes.block_count(b, cfg.fluid.dx) for b in cfg.fluid.blocks)
+
+    @classmethod
+    def packing_density(cls, cfg):
+        return cfg.fluid.dx ** -3.0
+
+    @classmethod
+    def setup_bytes(cls, cfg, n):
+        """Walls are cut from a lattice filling the whole outer box, the tank's inside
+        too: a few fluid particles in a big tank are cheap, their walls' set-up is not."""
+        w, tank = cfg.walls, sizes.tank(cfg)
+        sites = setups.wall_lattice_sites(tank.lo, tank.hi, tank.periodic, w.open, w.layers,
+                                          cfg.fluid.dx)
+        return max(cls.setup_bytes_per_particle * n,
+                   cls.wall_site_bytes * sites + 24 * cls._fluid_count(cfg))  # (+ fluid's x)
 
     def __init__(self, cfg):
         s = cfg.sph
@@ -417,6 +518,8 @@ class SPH:
         self.gravity_ramp = s.gravity_ramp
         self.gravity = np.array(s.gravity, dtype=np.float64)
         self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
+        self.dx = cfg.fluid.dx
+        self.walls = cfg.walls
         # the list without the pairs of two fixed particles and the density's start values
         # (sph_fixed_pairs, at every build); this step's pairs within h and their kernel
         # factors (sph_density)
@@ -487,7 +590,70 @@ class SPH:
                    self.alpha, self.c, self.correct, p.L, p.f[:nt])
         ghosts.reverse((p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
-        return {"amax": amax, "vmax": vmax}
+        return ForceResult(maxima={"amax": amax, "vmax": vmax})
 
-    def time_step(self, amax, vmax):
-        return time_step(self.h, self.c, self.mu, self.rho0, amax, vmax, *self.dt_factors)
+    def time_step(self, maxima):
+        return time_step(self.h, self.c, self.mu, self.rho0, maxima["amax"], maxima["vmax"],
+                         *self.dt_factors)
+
+    # ---------------------------------------------------------------- set-up
+    def initial(self, cfg):
+        """Fluid blocks and wall layers; ids: fluid first (block order), then walls."""
+        f, w, b = cfg.fluid, cfg.walls, cfg.box
+        tank = Box.from_edges(b.edges, b.origin, b.periodic)
+        fluid = np.vstack([setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks])
+        setups.check_inside(fluid, tank.lo, tank.hi)
+        setups.check_outside_blocks(fluid, w.obstacles, "fluid")
+        walls, lo, hi = setups.wall_layers(tank.lo, tank.hi, tank.periodic, w.open, w.layers, f.dx)
+        if w.layers * f.dx < self.h * (1 - 1e-12):
+            raise UserError(f"walls.layers = {w.layers} of spacing {f.dx:g} are thinner than the "
+                            f"support h = {self.h:g}: use at least "
+                            f"{int(np.ceil(self.h / f.dx - 1e-9))} layers")
+        walls = np.vstack([walls] + [setups.cubic_block(o.lo, o.hi, f.dx) for o in w.obstacles])
+        x = np.vstack([fluid, walls])
+        fixed = np.r_[np.zeros(len(fluid), np.int8), np.ones(len(walls), np.int8)]
+        mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.h))
+        self.n_fluid = len(fluid)
+        return Initial(Box(lo, hi, tank.periodic), tank, x, np.zeros_like(x), mass,
+                       fixed.astype(np.int32),  # species: 0 fluid, 1 wall
+                       {"fixed": fixed, "rho": np.full(len(x), cfg.sph.rho0)})
+
+    def integrator(self, cfg, comm):
+        return SymplecticEuler("fixed", adaptive=cfg.integrator.dt is None)
+
+    # ---------------------------------------------------------------- observables
+    def observe(self, sim):
+        """Total kinetic and gravitational energy (J, from the tank's lower corner), mean
+        and largest pressure (Pa) and largest density over rho0 of the fluid, the surge
+        front (m: the farthest fluid particle's edge from the tank's x- wall), the time
+        step. A fluid has no temperature: it is left out."""
+        p, n = sim.p, sim.p.n_local
+        mobile = p.fixed[:n] == 0
+        xmax = p.x[:n, 0][mobile].max(initial=-np.inf)
+        local = np.array([xmax, p.rho[:n][mobile].max(initial=0.0),
+                          p.p[:n][mobile].max(initial=0.0)])
+        xmax, rho_max, p_max = sim.comm.max_array(local)
+        pe_local = gravitational_energy(p.mass[:n][mobile], p.x[:n][mobile], self.gravity,
+                                        sim.interior)
+        ke, pe, psum = sim.comm.sum_array(np.array([kinetic_energy(p.v, p.mass, n), pe_local,
+                                                    float(p.p[:n][mobile].sum())]))
+        return {"dt": sim.dt, "ke": ke, "pe": pe, "etotal": ke + pe,
+                "p_mean": psum / max(self.n_fluid, 1),
+                "front": xmax + 0.5 * self.dx - sim.interior.lo[0],
+                "rho_max": rho_max / self.rho0, "p_max": p_max}
+
+    # ---------------------------------------------------------------- escapes
+    def walled(self, interior):
+        return tuple(face for face in FACES if face not in self.walls.open)
+
+    def mobile(self, p, n):
+        return p.fixed[:n] == 0
+
+    def escaped(self, p, n, interior):
+        """A fluid particle through a wall, out of an open face or into an obstacle."""
+        x, mobile = p.x[:n], self.mobile(p, n)
+        for k, b in enumerate(self.walls.obstacles):
+            inside = np.flatnonzero(mobile & np.all((x > b.lo) & (x < b.hi), axis=1))
+            if len(inside):
+                return (int(p.id[inside[0]]), x[inside[0]].tolist(), f"entered obstacle {k}")
+        return super().escaped(p, n, interior)

@@ -53,7 +53,13 @@ import math
 import numpy as np
 from numba import njit
 
-from ..errors import UserError
+from .. import setups, sizes
+from ..config import FACES, GrainsConfig, GranularConfig
+from ..domain import Box
+from ..errors import ConfigError, UserError
+from ..integrate import kinetic_energy
+from ..integrators import VelocityVerlet
+from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 
 
 @njit(inline="always")
@@ -239,13 +245,71 @@ def rayleigh_time(radius, density, young, poisson):
     return math.pi * radius * math.sqrt(density / shear) / (0.1631 * poisson + 0.8766)
 
 
-class Granular:
-    """The granular law as the simulation uses it: contacts, walls, gravity in one kernel."""
+MODEL_KEYS = {"hooke": ("stiffness", "damping"), "hertz": ("young", "poisson", "dissipation")}
 
-    integrator = "verlet"
-    velocity_dependent = True  # the step predicts the velocities the dashpots see ("vt")
-    extra_fields = {"radius": (np.float64, ()), "vt": (np.float64, (3,))}
-    forward_fields = ("x", "vt")
+
+class Granular(Model):
+    """Grains: contacts, walls and gravity in one kernel, velocity Verlet with the
+    predicted velocities ``vt`` that the dashpots see."""
+
+    name = "granular"
+    fields = {"radius": Field(np.float64, (), "radius", "m"), "vt": Field(np.float64, (3,))}
+    forward = ("x", "vt")
+    columns = (Column("ke", "KinEng", ".8g"), Column("pe", "PotEng", ".8g"),
+               Column("contacts", "Contacts", ".0f"), Column("wall_contacts", "WallCont", ".0f"),
+               Column("coordination", "Coord", ".4f"), Column("overlap", "MaxOverlap", ".4g"))
+    observables = (Observable("kinetic_energy", "ke", "J"),
+                   Observable("potential_energy", "pe", "J"),
+                   Observable("total_energy", "etotal", "J"), Observable("contacts", "contacts"),
+                   Observable("wall_contacts", "wall_contacts"),
+                   Observable("coordination", "coordination"),
+                   Observable("overlap_max", "overlap"))
+    tables = {"granular": GranularConfig, "grains": GrainsConfig}
+    needs = {"grains": "[granular] needs [grains] with [[grains.blocks]] or grains.positions"}
+    job = "granular"
+    box_need = "a granular job needs the box size"
+    setup_bytes_per_particle = 330
+    run_bytes_per_particle = 280
+    bytes_per_pair = 5
+
+    # ---------------------------------------------------------------- the job file
+    @classmethod
+    def foreign(cls, table, owner):
+        return (f"[{table}] does not belong to a granular job: it places its particles with "
+                "[grains]")
+
+    @classmethod
+    def validate(cls, cfg):
+        g, periodic = cfg.granular.gravity, cfg.box.periodic
+        if any(g) and all(periodic[d] for d in range(3) if g[d] != 0.0):
+            axes = [("xyz")[d] for d in range(3) if g[d] != 0.0]
+            raise ConfigError(f"granular.gravity = {list(g)} only acts along periodic axes "
+                              f"({', '.join(axes)}): the grains would fall forever; make a "
+                              "face a floor with box.periodic (e.g. [true, true, false])")
+
+    @classmethod
+    def idle(cls, cfg, add):
+        model = cfg.granular.model
+        other = "hertz" if model == "hooke" else "hooke"
+        add("granular", MODEL_KEYS[other],
+            f"belongs to model = {other!r}; this job has granular.model = {model!r}")
+        if not cfg.grains.blocks:
+            add("grains", ("spacing", "jitter", "seed"),
+                "has no effect: there are no [[grains.blocks]] (explicit grains are placed as "
+                "given): leave it out")
+
+    @classmethod
+    def parts(cls, cfg):
+        g = cfg.grains
+        spacing = f", grains.spacing = {g.spacing:g}" if g.spacing is not None else ""
+        blocks = sum(sizes.block_count(b, g.lattice_spacing) for b in g.blocks)
+        return [("grains of blocks", f"grains.radius = {list(g.radius)}{spacing}", blocks),
+                ("explicit grains", "grains.positions", len(g.positions))]
+
+    @classmethod
+    def packing_density(cls, cfg):
+        return cfg.grains.lattice_spacing ** -3.0 if cfg.grains.blocks else None
+
 
     def __init__(self, cfg):
         g, grains = cfg.granular, cfg.grains
@@ -277,15 +341,53 @@ class Granular:
                             f"time step {self.default_dt:g}: give physical values or "
                             "integrator.dt")
 
-    def mass_of(self, radius):
-        return grain_mass(self.density, radius)
+    def initial(self, cfg):
+        """Grains of the blocks (lattice order), then the explicit ones; masses from radii."""
+        g, b = cfg.grains, cfg.box
+        box = Box.from_edges(b.edges, b.origin, b.periodic)
+        x, radius = setups.grain_blocks(g.blocks, g.lattice_spacing, g.jitter, *g.radius, g.seed)
+        n_blocks = len(x)
+        if g.positions:
+            x = np.vstack([x, np.array(g.positions, dtype=np.float64).reshape(-1, 3)])
+            radius = np.r_[radius, g.radii if g.radii else [g.radius[1]] * len(g.positions)]
+        setups.check_inside(x, box.lo, box.hi)
+        setups.check_grains(x, radius, box.lo, box.hi, box.periodic, first_checked=n_blocks)
+        v = np.zeros_like(x)
+        if g.velocities:
+            v[n_blocks:] = g.velocities
+        return Initial(box, box, x, v, grain_mass(self.density, radius),
+                       np.zeros(len(x), dtype=np.int32), {"radius": radius, "vt": v})
+
+    def integrator(self, cfg, comm):
+        return VelocityVerlet(comm, predict=True)
+
+    def start(self, sim, restarted):
+        self.natoms = sim.natoms
+
+    def walled(self, interior):
+        return FACES  # every face that is not periodic is a wall
 
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
-        """Forces on the locals; returns this rank's contact energy, contacts, worst overlap
+        """Forces on the locals; this rank's contact energy and contacts, the worst overlap
         (``dt`` weighs the linear dashpot at the start and end of a contact)."""
         epot, contacts, wall_contacts, worst = granular_forces(
             p.x, p.vt, p.radius, p.mass, p.n_local, nbr, first, self.hertz, self.K, self.gamma,
             self.gamma_rel, self.kcoef, self.A, self.eta, dt, self.walls, self.lo, self.hi,
             self.gravity, p.f)
-        return {"epot": epot, "contacts": contacts, "wall_contacts": wall_contacts,
-                "overlap": worst}
+        return ForceResult(sums={"epot": epot, "contacts": contacts,
+                                 "wall_contacts": wall_contacts}, maxima={"overlap": worst})
+
+    def observe(self, sim):
+        """Total kinetic and potential energy (gravity from the box's lower corner plus the
+        elastic contact energy) in J, grain-grain and grain-wall contacts, the mean
+        coordination number Z = 2 contacts / N (walls not counted), the largest overlap
+        xi / R_eff."""
+        p, n, r = sim.p, sim.p.n_local, sim.result
+        pe_grav = gravitational_energy(p.mass[:n], p.x[:n], self.gravity, sim.box)
+        ke, pe, contacts, walls = sim.comm.sum_array(np.array(
+            [kinetic_energy(p.v, p.mass, n), pe_grav + r.sums["epot"], r.sums["contacts"],
+             float(r.sums["wall_contacts"])]))
+        overlap = sim.comm.max(r.maxima["overlap"])
+        return {"ke": ke, "pe": pe, "etotal": ke + pe, "contacts": round(contacts),
+                "wall_contacts": round(walls),
+                "coordination": 2.0 * contacts / max(self.natoms, 1), "overlap": overlap}

@@ -1,0 +1,135 @@
+"""``NeighborList``: the half Verlet list of a rank and the state of its builds.
+
+At a build the locals are put in (cell, id) order, the halo is planned, and the list
+of every pair within ``r_list = r_c + skin`` is made from a cell list of locals and
+ghosts over the rank's region widened by ``r_list`` (kernels/cells.py,
+kernels/verlet.py). Between builds the list stays valid while no particle has moved
+``skin / 2`` (Verlet 1967); the positions at the build are kept to tell, as LAMMPS'
+``neigh_modify every N check yes/no`` does.
+"""
+import numpy as np
+
+from .errors import UserError
+from .kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
+from .kernels.verlet import (MAX_PAIRS, max_displacement2, single_precision_slack,
+                             verlet_list)
+
+CELL_REACH = 2  # cells of half the list range: 1.7 times fewer candidate pairs than 27 full cells
+CELLS_PER_PARTICLE = 8  # at most this many cells per local particle (a sparse box: coarser)
+
+
+class NeighborList:
+    """The list (``nbr``, ``first``: the neighbours of local ``i`` are
+    ``nbr[first[i]:first[i + 1]]``) and its build state; ``settings`` is the job's
+    ``[neighbor]`` table, ``newton`` the model's (each local-ghost pair once over all
+    ranks)."""
+
+    def __init__(self, comm, settings, rlist, skin, box, newton):
+        self.comm = comm
+        self.settings = settings
+        self.rlist = rlist
+        self.skin = skin
+        self.newton = newton
+        self.nbr = None  # the flat half list, reused across builds
+        self.first = None
+        self.x_built = None  # positions at the last build, in single precision
+        self.built_step = 0
+        self.builds = 0  # builds since the last reset (one run)
+        self.dangerous = 0  # builds that came after a particle had moved skin/2
+        self._moved_before = False
+        self._maxn = 64  # width of the build scratch (grows)
+        # the single-precision positions' rounding comes off the skin (one figure on every
+        # rank: they lie in the box)
+        self._slack = single_precision_slack(np.abs(np.concatenate([box.lo, box.hi])).max())
+
+    # ---------------------------------------------------------------- build
+    def grid(self, lo, hi, n_local):
+        """Cells over the region ``lo``..``hi`` (a rank's part of the box widened by the
+        list range): their number per axis and widths."""
+        return grid_shape(lo, hi, self.rlist, CELL_REACH,
+                          max_cells=CELLS_PER_PARTICLE * max(n_local, 512))
+
+    def release(self):
+        """Drop the last list's offsets and build positions before a build: peak memory
+        is then the build's alone."""
+        self.first = self.x_built = None
+
+    def order_locals(self, p, lo, width, nc):
+        """Locals in (cell, id) order (``neighbor.sort``), else in id order: a function of
+        positions and ids alone, so a restart rebuilds exactly the lists an uninterrupted
+        run has after the same rebuild. The counting sort is stable, so sorting the id
+        order by cell gives (cell, id) at once."""
+        n, ncells = p.n_local, int(np.prod(nc))
+        self._check_index_range(n, ncells)
+        by_id = np.argsort(p.id[:n], kind="stable")
+        if not self.settings.sort:
+            p.permute_locals(by_id)
+            return
+        cell = np.empty(n, dtype=CELL_INT)
+        cell_index(p.x, n, lo, width, nc, cell)
+        cell = cell[by_id]  # (gathering 4 bytes a particle, not the 24 of x[by_id])
+        start = np.empty(ncells + 1, dtype=CELL_INT)
+        order = np.empty(n, dtype=CELL_INT)
+        sorted_cells(cell, 0, n, ncells, start, order)
+        p.permute_locals(by_id[order])
+
+    def build(self, p, lo, width, nc, step):
+        """Cell list of locals and ghosts, then the half Verlet list from it (the cell
+        arrays are dropped at the end: between builds only the list is kept)."""
+        n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
+        self._check_index_range(nt, ncells)
+        cell = np.empty(nt, dtype=CELL_INT)
+        cell_index(p.x, nt, lo, width, nc, cell)
+        linked = self.settings.cell_list == "linked"
+        empty = np.empty(1, dtype=CELL_INT)  # the other layout's arrays are not needed
+        head = np.empty(ncells, dtype=CELL_INT) if linked else empty
+        nxt = np.empty(nt, dtype=CELL_INT) if linked else empty
+        start, gstart = ((empty, empty) if linked else
+                         (np.empty(ncells + 1, dtype=CELL_INT), np.empty(ncells + 1, dtype=CELL_INT)))
+        order, gorder = ((empty, empty) if linked else
+                         (np.empty(n, dtype=CELL_INT), np.empty(nt - n, dtype=CELL_INT)))
+        if linked:
+            linked_cells(cell, nt, ncells, head, nxt)
+        else:  # the locals' list and the ghosts' (the locals' is in index order: sorted)
+            sorted_cells(cell, 0, n, ncells, start, order)
+            sorted_cells(cell, n, nt, ncells, gstart, gorder)
+        self.nbr, self.first, self._maxn = verlet_list(
+            p.x, n, cell, nc, CELL_REACH, linked, head, nxt, start, order, gstart, gorder,
+            self.rlist ** 2, self._maxn, self.nbr, p.id, self.newton)
+        if self.comm.max(self.nbr is None):  # every rank stops with the same message
+            raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "
+                            "list's 32-bit offsets hold; use more ranks")
+        self.x_built = p.x[:n].astype(np.float32)
+        self.built_step = step
+        self.dangerous += self._moved_before
+        self._moved_before = False
+        self.builds += 1
+
+    def _check_index_range(self, rows, ncells):
+        """Every rank stops when any rank's cell list would not fit 32-bit indices."""
+        if self.comm.max(max(rows, ncells + 1) > np.iinfo(CELL_INT).max):
+            raise UserError(f"a rank holds more than {np.iinfo(CELL_INT).max} particles or cells "
+                            f"(here: {rows} rows in {ncells} cells): more than the cell list's "
+                            "32-bit indices hold; use more ranks")
+
+    # ---------------------------------------------------------------- between builds
+    def displacement2(self, p):
+        """This rank's largest squared displacement since the last build."""
+        return max_displacement2(p.x, self.x_built, p.n_local)
+
+    def moved(self, d2):
+        """Whether the largest squared displacement over ranks ``d2`` reaches skin/2."""
+        return np.sqrt(d2) > 0.5 * self.skin - self._slack
+
+    def due(self, moved, step):
+        """Rebuild at ``step`` (LAMMPS' neigh_modify every N check yes/no)? A step that
+        keeps a list after a particle ``moved`` skin/2 makes the next build dangerous
+        (pairs may have been missed), which is counted."""
+        nb = self.settings
+        if step - self.built_step >= nb.every and (moved or not nb.check):
+            return True
+        self._moved_before = self._moved_before or moved
+        return False
+
+    def reset_counts(self):
+        self.builds = self.dangerous = 0

@@ -1,0 +1,238 @@
+"""``Output``: the files of a run, each written when its trigger fires.
+
+    thermo rows      every ``run.thermo_every`` steps and at the end: printed on rank 0,
+                     appended to ``thermo.csv`` and kept in ``Simulation.history``
+    trajectory       every ``output.every`` steps and at the end (H5MD, collective)
+    checkpoint       every ``checkpoint.every`` steps and at the end; it closes the
+                     trajectory segment and indexes the segments in ``trajectory.xmf``
+    at the end       ``timing.txt``; the dam-break front (``output.front_column_width``)
+
+File work that rank 0 does alone shares its outcome with every rank (``_on_rank0``), so
+a fault there (no space, no permission, a folder in use) stops them all with its message.
+"""
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import thermo
+from .errors import OutputError, UserError, output_error
+from .io.folder import clear, hold, summary, write_text
+from .io.observables import ThermoCSV
+
+
+def on_rank0(comm, action):
+    """Run ``action`` on rank 0 alone and raise its :class:`UserError` on every rank."""
+    problem = None
+    if comm.rank == 0:
+        try:
+            action()
+        except UserError as e:
+            problem = (type(e), str(e))
+    problem = comm.bcast(problem)
+    if problem:
+        raise problem[0](problem[1])
+
+
+def output_folder(comm, out):
+    """The output folder (rank 0's, when a rank was started elsewhere), created and
+    locked by rank 0: one run at a time writes into it. None without ``output.dir``."""
+    if not out:
+        return None
+    cwd = comm.bcast(os.getcwd())
+    folder = Path(out) if os.getcwd() == cwd else Path(cwd) / out
+    on_rank0(comm, lambda: hold(folder))
+    return folder
+
+
+class Output:
+    """The run's files in ``folder`` (None: no files), for the simulation ``sim``; a
+    restart (``restarted``) continues the trajectory at ``segment``."""
+
+    def __init__(self, sim, folder, segment, restarted):
+        self.sim = sim
+        self.comm = sim.comm
+        self.cfg = sim.cfg.output
+        self.folder = folder
+        self.writers, self.trajectory, self.segment = [], None, segment
+        self.last_row = self.last_frame = sim.step if restarted else -1
+        if folder is None:
+            return
+
+        def prepare():
+            removed = clear(folder, segment if restarted else None)
+            if removed and sim.out:
+                print(f"Removed from {folder}/ the files of an earlier run: "
+                      f"{summary(removed)}", file=sim.out, flush=True)
+            csv = ThermoCSV(folder, append=restarted)
+            if restarted:
+                csv.truncate_after(sim.step)  # rows a crashed run wrote past its checkpoint
+            self.writers.append(csv)
+
+        on_rank0(self.comm, prepare)
+        if self.cfg.every > 0:
+            from .io.h5md import BASE_ELEMENTS, TrajectoryWriter, parallel_hdf5
+            model = sim.model
+            elements = {**BASE_ELEMENTS, **model.elements(), "rank": "rank"}
+            self.trajectory = TrajectoryWriter(self.comm, folder, elements, sim.natoms, sim.box,
+                                               sim.config_text, model.units(), segment=segment)
+            if not parallel_hdf5() and self.comm.size > 1 and self.comm.rank == 0:
+                print("WARNING: h5py has no MPI support: trajectory and checkpoints are gathered "
+                      "on rank 0 and written there", file=sys.stderr, flush=True)
+
+    # ---------------------------------------------------------------- triggers
+    def row(self, t):
+        """thermo.csv gets the row ``t`` (once per step)."""
+        step = t.values["step"]
+        if step != self.last_row:
+            self.last_row = step
+            if self.folder is not None:
+                on_rank0(self.comm, lambda: [w.write(t) for w in self.writers])
+
+    def after_step(self, step, last):
+        """Trajectory frames and checkpoints when their triggers fire (collective)."""
+        if self.folder is None:
+            return
+        sim = self.sim
+        with sim.timers.section("output"):
+            fe, ce = self.cfg.every, sim.cfg.checkpoint.every
+            if self.trajectory is not None and (step % fe == 0 or last):
+                self.frame()
+            if (ce and step % ce == 0) or last:
+                # rebuild and recompute the forces, as a restart from this checkpoint will:
+                # the continued run is then bit for bit the uninterrupted one
+                sim.rebuild_and_forces()
+                self.close_segment()
+                self.checkpoint(self.folder / "checkpoint.h5")
+
+    def frame(self):
+        sim = self.sim
+        if self.trajectory is None or sim.step == self.last_frame:
+            return
+        self.last_frame = sim.step
+        p, n = sim.p, sim.p.n_local
+        t = (sim.history[-1] if sim.history and sim.history[-1].step == sim.step
+             else sim.observe())
+        local = {k: np.full(n, self.comm.rank, dtype=np.int32) if k == "rank" else getattr(p, k)[:n]
+                 for k in self.trajectory.elements}
+        self.trajectory.write(sim.step, sim.time, local, t.observed())
+
+    def close_segment(self, index=True):
+        """End the trajectory segment (collective) and index every segment in the XDMF."""
+        if self.trajectory is not None:
+            self.trajectory.close_segment()
+            self.segment = self.trajectory.segment
+            if index:
+                from .io.xdmf import write_xdmf
+                on_rank0(self.comm, lambda: write_xdmf(self.folder, self.segment))
+
+    def checkpoint(self, path):
+        sim = self.sim
+        p, n = sim.p, sim.p.n_local
+        fields = {k: getattr(p, k)[:n] for k in p.fields}
+        attrs = {"step": sim.step, "time": sim.time, "dt": sim.dt, "natoms": sim.natoms,
+                 "law": sim.model.name, "nranks": self.comm.size, "config": sim.config_text,
+                 "thermostat": sim.integrator.state(), "builds": sim.builds_total,
+                 "segment": self.segment, "box_lo": sim.box.lo, "box_hi": sim.box.hi,
+                 "periodic": np.array(sim.box.periodic, dtype=np.int8)}
+        from .io.checkpoint import write_checkpoint
+        write_checkpoint(self.comm, path, fields, sim.natoms, attrs, sim.slabs.bounds)
+
+    def save_after_error(self, error):
+        """Close the segment and write ``checkpoint_error.h5`` (collective), so the state
+        the error was met in can be looked at. After a write fault the folder is left as
+        it is: the last complete checkpoint stays the one to restart from."""
+        if isinstance(error, OutputError):
+            try:
+                self.close_segment(index=False)
+            except OutputError:
+                pass  # (the fault already being reported)
+            return
+        try:
+            self.close_segment()
+            self.checkpoint(self.folder / "checkpoint_error.h5")
+        except OutputError as fault:
+            raise UserError(f"{error} (and {fault})") from None
+
+    # ---------------------------------------------------------------- at the end
+    def finish(self, report):
+        """``timing.txt``; the files made from the whole run (rank 0): the dam-break front
+        against the experiment; where everything is."""
+        if self.folder is None:
+            return
+        on_rank0(self.comm, lambda: write_text(self.folder / "timing.txt", report + "\n"))
+        a = self.cfg.front_column_width
+        if a > 0:
+            on_rank0(self.comm, lambda: self._write_front(a))
+        out = self.sim.out
+        if out and self.comm.rank == 0:
+            print(self._files_note(), file=out, flush=True)
+
+    def _write_front(self, a):
+        from .dam_break import write_front
+
+        out = self.sim.out
+        t, x = self.writers[0].read_columns("time", "front")  # the whole run, restarts too
+        g = float(np.linalg.norm(self.sim.model.gravity))
+        try:
+            table = write_front(self.folder, t, x, a, g)
+        except OSError as e:
+            raise output_error(self.folder / "front.csv, front.png", e) from None
+        if out:
+            print("Surge front against Martin & Moyce (1952):  T   Z_exp   Z_sim   error",
+                  file=out)
+            for T, ze, zs, err in table:
+                print(f"{'':44}{T:5.3f} {ze:6.3f} {zs:6.3f} {100 * err:+6.1f}%", file=out)
+            print(f"wrote {self.folder}/front.csv and front.png", file=out, flush=True)
+
+    def _files_note(self):
+        """Where everything is: the output folder's files and how to look at them."""
+        f = self.folder
+        segments = sorted(p.name for p in f.glob("trajectory.*.h5"))
+        lines = [f"Output in {f}/:"]
+        if segments:
+            lines.append(f"  {segments[0] if len(segments) == 1 else segments[0] + ' .. ' + segments[-1]}"
+                         "  H5MD trajectory (h5py, dd-sph info)")
+        for name, what in (("trajectory.xmf", "open in ParaView (Xdmf3 reader)"),
+                           ("thermo.csv", "the thermo rows"),
+                           ("checkpoint.h5", "continue with --restart"),
+                           ("timing.txt", "the timing summary"),
+                           ("front.png", "surge front against Martin & Moyce (front.csv)")):
+            if (f / name).exists():
+                lines.append(f"  {name:<28}{what}")
+        lines.append(f"  pictures: dd-sph plot {f}")
+        return "\n".join(lines)
+
+
+def run_report(sim, loop, steps):
+    """The LAMMPS-style summary of a run (collective; the text on rank 0, else None):
+    the timing breakdown, the list builds, the load imbalance."""
+    per_rank = sim.comm.gather(sim.timers.breakdown())
+    loop = sim.comm.max(loop)
+    if sim.comm.rank != 0:
+        return None
+    nl = sim.neighbors
+    lines = [thermo.timing_report(loop, steps, sim.natoms, sim.comm.size, sim.threads, per_rank),
+             f"Neighbor list builds = {nl.builds}", _imbalance(sim, per_rank, steps)]
+    if nl.dangerous:
+        lines.append(f"Dangerous builds = {nl.dangerous} (a particle had moved skin/2 "
+                     "before its list was rebuilt: pairs may have been missed; use "
+                     "neighbor.check = true or a smaller neighbor.every)")
+    return "\n".join(lines)
+
+
+def _imbalance(sim, per_rank, steps):
+    """Load imbalance, max/mean over ranks: of the particle counts (now, and the worst
+    thermo row of this run) and of the force time; the rebalances done."""
+    rows = [t.imbalance for t in sim.history if t.step >= sim.step - steps]
+    pair = [d["pair"] for d in per_rank]
+    mean = sum(pair) / len(pair)
+    text = (f"Load imbalance (max/mean): particles {rows[-1]:.4f} (worst row "
+            f"{max(rows):.4f}), force time {max(pair) / mean if mean > 0 else 1.0:.4f}")
+    if sim.balancer is not None:
+        b = sim.balancer
+        text += (f"; {b.count} rebalance{'s' if b.count != 1 else ''}"
+                 f" (balance.mode = {sim.cfg.balance.mode}, threshold "
+                 f"{sim.cfg.balance.threshold:g})")
+    return text
