@@ -204,41 +204,37 @@ class _Swap:
 
 
 class HaloPlan:
-    """The ghost layer of width ``width`` around this rank's slab, planned at a rebuild."""
+    """The ghost layer of width ``width`` around this rank's region, planned at a rebuild
+    from the swaps of the decomposition (:mod:`dd_sph.decomposition`)."""
 
-    def __init__(self, comm, slabs, width):
+    def __init__(self, comm, decomposition, width):
         self.comm = comm
-        self.slabs = slabs
+        self.decomposition = decomposition
         self.width = width
         self.swaps = []
 
     def build(self, p):
-        """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``."""
-        box, w, rank = self.slabs.box, self.width, self.comm.rank
+        """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
+        The swaps of a dimension select among the rows there are when it starts (the
+        locals, then the ghosts of the dimensions before it too: LAMMPS' ``borders``)."""
+        w, rank = self.width, self.comm.rank
         p.drop_ghosts()
         self.swaps = []
-        left, right = self.slabs.neighbours(rank)
-        lo, hi = self.slabs.lo(rank), self.slabs.hi(rank)
-        xs = p.x[: p.n_local, 0]
-        shift_l = np.array([box.edges[0] if rank == 0 else 0.0, 0.0, 0.0])
-        shift_r = np.array([-box.edges[0] if rank == self.slabs.nranks - 1 else 0.0, 0.0, 0.0])
-        # both x swaps select among the locals only (LAMMPS: the same atom range per dimension)
-        pair = [_Swap(np.flatnonzero(xs < lo + w) if left >= 0 else np.zeros(0, np.int64),
-                      shift_l, left, right, TAG_TO_LEFT),
-                _Swap(np.flatnonzero(xs >= hi - w) if right >= 0 else np.zeros(0, np.int64),
-                      shift_r, right, left, TAG_TO_RIGHT)]
-        for s in pair:
-            if s.dest >= 0 or s.source >= 0:  # (a wall on both sides: no swap at all)
-                self._build_swap(p, s)
-        for d in (1, 2):
-            if not box.periodic[d]:
-                continue
+        lo, hi = self.decomposition.bounds(rank)
+        specs = self.decomposition.swaps(rank)
+        for d in range(3):
             c = p.x[: p.n_total, d]
-            shift = np.zeros(3)
-            shift[d] = box.edges[d]
-            pair = [_Swap(np.flatnonzero(c < box.lo[d] + w), shift, rank, rank, TAG_TO_LEFT),
-                    _Swap(np.flatnonzero(c >= box.hi[d] - w), -shift, rank, rank, TAG_TO_RIGHT)]
-            for s in pair:
+            planned = []
+            for spec in (s for s in specs if s.dim == d):
+                if spec.dest < 0:
+                    src = np.zeros(0, np.int64)
+                elif spec.side == 0:
+                    src = np.flatnonzero(c < lo[d] + w)
+                else:
+                    src = np.flatnonzero(c >= hi[d] - w)
+                planned.append(_Swap(src, spec.shift, spec.dest, spec.source,
+                                     TAG_TO_RIGHT if spec.side else TAG_TO_LEFT))
+            for s in planned:
                 self._build_swap(p, s)
 
     def _build_swap(self, p, s):
@@ -316,60 +312,74 @@ def _rows(a):
 
 
 class Migration:
-    """Hands the locals that left this rank's slab to the rank that now owns them."""
+    """Hands the locals that left this rank's region to the rank that now owns them, one
+    dimension of the decomposition at a time."""
 
-    def __init__(self, comm, slabs):
+    def __init__(self, comm, decomposition):
         self.comm = comm
-        self.slabs = slabs
+        self.decomposition = decomposition
         self.sent = 0  # particles this rank has handed on, over all exchanges
 
     def exchange(self, p, hops=1):
-        """Send leavers to the left or right neighbour, compact, append arrivals.
+        """Send leavers to the lower or upper neighbour along each split dimension,
+        compact, append arrivals.
 
         Positions must already be wrapped into the box. Each hop is one swap with each
-        neighbour. With ``hops = 1`` (the step) an owner that is not a neighbour stops
-        the run: the record ``(id, x, owner)`` of such a particle is returned, and the
-        caller raises. After the bounds moved (rebalancing) owners may be several slabs
-        away: with ``hops > 1`` such particles travel one slab a hop towards their owner
-        (by rank, not across the periodic seam), until no rank holds a particle that is
-        not its own (one MAX reduction a hop); ``comm.size - 1`` hops always suffice.
+        neighbour per dimension. With ``hops = 1`` (the step) an owner that is not a
+        neighbour stops the run: the record ``(id, x, owner)`` of such a particle is
+        returned, and the caller raises. After the bounds moved (rebalancing) owners may
+        be several regions away: with ``hops > 1`` such particles travel one region a hop
+        towards their owner (by grid coordinate, not across the periodic seam), until no
+        rank holds a particle that is not its own (one MAX reduction a hop);
+        ``decomposition.max_hops`` hops always suffice.
         """
         for hop in range(hops):
-            bad, pending = self._hop(p, forward=hops > 1)
-            if bad is not None or hops == 1 or not self.comm.max(pending):
-                return bad
+            pending = 0
+            for d in self.decomposition.split:
+                bad, moved = self._hop(p, d, forward=hops > 1)
+                if bad is not None:
+                    return bad
+                pending += moved
+            if hops == 1 or not self.comm.max(pending):
+                return None
         raise RuntimeError(f"particles still away from their owners after {hops} hops")
 
-    def _hop(self, p, forward):
-        rank = self.comm.rank
-        left, right = self.slabs.neighbours(rank)
+    def _hop(self, p, d, forward):
+        dec, rank = self.decomposition, self.comm.rank
+        lower, upper = dec.neighbours(rank, d)
+        lo, hi = dec.bounds(rank)
+        mine = dec.coords(np.array([rank]))[0, d]
         n = p.n_local
-        x = p.x[:n, 0]
-        # only particles outside the slab can have another owner (a bound test per
-        # particle; owners are looked up for those few)
-        outside = np.flatnonzero((x < self.slabs.lo(rank)) | (x >= self.slabs.hi(rank)))
-        owner = self.slabs.owner(x[outside])
-        leaving = outside[owner != rank]
-        owner = owner[owner != rank]
-        go_left = owner == left
-        go_right = ~go_left & (owner == right)
-        far = ~go_left & ~go_right
+        x = p.x[:n, d]
+        # only particles outside the region along d can have another owner along d (a
+        # bound test per particle; owners are looked up for those few)
+        outside = np.flatnonzero((x < lo[d]) | (x >= hi[d]))
+        owner = dec.owner(p.x[outside])
+        target = dec.coords(owner)[:, d]
+        leaving = outside[target != mine]
+        owner, target = owner[target != mine], target[target != mine]
+        # the neighbours' coordinates along d (-1, which no target has, at a wall)
+        lower_c, upper_c = (dec.coords(np.array([r]))[0, d] if r >= 0 else -1
+                            for r in (lower, upper))
+        go_lower = target == lower_c
+        go_upper = ~go_lower & (target == upper_c)
+        far = ~go_lower & ~go_upper
         if forward:
-            go_left |= far & (owner < rank)
-            go_right |= far & (owner > rank)
+            go_lower |= far & (target < mine)
+            go_upper |= far & (target > mine)
         else:
             k = np.flatnonzero(far)[:1]
             bad = self.comm.first_error((int(p.id[leaving[k[0]]]), p.x[leaving[k[0]]].tolist(),
                                          int(owner[k[0]])) if len(k) else None)
             if bad is not None:
                 return bad, 0
-        to_left, to_right = leaving[go_left], leaving[go_right]
-        out = [(p.take_locals(to_left), left, right, TAG_TO_LEFT),
-               (p.take_locals(to_right), right, left, TAG_TO_RIGHT)]
+        to_lower, to_upper = leaving[go_lower], leaving[go_upper]
+        out = [(p.take_locals(to_lower), lower, upper, TAG_TO_LEFT),
+               (p.take_locals(to_upper), upper, lower, TAG_TO_RIGHT)]
         stay = np.ones(n, dtype=bool)
         stay[leaving] = False
         p.keep_locals(stay)
-        self.sent += len(to_left) + len(to_right)
+        self.sent += len(to_lower) + len(to_upper)
         pending = 0
         for fields, dest, source, tag in out:
             count = self.comm.sendrecv_count(len(fields["id"]), dest, source, tag)
@@ -378,7 +388,7 @@ class Migration:
                 arrived[name] = np.empty((count,) + a.shape[1:], dtype=a.dtype)
                 self.comm.sendrecv(np.ascontiguousarray(a), dest, arrived[name], source, tag)
             if forward and count:
-                pending += int(np.count_nonzero(self.slabs.owner(arrived["x"][:, 0]) != rank))
+                pending += int(np.count_nonzero(dec.owner(arrived["x"]) != rank))
             p.append_locals(arrived)
         return None, pending
 

@@ -137,7 +137,8 @@ class Output:
                  "segment": self.segment, "box_lo": sim.box.lo, "box_hi": sim.box.hi,
                  "periodic": np.array(sim.box.periodic, dtype=np.int8)}
         from .io.checkpoint import write_checkpoint
-        write_checkpoint(self.comm, path, fields, sim.natoms, attrs, sim.slabs.bounds)
+        write_checkpoint(self.comm, path, fields, sim.natoms, attrs,
+                         sim.decomposition.state())
 
     def save_after_error(self, error):
         """Close the segment and write ``checkpoint_error.h5`` (collective), so the state

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import config, sizes, thermo
 from .comm import Comm, HaloPlan, Migration, gather_by_id, install_abort_hook, launcher_watch
-from .domain import Balancer, Slabs, widened
+from .decomposition import Slabs
 from .errors import UserError
 from .kernels.verlet import first_moved_beyond, first_nonfinite
 from .models import make_model
@@ -70,8 +70,8 @@ class Simulation:
         made = self.model.initial(cfg)
         self.box, self.interior = made.box, made.interior
         self.box.check_range(self.rlist, "cutoff + skin (interaction range + neighbor.skin)")
-        self.slabs = Slabs(self.box, self.comm.size)
-        self.slabs.check_width(self.rlist)
+        self.decomposition = Slabs(self.box, self.comm.size)
+        self.decomposition.check_width(self.rlist)
         state = self._read_restart(restart, len(made.x)) if restart else None
         x, v, types, mass, extra = made.x, made.v, made.types, made.mass, made.extra
         if state is not None:
@@ -80,7 +80,7 @@ class Simulation:
             x, v, types, mass = arrays["x"], arrays["v"], arrays["type"], arrays["mass"]
             extra = {k: arrays[k] for k in self.model.fields}
         ids = np.arange(len(x), dtype=np.int64)
-        mine = self.slabs.owner(x[:, 0]) == self.comm.rank
+        mine = self.decomposition.owner(x) == self.comm.rank
         self.p = Particles.from_arrays(ids[mine], types[mine], x[mine], v[mine], mass[mine],
                                        self.model.extra_fields(),
                                        **{k: a[mine] for k, a in extra.items()})
@@ -88,12 +88,12 @@ class Simulation:
         self.restarted = state is not None
         self.model.start(self, self.restarted)
         self.integrator = self.model.integrator(cfg, self.comm)
-        self.halo = HaloPlan(self.comm, self.slabs, self.rlist)
+        self.halo = HaloPlan(self.comm, self.decomposition, self.rlist)
         # what the model sees of the halo (timed as communication)
         self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse)
-        self.migration = Migration(self.comm, self.slabs)
-        self.balancer = (Balancer(cfg.balance, self.comm, self.slabs, self.rlist,
-                                  state is not None and state["bounds_loaded"])
+        self.migration = Migration(self.comm, self.decomposition)
+        self.balancer = (self.decomposition.balancer(cfg.balance, self.comm, self.rlist,
+                                                     state is not None and state["cuts_loaded"])
                          if cfg.balance.mode != "off" and self.comm.size > 1 else None)
         self.neighbors = NeighborList(self.comm, cfg.neighbor, self.rlist, self.skin, self.box,
                                       self.model.newton)
@@ -136,10 +136,7 @@ class Simulation:
         particles = self.comm.bcast_arrays(state.pop("particles") if state else {})
         state = self.comm.bcast(state)
         state["particles"] = particles
-        state["bounds_loaded"] = (state["bounds"] is not None
-                                  and len(state["bounds"]) == self.comm.size + 1)
-        if state["bounds_loaded"]:  # (widened: this job's ghost width may exceed theirs)
-            self.slabs.bounds = widened(np.array(state["bounds"], dtype=np.float64), self.rlist)
+        state["cuts_loaded"] = self.decomposition.restore(state["bounds"], self.rlist)
         return state
 
     def _set_threads(self, n):
@@ -160,18 +157,18 @@ class Simulation:
         hops = 1
         if self.balancer is not None:
             with self.timers.section("comm"):
-                if self.balancer.rebalance(p.x[:p.n_local, 0], self._force_time,
+                if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
                                            self.builds_total):
-                    hops = comm.size - 1  # owners may now be several slabs away
+                    hops = self.decomposition.max_hops  # owners may be several away
         self._force_time = 0.0
         with self.timers.section("comm"):
             bad = self.migration.exchange(p, hops)
         if bad is not None:
             raise UserError(f"particle {bad[0]} at {bad[1]} would have to cross more than one "
-                            f"slab to reach rank {bad[2]} at step {self.step}: reduce "
-                            "integrator.dt or use fewer ranks")
-        lo = np.array([self.slabs.lo(comm.rank), box.lo[1], box.lo[2]]) - self.rlist
-        hi = np.array([self.slabs.hi(comm.rank), box.hi[1], box.hi[2]]) + self.rlist
+                            f"{self.decomposition.region} to reach rank {bad[2]} at step "
+                            f"{self.step}: reduce integrator.dt or use fewer ranks")
+        lo, hi = self.decomposition.bounds(comm.rank)
+        lo, hi = lo - self.rlist, hi + self.rlist
         nc, width = nl.grid(lo, hi, p.n_local)
         nl.release()
         nl.order_locals(p, lo, width, nc)
@@ -191,16 +188,18 @@ class Simulation:
             raise UserError(f"particle {bad[0]} {bad[2]} at step {self.step} (position {bad[1]})")
 
     def _check_jumps(self):
-        """A particle that moved farther along x than the narrowest slab since the last
-        build could skip a rank: stop with its id instead of losing it."""
-        p, n, nl = self.p, self.p.n_local, self.neighbors
-        limit = float(np.min(np.diff(self.slabs.bounds)))
-        k = first_moved_beyond(p.x, nl.x_built, n, 0, limit)
-        bad = self.comm.first_error((int(p.id[k]), p.x[k].tolist()) if k >= 0 else None)
-        if bad is not None:
-            raise UserError(f"particle {bad[0]} moved farther than one slab ({limit:g}) along x "
-                            f"within {self.step - nl.built_step} steps, to {bad[1]}, at step "
-                            f"{self.step}: reduce integrator.dt")
+        """A particle that moved farther along a split dimension than the narrowest region
+        since the last build could skip a rank: stop with its id instead of losing it."""
+        p, n, nl, dec = self.p, self.p.n_local, self.neighbors, self.decomposition
+        for d in dec.split:
+            limit = dec.narrowest(d)
+            k = first_moved_beyond(p.x, nl.x_built, n, d, limit)
+            bad = self.comm.first_error((int(p.id[k]), p.x[k].tolist()) if k >= 0 else None)
+            if bad is not None:
+                raise UserError(f"particle {bad[0]} moved farther than one {dec.region} "
+                                f"({limit:g}) along {'xyz'[d]} within "
+                                f"{self.step - nl.built_step} steps, to {bad[1]}, at step "
+                                f"{self.step}: reduce integrator.dt")
 
     def _check_and_decide(self):
         """One MAX reduction every step: the largest displacement, the ids of a particle with

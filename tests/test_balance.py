@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from dd_sph.domain import balanced_bounds, widened
+from dd_sph.decomposition import balanced_bounds, widened
 from test_decomposition import LJ, min_image, run
 
 BALANCED = {"mode": "count", "every": 1}  # rebalance at every rebuild
@@ -252,7 +252,7 @@ sim.run(2)  # balanced at set-up, checkpoint at the end
 raw["neighbor"] = {"skin": 0.005}  # the restart's ghost width (7 mm) exceeds the cut slabs
 again = Simulation(config.from_dict(raw), out=None, restart=out + "/checkpoint.h5")
 if again.comm.rank == 0:
-    print("widths", np.diff(sim.slabs.bounds).min(), np.diff(again.slabs.bounds).min(), again.rlist)
+    print("widths", np.diff(sim.decomposition.cuts).min(), np.diff(again.decomposition.cuts).min(), again.rlist)
 """
 
 

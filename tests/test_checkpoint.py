@@ -92,7 +92,7 @@ def test_the_checkpoint_holds_the_state_it_was_written_from_under_checksums(writ
     assert state["builds"] == sim.builds_total and state["segment"] == sim.output.segment
     assert state["config"] == sim.config_text
     assert state["thermostat"] == sim.integrator.thermostat.rng.bit_generator.state
-    assert np.array_equal(state["bounds"], sim.slabs.bounds)
+    assert np.array_equal(state["bounds"], sim.decomposition.cuts)
     assert np.array_equal(state["box_lo"], sim.box.lo)
     assert np.array_equal(state["box_hi"], sim.box.hi)
     assert state["periodic"].tolist() == [1, 1, 1]

@@ -1,4 +1,6 @@
-"""Halo and migration against an explicit enumeration of periodic images.
+"""Halo and migration against an explicit enumeration of periodic images, through the
+decomposition interface (``bounds``, ``owner``, ``swaps``) that HaloPlan and Migration
+take their geometry from.
 
 Each check runs on one rank (plain pytest, COMM_SELF) and, marked ``mpi``, on
 every rank of ``mpiexec -n 2|3 python -m pytest --with-mpi`` (two ranks is the
@@ -13,7 +15,8 @@ import pytest
 from mpi4py import MPI
 
 from dd_sph.comm import Comm, HaloPlan, Migration
-from dd_sph.domain import Box, Slabs
+from dd_sph.decomposition import Slabs
+from dd_sph.domain import Box
 from dd_sph.particles import Particles
 from mpirun import SCRIPTS, run_parallel, run_python
 
@@ -24,26 +27,27 @@ EDGES = np.array([7.0, 6.5, 6.2])
 W = 2.0
 
 
-def global_particles(box, slabs, seed=1):
+def global_particles(box, dec, seed=1):
     rng = np.random.default_rng(seed)
     x = rng.random((300, 3)) * EDGES
     special = []
-    for r in range(slabs.nranks):
-        special += [[slabs.lo(r), 3.0, 3.0], [np.nextafter(slabs.hi(r), -np.inf), 3.0, 3.0]]
+    for r in range(dec.nranks):  # on the lower and just below the upper face of each region
+        lo, hi = dec.bounds(r)
+        special += [[lo[0], 3.0, 3.0], [np.nextafter(hi[0], -np.inf), 3.0, 3.0]]
     special += [[0.0, 0.0, 0.0], (EDGES * (1 - 1e-12)).tolist(), [0.1, 6.4, 0.05]]
     return np.vstack([x, special])
 
 
-def local_store(comm, slabs, x):
-    mine = np.flatnonzero(slabs.owner(x[:, 0]) == comm.rank)
+def local_store(comm, dec, x):
+    mine = np.flatnonzero(dec.owner(x) == comm.rank)
     v = np.sin(np.arange(len(x)))[:, None] * np.array([1.0, 2.0, 3.0])
     return Particles.from_arrays(mine, np.zeros(len(mine)), x[mine], v[mine], np.ones(len(mine)))
 
 
-def expected_ghosts(box, slabs, rank, x):
-    lo = np.array([slabs.lo(rank), 0.0, 0.0]) - W
-    hi = np.array([slabs.hi(rank), EDGES[1], EDGES[2]]) + W
-    owner = slabs.owner(x[:, 0])
+def expected_ghosts(box, dec, rank, x):
+    lo, hi = dec.bounds(rank)
+    lo, hi = lo - W, hi + W
+    owner = dec.owner(x)
     out = []
     ranges = [(-1, 0, 1) if box.periodic[d] else (0,) for d in range(3)]
     for s in itertools.product(*ranges):
@@ -63,12 +67,12 @@ def ghosts_of(p):
 def check_halo(mpi_comm, periodic_x):
     comm = Comm(mpi_comm)
     box = Box.from_edges(EDGES, periodic=(periodic_x, True, True))
-    slabs = Slabs(box, comm.size)
-    x = global_particles(box, slabs)
-    p = local_store(comm, slabs, x)
-    halo = HaloPlan(comm, slabs, W)
+    dec = Slabs(box, comm.size)
+    x = global_particles(box, dec)
+    p = local_store(comm, dec, x)
+    halo = HaloPlan(comm, dec, W)
     halo.build(p)
-    assert ghosts_of(p) == expected_ghosts(box, slabs, comm.rank, x)
+    assert ghosts_of(p) == expected_ghosts(box, dec, comm.rank, x)
     # forward replays the plan: ghosts follow their sources, shifted by the same image
     shift = p.x[p.n_local:p.n_total] - x[p.id[p.n_local:p.n_total]]
     moved = x + np.random.default_rng(2).normal(0, 0.05, x.shape)
@@ -105,26 +109,26 @@ def check_halo(mpi_comm, periodic_x):
 def check_migration(mpi_comm):
     comm = Comm(mpi_comm)
     box = Box.from_edges(EDGES)
-    slabs = Slabs(box, comm.size)
-    x = global_particles(box, slabs)
-    p = local_store(comm, slabs, x)
+    dec = Slabs(box, comm.size)
+    x = global_particles(box, dec)
+    p = local_store(comm, dec, x)
     step = np.random.default_rng(3).uniform(-0.9, 0.9, x.shape) * (EDGES[0] / comm.size)
     p.x[:p.n_local] += step[p.id[:p.n_local]]
     box.wrap(p.x[:p.n_local])
     moved = x + step
     box.wrap(moved)
     v = np.sin(np.arange(len(x)))[:, None] * np.array([1.0, 2.0, 3.0])
-    migration = Migration(comm, slabs)
+    migration = Migration(comm, dec)
     assert migration.exchange(p) is None
     n = p.n_local
-    assert np.all(slabs.owner(p.x[:n, 0]) == comm.rank)
+    assert np.all(dec.owner(p.x[:n]) == comm.rank)
     ids = np.sort(np.concatenate(comm.mpi.allgather(p.id[:n].copy())))
     assert np.array_equal(ids, np.arange(len(x)))
     # each particle arrived with its own position and velocity; exactly the ones whose new
     # position lies in another slab were handed on
     assert np.array_equal(p.x[:n], moved[p.id[:n]])
     assert np.array_equal(p.v[:n], v[p.id[:n]])
-    leavers = np.count_nonzero(slabs.owner(moved[:, 0]) != slabs.owner(x[:, 0]))
+    leavers = np.count_nonzero(dec.owner(moved) != dec.owner(x))
     assert comm.sum(migration.sent) == leavers > 0
 
 
@@ -165,16 +169,45 @@ def test_slab_width_check():
         Slabs(exact, 6).check_width(2.8)
 
 
+@pytest.mark.parametrize("nranks", [1, 2, 3])
+@pytest.mark.parametrize("periodic_x", [True, False])
+def test_the_slabs_swap_list_is_the_two_neighbours_then_the_periodic_images(nranks, periodic_x):
+    """Slabs through the interface: regions [cut_r, cut_r+1) x box, neighbours along x
+    only, and the swaps x-lower, x-upper (the periodic seam shifts by the edge), then
+    the images of the rank's own rows along the periodic y and z (none along a wall)."""
+    box = Box.from_edges(EDGES, periodic=(periodic_x, True, False))
+    dec = Slabs(box, nranks)
+    assert dec.grid == (nranks, 1, 1) and dec.split == (0,)
+    for r in range(nranks):
+        lo, hi = dec.bounds(r)
+        assert lo.tolist() == [EDGES[0] * r / nranks, 0.0, 0.0]
+        assert np.isclose(hi[0], EDGES[0] * (r + 1) / nranks) and hi[1:].tolist() == EDGES[1:].tolist()
+        assert dec.owner(np.array([[lo[0], 1.0, 1.0], [np.nextafter(hi[0], 0.0), 1.0, 1.0]])).tolist() == [r, r]
+        left = (r - 1) % nranks if (periodic_x or r > 0) else -1
+        right = (r + 1) % nranks if (periodic_x or r < nranks - 1) else -1
+        assert dec.neighbours(r, 0) == (left, right)
+        assert dec.neighbours(r, 1) == (r, r) and dec.neighbours(r, 2) == (-1, -1)
+        got = [(s.dim, s.side, s.dest, s.source, s.shift.tolist()) for s in dec.swaps(r)]
+        L, Ly = EDGES[0], EDGES[1]
+        want = []
+        if left >= 0 or right >= 0:
+            want += [(0, 0, left, right, [L if r == 0 else 0.0, 0.0, 0.0]),
+                     (0, 1, right, left, [-L if r == nranks - 1 else 0.0, 0.0, 0.0])]
+        want += [(1, 0, r, r, [0.0, Ly, 0.0]), (1, 1, r, r, [0.0, -Ly, 0.0])]
+        assert got == want
+
+
 @pytest.mark.mpi(min_size=3)
 def test_a_particle_that_would_skip_a_slab_is_named_on_every_rank():
     comm = Comm(MPI.COMM_WORLD)
     box = Box.from_edges(EDGES * np.array([2, 1, 1]), periodic=(False, True, True))
-    slabs = Slabs(box, comm.size)
-    x = np.array([[0.5 * (slabs.lo(r) + slabs.hi(r)), 3.0, 3.0] for r in range(comm.size)])
-    p = local_store(comm, slabs, x)
+    dec = Slabs(box, comm.size)
+    x = np.array([[0.5 * (dec.bounds(r)[0][0] + dec.bounds(r)[1][0]), 3.0, 3.0]
+                  for r in range(comm.size)])
+    p = local_store(comm, dec, x)
     if comm.rank == 0:
-        p.x[0, 0] = slabs.lo(2) + 0.1  # two slabs away, and rank 2 is not rank 0's neighbour
-    assert Migration(comm, slabs).exchange(p) == (0, [slabs.lo(2) + 0.1, 3.0, 3.0], 2)
+        p.x[0, 0] = dec.bounds(2)[0][0] + 0.1  # two slabs away, not rank 0's neighbour
+    assert Migration(comm, dec).exchange(p) == (0, [dec.bounds(2)[0][0] + 0.1, 3.0, 3.0], 2)
 
 
 def _check_forces_report(r, nranks):

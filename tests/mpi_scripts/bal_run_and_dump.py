@@ -23,15 +23,15 @@ count = [0]
 
 def record(s):
     n = s.p.n_local
-    x = s.p.x[:n, 0]
-    lo, hi = s.slabs.lo(s.comm.rank), s.slabs.hi(s.comm.rank)
+    x = s.p.x[:n]
+    lo, hi = s.decomposition.bounds(s.comm.rank)
     assert np.all((x >= lo) & (x < hi)), f"rank {s.comm.rank} holds a particle outside its slab"
-    parts = s.comm.gather((s.p.id[:n].copy(), x.copy()))
+    parts = s.comm.gather((s.p.id[:n].copy(), x[:, 0].copy()))
     now = s.balancer.count if s.balancer is not None else 0
     if s.comm.rank == 0:
         ids = np.sort(np.concatenate([p[0] for p in parts]))
         assert np.array_equal(ids, np.arange(s.natoms)), f"id set broken at step {s.step}"
-        records.append((np.concatenate([p[1] for p in parts]), s.slabs.bounds.copy(),
+        records.append((np.concatenate([p[1] for p in parts]), s.decomposition.cuts.copy(),
                         now > count[0]))
     count[0] = now
 
@@ -48,7 +48,7 @@ if sim.comm.rank == 0:
              epair=np.array([t.values.get("epair", t.ke) for t in sim.history]),
              imbalance=np.array([t.imbalance for t in sim.history]),
              rebalances=sim.balancer.count if sim.balancer is not None else 0,
-             bounds=sim.slabs.bounds, rlist=sim.rlist,
+             bounds=sim.decomposition.cuts, rlist=sim.rlist,
              cut_x=np.concatenate([r[0] for r in records]),
              cut_n=np.array([len(r[0]) for r in records]),
              cut_bounds=np.array([r[1] for r in records]),

@@ -23,8 +23,8 @@ if len(sys.argv) > 5 and sys.argv[4] == "raise-on-rank" and sim.comm.rank == int
 def check_ids(s):
     """Every id exactly once over all ranks, each local inside its own slab."""
     n = s.p.n_local
-    x = s.p.x[:n, 0]
-    lo, hi = s.slabs.lo(s.comm.rank), s.slabs.hi(s.comm.rank)
+    x = s.p.x[:n]
+    lo, hi = s.decomposition.bounds(s.comm.rank)
     assert np.all((x >= lo) & (x < hi)), f"rank {s.comm.rank} holds a particle outside its slab"
     ids = s.comm.gather(s.p.id[:n].copy())
     if s.comm.rank == 0:
@@ -45,4 +45,4 @@ if sim.comm.rank == 0:
              epair=np.array([t.values.get("epair", t.ke) for t in sim.history]),
              imbalance=np.array([t.imbalance for t in sim.history]),
              rebalances=sim.balancer.count if sim.balancer is not None else 0,
-             bounds=sim.slabs.bounds)
+             bounds=sim.decomposition.cuts)

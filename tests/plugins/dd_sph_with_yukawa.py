@@ -1,7 +1,8 @@
 """The dd-sph command with the Yukawa model of yukawa.py registered."""
+import importlib
 import sys
 
-import yukawa  # noqa: F401  (registers the model)
 from dd_sph.cli import main
 
+importlib.import_module("yukawa")  # importing it registers the model
 sys.exit(main())
