@@ -17,7 +17,7 @@ CASES = [
     ("lj_melt 32000", 1, "jobs/lj_melt.toml", ["run.steps=200"]),
     ("lj_melt 32000", 2, "jobs/lj_melt.toml", ["run.steps=200"]),
     ("dam_break", 2, "jobs/dam_break.toml", ["run.time=0", "run.steps=300"]),
-    ("granular_column", 2, "jobs/granular_column.toml", ["run.steps=3000"]),
+    ("granular_column", 2, "jobs/granular_column.toml", ["run.time=0", "run.steps=3000"]),
 ]
 NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0",
             "output.front_column_width=0.0"]

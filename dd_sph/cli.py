@@ -11,7 +11,7 @@ import signal
 import sys
 
 from . import config
-from .errors import ConfigError, UserError
+from .errors import UserError
 
 
 def _parser():
@@ -121,13 +121,4 @@ RANK_VARIABLES = ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK", "SLURM_PROCID
 
 def _job_bytes(comm, path):
     """The job file's bytes on every rank, read by rank 0 (a node-local file works)."""
-    data = problem = None
-    if comm.rank == 0:
-        try:
-            data = config.read_job(path)
-        except UserError as e:
-            problem = str(e)
-    data, problem = comm.bcast((data, problem))
-    if problem:
-        raise ConfigError(problem)
-    return data
+    return comm.bcast(comm.on_rank0(lambda: config.read_job(path)))

@@ -20,7 +20,9 @@ import traceback
 
 import numpy as np
 
+from .errors import UserError
 from .kernels.rows import add_rows, gather_rows
+from .kernels.verlet import first_moved_beyond
 
 # A process started without a launcher (one rank, `python script.py`) is an Open MPI
 # singleton, which by default first starts a runtime daemon so that it could spawn more
@@ -64,6 +66,14 @@ def launcher_watch():
         return lambda: False
     parent = os.getppid()
     return lambda: os.getppid() != parent
+
+
+def orphaned_exit(rank, step):
+    """The launcher was killed: stop at once, writing nothing more."""
+    sys.stderr.write(f"ERROR: the launcher of rank {rank} ended at step {step}: stopping "
+                     "without writing further files\n")
+    sys.stderr.flush()
+    os._exit(2)
 
 
 class Comm:
@@ -127,6 +137,22 @@ class Comm:
 
     def bcast(self, obj):
         return self.mpi.bcast(obj, root=0)
+
+    def on_rank0(self, action):
+        """Run ``action`` (file work) on rank 0 alone and share its outcome: the
+        :class:`UserError` it raised there (no space, no permission, a damaged file) is
+        raised on every rank with the same message. Returns ``action``'s result on
+        rank 0, None on the others."""
+        result = problem = None
+        if self.rank == 0:
+            try:
+                result = action()
+            except UserError as e:
+                problem = (type(e), str(e))
+        problem = self.bcast(problem)
+        if problem:
+            raise problem[0](problem[1])
+        return result
 
     def bcast_arrays(self, arrays):
         """Rank 0's dict of numpy arrays on every rank: their shapes and types, then one
@@ -343,6 +369,19 @@ class Migration:
             if hops == 1 or not self.comm.max(pending):
                 return None
         raise RuntimeError(f"particles still away from their owners after {hops} hops")
+
+    def jumped(self, p, x_built):
+        """The first particle, over ranks, that moved farther along a split dimension
+        than the narrowest region since the positions ``x_built``: ``(id, x, dimension,
+        limit)``, or None (collective)."""
+        dec = self.decomposition
+        for d in dec.split:
+            limit = dec.narrowest(d)
+            k = first_moved_beyond(p.x, x_built, p.n_local, d, limit)
+            bad = self.comm.first_error((int(p.id[k]), p.x[k].tolist()) if k >= 0 else None)
+            if bad is not None:
+                return bad[0], bad[1], d, limit
+        return None
 
     def _hop(self, p, d, forward):
         dec, rank = self.decomposition, self.comm.rank

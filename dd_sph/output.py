@@ -7,11 +7,13 @@
                      trajectory segment and indexes the segments in ``trajectory.xmf``
     at the end       ``timing.txt``; the dam-break front (``output.front_column_width``)
 
-File work that rank 0 does alone shares its outcome with every rank (``_on_rank0``), so
-a fault there (no space, no permission, a folder in use) stops them all with its message.
+File work that rank 0 does alone shares its outcome with every rank (``Comm.on_rank0``),
+so a fault there (no space, no permission, a folder in use) stops them all with its
+message.
 """
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,19 +22,7 @@ from . import thermo
 from .errors import OutputError, UserError, output_error
 from .io.folder import clear, hold, summary, write_text
 from .io.observables import ThermoCSV
-
-
-def on_rank0(comm, action):
-    """Run ``action`` on rank 0 alone and raise its :class:`UserError` on every rank."""
-    problem = None
-    if comm.rank == 0:
-        try:
-            action()
-        except UserError as e:
-            problem = (type(e), str(e))
-    problem = comm.bcast(problem)
-    if problem:
-        raise problem[0](problem[1])
+from .progress import Progress, clock
 
 
 def output_folder(comm, out):
@@ -42,7 +32,7 @@ def output_folder(comm, out):
         return None
     cwd = comm.bcast(os.getcwd())
     folder = Path(out) if os.getcwd() == cwd else Path(cwd) / out
-    on_rank0(comm, lambda: hold(folder))
+    comm.on_rank0(lambda: hold(folder))
     return folder
 
 
@@ -70,7 +60,7 @@ class Output:
                 csv.truncate_after(sim.step)  # rows a crashed run wrote past its checkpoint
             self.writers.append(csv)
 
-        on_rank0(self.comm, prepare)
+        self.comm.on_rank0(prepare)
         if self.cfg.every > 0:
             from .io.h5md import BASE_ELEMENTS, TrajectoryWriter, parallel_hdf5
             model = sim.model
@@ -82,19 +72,47 @@ class Output:
                       "on rank 0 and written there", file=sys.stderr, flush=True)
 
     # ---------------------------------------------------------------- triggers
-    def row(self, t):
-        """thermo.csv gets the row ``t`` (once per step)."""
-        step = t.values["step"]
-        if step != self.last_row:
-            self.last_row = step
-            if self.folder is not None:
-                on_rank0(self.comm, lambda: [w.write(t) for w in self.writers])
+    def start_run(self, steps, until):
+        """The progress bar, the header, the first row and frame of a run."""
+        sim = self.sim
+        self.progress = Progress(sim.out, steps, until, sim.step, sim.time)
+        self.progress.print(thermo.header(sim.model.all_columns()))
+        self.thermo_row(None)
+        self.frame()
+        self._rate_from = (time.perf_counter(), sim.step)
 
-    def after_step(self, step, last):
-        """Trajectory frames and checkpoints when their triggers fire (collective)."""
+    def row_due(self, step, last):
+        """Whether ``step`` (the ``last`` of the run or not) has a thermo row."""
+        every = self.sim.cfg.run.thermo_every
+        return bool(every and step % every == 0) or last
+
+    def thermo_row(self, rate):
+        """A thermo row (collective): kept in ``history``, printed with the steps/s
+        ``rate`` since the last one, and appended to thermo.csv (once per step)."""
+        sim = self.sim
+        t = sim.observe()
+        sim.history.append(t)
+        eta = self.progress.eta(sim.step, sim.time) if rate is not None else None
+        self.progress.print(thermo.row(t, rate, clock(eta) if rate is not None else "-"))
+        if sim.step != self.last_row:
+            self.last_row = sim.step
+            if self.folder is not None:
+                self.comm.on_rank0(lambda: [w.write(t) for w in self.writers])
+
+    def after_step(self, last):
+        """Whatever is due after a step (collective): the progress, the thermo row,
+        trajectory frames and checkpoints."""
+        sim = self.sim
+        step = sim.step
+        self.progress.advance(step, sim.time)
+        if self.row_due(step, last):
+            with sim.timers.section("output"):
+                now = time.perf_counter()
+                t0, s0 = self._rate_from
+                self.thermo_row((step - s0) / max(now - t0, 1e-300))
+                self._rate_from = (now, step)
         if self.folder is None:
             return
-        sim = self.sim
         with sim.timers.section("output"):
             fe, ce = self.cfg.every, sim.cfg.checkpoint.every
             if self.trajectory is not None and (step % fe == 0 or last):
@@ -125,7 +143,7 @@ class Output:
             self.segment = self.trajectory.segment
             if index:
                 from .io.xdmf import write_xdmf
-                on_rank0(self.comm, lambda: write_xdmf(self.folder, self.segment))
+                self.comm.on_rank0(lambda: write_xdmf(self.folder, self.segment))
 
     def checkpoint(self, path):
         sim = self.sim
@@ -157,15 +175,21 @@ class Output:
             raise UserError(f"{error} (and {fault})") from None
 
     # ---------------------------------------------------------------- at the end
-    def finish(self, report):
-        """``timing.txt``; the files made from the whole run (rank 0): the dam-break front
-        against the experiment; where everything is."""
+    def end_run(self, loop, steps):
+        """The run's summary, printed and in ``timing.txt``; the files made from the whole
+        run (rank 0): the dam-break front against the experiment; where everything is."""
+        sim = self.sim
+        self.progress.close(sim.step, sim.time)
+        sim.timers.loop = loop
+        report = run_report(sim, loop, steps)
+        if sim.out:
+            print(report, file=sim.out, flush=True)
         if self.folder is None:
             return
-        on_rank0(self.comm, lambda: write_text(self.folder / "timing.txt", report + "\n"))
+        self.comm.on_rank0(lambda: write_text(self.folder / "timing.txt", report + "\n"))
         a = self.cfg.front_column_width
         if a > 0:
-            on_rank0(self.comm, lambda: self._write_front(a))
+            self.comm.on_rank0(lambda: self._write_front(a))
         out = self.sim.out
         if out and self.comm.rank == 0:
             print(self._files_note(), file=out, flush=True)

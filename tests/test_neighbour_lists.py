@@ -6,6 +6,7 @@ import numba
 import numpy as np
 import pytest
 
+from dd_sph import checks
 from dd_sph.kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
 from dd_sph.kernels.verlet import (BLOCK, first_moved_beyond, max_displacement2,
                                   single_precision_slack, verlet_list)
@@ -343,7 +344,7 @@ def test_a_move_just_below_half_the_skin_keeps_the_list_and_just_above_rebuilds(
         k = int(np.argmax(sim.p.x[:sim.p.n_local].sum(axis=1)))
         sim.p.x[k] += distance * direction
         if how == "decide":
-            assert bool(sim._check_and_decide()) is rebuilds, distance
+            assert bool(sim.neighbors.moved(checks.step_reduction(sim))) is rebuilds, distance
         else:
             sim.run(1)
             assert sim.step == 1

@@ -313,6 +313,32 @@ def read_checkpoint(path, law, extra_fields):
     return load_checkpoint(path, fields_of)
 
 
+def read_restart(comm, path, model, natoms, box):
+    """The state of the checkpoint ``path`` for a job of ``model`` (its particles in
+    ``state["particles"]``), read and checked on rank 0 alone, then broadcast: a file
+    that only rank 0 can see (a node-local path) restarts, and a damaged one stops every
+    rank at once with the same message. Its box and particle count must be the job's."""
+    def read():
+        state = read_checkpoint(path, model.name, model.extra_fields())
+        check_matches(state, path, natoms, box)
+        return state
+
+    state = comm.on_rank0(read)
+    particles = comm.bcast_arrays(state.pop("particles") if state else {})
+    state = comm.bcast(state)
+    state["particles"] = particles
+    return state
+
+
+def restart_arrays(state, model, path):
+    """``(x, v, type, mass, the model's fields)`` of a restart's particles, which the
+    model first checks it can continue."""
+    arrays = state["particles"]
+    model.check_restart(arrays, path)
+    return (arrays["x"], arrays["v"], arrays["type"], arrays["mass"],
+            {k: arrays[k] for k in model.fields})
+
+
 def check_matches(state, path, natoms, box):
     """Refuse a checkpoint whose particle count or box is not this job's."""
     if int(state["natoms"]) != natoms:

@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from ..comm import gather_by_id, to_id_blocks
-from ..errors import OutputError, output_error
+from ..errors import output_error
 from .folder import check_space
 
 # base particle field -> H5MD element name (a model names its own fields)
@@ -172,15 +172,7 @@ class TrajectoryWriter:
         metadata and step/time chunks per element beyond the frame's own bytes."""
         row = sum(a.dtype.itemsize * int(np.prod(a.shape[1:])) for a in local_fields.values())
         layout = 0 if self._opened else (16 << 10) * (len(self.elements) + 2 + n_observables)
-        problem = None
-        if self.comm.rank == 0:
-            try:
-                check_space(self.path, self.natoms * row + layout)
-            except OutputError as e:
-                problem = str(e)
-        problem = self.comm.bcast(problem)
-        if problem:
-            raise OutputError(problem)
+        self.comm.on_rank0(lambda: check_space(self.path, self.natoms * row + layout))
 
     def _write(self, step, time, local_fields, observables):
         if not self._opened:

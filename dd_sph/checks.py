@@ -1,0 +1,75 @@
+"""The faults a step can meet, found where they happen and reported on every rank.
+
+Every step makes one MAX reduction of four numbers: the largest displacement since the
+list build (for the rebuild decision), the id of a particle with a non-finite force
+(from the last force computation), the id of one with a non-finite position, and
+whether a particle escaped (left the box, crossed a wall, entered an obstacle, as the
+model says). A fault raises a :class:`UserError` naming the particle and the step on
+every rank at once, so the run ends in order instead of one rank hanging.
+"""
+import numpy as np
+
+from .errors import UserError
+from .kernels.verlet import first_nonfinite
+
+BLEW_UP = "(the run blew up: reduce integrator.dt or check for overlapping particles)"
+
+
+def nonfinite_force(p):
+    """The id of this rank's first local with a non-finite force, as a float (-1: none)."""
+    k = first_nonfinite(p.f, p.n_local)
+    return float(p.id[k]) if k >= 0 else -1.0
+
+
+def raise_nonfinite(bad_f, force_step, bad_x, step):
+    if bad_f >= 0:
+        raise UserError(f"non-finite force on particle {int(bad_f)} at step {force_step} {BLEW_UP}")
+    if bad_x >= 0:
+        raise UserError(f"non-finite position of particle {int(bad_x)} at step {step} {BLEW_UP}")
+
+
+def check_escape(sim, local=None):
+    """Collective: stop every rank with the smallest id that escaped anywhere (``local``:
+    this rank's record, when already found)."""
+    if local is None:
+        local = sim.model.escaped(sim.p, sim.p.n_local, sim.interior)
+    bad = sim.comm.first_error(local)
+    if bad is not None:
+        raise UserError(f"particle {bad[0]} {bad[2]} at step {sim.step} (position {bad[1]})")
+
+
+def step_reduction(sim):
+    """The step's one MAX reduction (the module's four numbers); raises on a fault,
+    else returns the largest squared displacement since the build over ranks."""
+    p, n = sim.p, sim.p.n_local
+    k = first_nonfinite(p.x, n)
+    escaped = sim.model.escaped(p, n, sim.interior) if k < 0 else None
+    local = np.array([sim.neighbors.displacement2(p) if k < 0 else np.inf, sim.bad_force,
+                      float(p.id[k]) if k >= 0 else -1.0, 1.0 if escaped else 0.0])
+    with sim.timers.section("comm"):
+        d2, bad_f, bad_x, any_escaped = sim.comm.max_array(local)
+    raise_nonfinite(bad_f, sim.force_step, bad_x, sim.step)
+    if any_escaped:
+        check_escape(sim, escaped)
+    return d2
+
+
+def raise_stranded(sim, bad):
+    """Stop on the record ``(id, x, owner)`` of a particle that a migration could not hand
+    on (its owner is not a neighbour), if there is one."""
+    if bad is not None:
+        raise UserError(f"particle {bad[0]} at {bad[1]} would have to cross more than one "
+                        f"{sim.decomposition.region} to reach rank {bad[2]} at step "
+                        f"{sim.step}: reduce integrator.dt or use fewer ranks")
+
+
+def check_jumps(sim):
+    """A particle that moved farther along a split dimension than the narrowest region
+    since the last build could skip a rank: stop with its id instead of losing it."""
+    bad = sim.migration.jumped(sim.p, sim.neighbors.x_built)
+    if bad is not None:
+        pid, x, d, limit = bad
+        raise UserError(f"particle {pid} moved farther than one {sim.decomposition.region} "
+                        f"({limit:g}) along {'xyz'[d]} within "
+                        f"{sim.step - sim.neighbors.built_step} steps, to {x}, at step "
+                        f"{sim.step}: reduce integrator.dt")
