@@ -19,14 +19,13 @@ CASES = [
     ("dam_break", 2, "jobs/dam_break.toml", ["run.time=0", "run.steps=300"]),
     ("granular_column", 2, "jobs/granular_column.toml", ["run.time=0", "run.steps=3000"]),
 ]
-NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0",
-            "output.front_column_width=0.0"]
+NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
 
 
-def loop_time(tree, ranks, job, overrides):
-    sets = [a for o in NO_FILES + overrides for a in ("--set", o)]
+def loop_time(tree, ranks, job, overrides, extra=()):
+    sets = [a for o in [*NO_FILES, *extra, *overrides] for a in ("--set", o)]
     cmd = ["mpiexec.openmpi", "-n", str(ranks), sys.executable, "-m", "dd_sph", "run",
            str(Path(tree) / job), "--threads", "1", *sets]
     env = dict(os.environ, **MPI_ENV, PYTHONPATH=str(tree))
@@ -39,15 +38,17 @@ def main():
     ap.add_argument("old")
     ap.add_argument("new")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--old-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an override for the old tree only (a key its version spells otherwise)")
     args = ap.parse_args()
     print(f"{'case':<18}{'ranks':>6}{'old s':>10}{'new s':>10}{'new/old':>9}  (medians of "
           f"{args.repeats} alternated runs, spread min..max of the ratios)")
     for name, ranks, job, overrides in CASES:
-        for tree in (args.old, args.new):  # compile and fill the caches, untimed
-            loop_time(tree, ranks, job, ["run.steps=2", "run.time=0"])
+        for tree, extra in ((args.old, args.old_set), (args.new, [])):  # compile, untimed
+            loop_time(tree, ranks, job, ["run.steps=2", "run.time=0"], extra)
         old, new = [], []
         for _ in range(args.repeats):
-            old.append(loop_time(args.old, ranks, job, overrides))
+            old.append(loop_time(args.old, ranks, job, overrides, args.old_set))
             new.append(loop_time(args.new, ranks, job, overrides))
         ratios = [b / a for a, b in zip(old, new)]
         print(f"{name:<18}{ranks:>6}{statistics.median(old):10.3f}{statistics.median(new):10.3f}"

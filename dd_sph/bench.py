@@ -36,8 +36,7 @@ from pathlib import Path
 from .errors import UserError
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
-NO_FILES = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0",
-            "output.front_column_width=0.0"]
+NO_FILES = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0"]
 COARSE_DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
               "box.edges=[0.28575, 0.142875, 0.0142875]"]  # a / 20, 5 layers deep
 

@@ -76,6 +76,9 @@ def orphaned_exit(rank, step):
     os._exit(2)
 
 
+_unanswered = []  # timed-out agreements, kept with the buffers that MPI may still fill
+
+
 class Comm:
     """A communicator and the reductions of the step."""
 
@@ -122,6 +125,36 @@ class Comm:
         out = np.empty_like(a)
         self.mpi.Allreduce(a, out, op=MPI.MAX)
         return out
+
+    def first_given(self, obj):
+        """The first rank's ``obj`` that is not None (in rank order), or None: the same
+        on every rank."""
+        return next((x for x in self.mpi.allgather(obj) if x is not None), None)
+
+    def agree_on_fault(self, fault, seconds=AGREE_SECONDS):
+        """After a call that every rank made: ``(the first rank's fault or None, alone)``,
+        the same on every rank, ``fault`` being this rank's (None: none).
+
+        A rank without a fault waits for the others as long as it takes (they may be slow
+        writers). A rank with one waits ``seconds`` at most: a fault that made the call
+        skip one of its own collective steps (parallel HDF5) holds the other ranks inside
+        it, where no agreement can reach them; it then returns its own fault, ``alone``.
+        """
+        mine = np.array([fault is not None], dtype=np.int8)
+        every = np.zeros(self.size, dtype=np.int8)
+        request = self.mpi.Iallgather(mine, every)
+        if fault is None:
+            request.Wait()
+        else:
+            deadline = time.monotonic() + seconds
+            while not request.Test():
+                if time.monotonic() > deadline:
+                    _unanswered.append((request, mine, every))
+                    return fault, True
+                time.sleep(0.002)
+        if not every.any():
+            return None, False
+        return self.first_given(fault), False
 
     def first_error(self, record):
         """The record (a tuple starting with a particle id, or None) with the smallest id

@@ -152,8 +152,13 @@ class SPHConfig:
     clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
     gravity_ramp: float = _f(0.0, "seconds over which gravity is switched on smoothly (0: at once)")
+    cfl: float = _f(0.25, "adaptive time step: dt <= cfl h / (c + v_max)")
+    viscous: float = _f(0.125, "adaptive time step: dt <= viscous h^2 rho0 / mu")
+    force: float = _f(0.25, "adaptive time step: dt <= force sqrt(h / a_max)")
 
     def validate(self):
+        for key in ("cfl", "viscous", "force"):
+            _positive(f"sph.{key}", getattr(self, key))
         _positive("sph.rho0", self.rho0)
         _positive("sph.k", self.k)
         _nonnegative("sph.mu", self.mu)
@@ -227,6 +232,16 @@ class WallsConfig:
 
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+
+@dataclass(frozen=True)
+class DamBreakConfig:
+    """SPH dam break: the surge front against Martin & Moyce (1952), printed at the end of a run and, with `output.dir`, in `front.csv` and `front.png`."""
+
+    column_width: float = _f(0.0, "width a of the collapsing column (0: no comparison)")
+
+    def validate(self):
+        _nonnegative("dam_break.column_width", self.column_width)
 
 
 @dataclass(frozen=True)
@@ -349,19 +364,14 @@ class BalanceConfig:
 
 @dataclass(frozen=True)
 class IntegratorConfig:
-    """Velocity Verlet (MD; granular with predicted dashpot velocities) or symplectic Euler (SPH); SPH steps adapt to CFL, viscous and force limits."""
+    """Velocity Verlet (MD; granular with predicted dashpot velocities) or symplectic Euler (SPH); SPH steps adapt to the limits of `[sph]` unless `dt` is given."""
 
     dt: float | None = _f(None, "time step; default 0.005 for MD, adaptive for SPH (then a fixed dt), "
                                 "granular: 1/50 of the hooke contact time or 1/10 of the Rayleigh time")
-    cfl: float = _f(0.25, "SPH: dt <= cfl h / (c + v_max)")
-    viscous: float = _f(0.125, "SPH: dt <= viscous h^2 rho0 / mu")
-    force: float = _f(0.25, "SPH: dt <= force sqrt(h / a_max)")
 
     def validate(self):
         if self.dt is not None:
             _positive("integrator.dt", self.dt)
-        for key in ("cfl", "viscous", "force"):
-            _positive(f"integrator.{key}", getattr(self, key))
 
 
 @dataclass(frozen=True)
@@ -403,11 +413,8 @@ class OutputConfig:
 
     dir: str = _f("", "output folder; thermo rows go to `thermo.csv` there")
     every: int = _f(0, "trajectory frame every N steps (and at the last step); 0: no trajectory")
-    front_column_width: float = _f(0.0, "SPH dam break: column width a; > 0 writes `front.csv` and "
-                                        "`front.png` against Martin & Moyce (1952)")
 
     def validate(self):
-        _nonnegative("output.front_column_width", self.front_column_width)
         _nonnegative("output.every", self.every)
         if "\0" in self.dir:
             raise ConfigError(f"output.dir = {self.dir!r}: a folder name cannot hold a NUL "
@@ -488,8 +495,7 @@ class Config:
             sec.validate()
         if not self.output.dir:
             for key, value in (("output.every", self.output.every),
-                               ("checkpoint.every", self.checkpoint.every),
-                               ("output.front_column_width", self.output.front_column_width)):
+                               ("checkpoint.every", self.checkpoint.every)):
                 if value:
                     raise ConfigError(f"{key} = {value} but output.dir is empty: set output.dir "
                                       "to the folder for the files")
@@ -560,9 +566,17 @@ def idle_keys(cfg):
     return idle
 
 
-# a key given at the value that switches its feature off says nothing untrue of any job
-# (the "no files" overrides of the benchmarks and tests set it on every job)
-_OFF = {"output.front_column_width": 0.0}
+# keys that moved to the table they belong to: the old spelling names the new place
+MOVED = {"integrator.cfl": "sph.cfl", "integrator.viscous": "sph.viscous",
+         "integrator.force": "sph.force", "output.front_column_width": "dam_break.column_width"}
+
+
+def _refuse_moved(raw):
+    for old, new in MOVED.items():
+        section, name = old.split(".")
+        if isinstance(raw.get(section), dict) and name in raw[section]:
+            raise ConfigError(f"{old} is now {new}: give it as {new.split('.')[1]} in the "
+                              f"[{new.split('.')[0]}] table")
 
 
 def _refuse_idle(raw, cfg):
@@ -571,8 +585,6 @@ def _refuse_idle(raw, cfg):
         section, name = key.split(".")
         table = raw.get(section)
         if isinstance(table, dict) and name in table:
-            if key in _OFF and table[name] == _OFF[key]:
-                continue
             raise ConfigError(f"{key} {reason}")
 
 
@@ -726,6 +738,7 @@ def from_dict(raw, source="the job"):
     that would have no effect (:func:`idle_keys`)."""
     if not isinstance(raw, dict):
         raise ConfigError(f"job file must be a table, got {raw!r}")
+    _refuse_moved(raw)
     owners = model_tables()
     engine = {k: v for k, v in raw.items() if k not in owners}
     cfg = _build(Config, engine, "", allowed=list(ENGINE) + list(owners))

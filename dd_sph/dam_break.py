@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import output_error
+
 SERIES = "a_2.25in"
 
 
@@ -29,6 +31,27 @@ def front_table(times, fronts, a, g=9.81, series=SERIES):
     inside = (Te >= T.min()) & (Te <= T.max())
     Zs = np.interp(Te[inside], T, Z)
     return T, Z, np.column_stack([Te[inside], Ze[inside], Zs, Zs / Ze[inside] - 1.0])
+
+
+def report_front(out, folder, times, fronts, a, g):
+    """The front of the run (``times``, ``fronts``) against the experiment: the table
+    printed to ``out``, and with a ``folder`` front.csv and front.png there."""
+    if out is None and folder is None:
+        return
+    if folder is not None:
+        try:
+            table = write_front(folder, times, fronts, a, g)
+        except OSError as e:
+            raise output_error(Path(folder) / "front.csv, front.png", e) from None
+    else:
+        table = front_table(times, fronts, a, g)[2]
+    if out:
+        print("Surge front against Martin & Moyce (1952):  T   Z_exp   Z_sim   error", file=out)
+        for T, ze, zs, err in table:
+            print(f"{'':44}{T:5.3f} {ze:6.3f} {zs:6.3f} {100 * err:+6.1f}%", file=out)
+        if folder is not None:
+            print(f"wrote {folder}/front.csv and front.png", file=out)
+        out.flush()
 
 
 def write_front(folder, times, fronts, a, g=9.81):

@@ -5,7 +5,8 @@
     trajectory       every ``output.every`` steps and at the end (H5MD, collective)
     checkpoint       every ``checkpoint.every`` steps and at the end; it closes the
                      trajectory segment and indexes the segments in ``trajectory.xmf``
-    at the end       ``timing.txt``; the dam-break front (``output.front_column_width``)
+    at the end       ``timing.txt``; what the model makes of the whole run (the dam-break
+                     front against Martin & Moyce, ``dam_break.column_width``)
 
 File work that rank 0 does alone shares its outcome with every rank (``Comm.on_rank0``),
 so a fault there (no space, no permission, a folder in use) stops them all with its
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import thermo
-from .errors import OutputError, UserError, output_error
+from .errors import OutputError, UserError
 from .io.folder import clear, hold, summary, write_text
 from .io.observables import ThermoCSV
 from .progress import Progress, clock
@@ -184,32 +185,18 @@ class Output:
         report = run_report(sim, loop, steps)
         if sim.out:
             print(report, file=sim.out, flush=True)
-        if self.folder is None:
-            return
-        self.comm.on_rank0(lambda: write_text(self.folder / "timing.txt", report + "\n"))
-        a = self.cfg.front_column_width
-        if a > 0:
-            self.comm.on_rank0(lambda: self._write_front(a))
-        out = self.sim.out
-        if out and self.comm.rank == 0:
-            print(self._files_note(), file=out, flush=True)
+        if self.folder is not None:
+            self.comm.on_rank0(lambda: write_text(self.folder / "timing.txt", report + "\n"))
+        self.comm.on_rank0(lambda: sim.model.end_of_run(sim.out, self.folder, self._rows))
+        if self.folder is not None and sim.out and self.comm.rank == 0:
+            print(self._files_note(), file=sim.out, flush=True)
 
-    def _write_front(self, a):
-        from .dam_break import write_front
-
-        out = self.sim.out
-        t, x = self.writers[0].read_columns("time", "front")  # the whole run, restarts too
-        g = float(np.linalg.norm(self.sim.model.gravity))
-        try:
-            table = write_front(self.folder, t, x, a, g)
-        except OSError as e:
-            raise output_error(self.folder / "front.csv, front.png", e) from None
-        if out:
-            print("Surge front against Martin & Moyce (1952):  T   Z_exp   Z_sim   error",
-                  file=out)
-            for T, ze, zs, err in table:
-                print(f"{'':44}{T:5.3f} {ze:6.3f} {zs:6.3f} {100 * err:+6.1f}%", file=out)
-            print(f"wrote {self.folder}/front.csv and front.png", file=out, flush=True)
+    def _rows(self, *keys):
+        """Columns of the thermo rows of the whole job: thermo.csv (restarts included),
+        else the rows of this simulation."""
+        if self.folder is not None:
+            return self.writers[0].read_columns(*keys)
+        return tuple(np.array([t.values[k] for t in self.sim.history]) for k in keys)
 
     def _files_note(self):
         """Where everything is: the output folder's files and how to look at them."""

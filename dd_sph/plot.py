@@ -10,7 +10,7 @@ segments are then read in order. Into ``--out`` (default ``<folder>/plots``) go:
   smaller edge is cut to a slice a tenth of its depth thick about its middle, a thinner
   (quasi-2D) one is shown whole;
 * ``observables.png``: every observable against time;
-* ``front.png`` and ``front.csv`` for a dam break (``output.front_column_width > 0``):
+* ``front.png`` and ``front.csv`` for a dam break (``dam_break.column_width > 0``):
   the surge front against Martin & Moyce (1952);
 * with ``--movie``, ``movie.mp4`` when Matplotlib finds ffmpeg, else ``movie.gif``.
 """
@@ -101,7 +101,15 @@ class Trajectory:
 
     @property
     def law(self):
-        return next((k for k in ("granular", "sph") if k in self.config), "lj")
+        """The name of the model whose table the configuration gives ("lj" by default)."""
+        from .models import REGISTRY
+        return next((k for k in REGISTRY if k in self.config), "lj")
+
+    @property
+    def model(self):
+        """The class of its model (the base class' drawing defaults for an unknown one)."""
+        from .models import REGISTRY, Model
+        return REGISTRY.get(self.law, Model)
 
     @property
     def gravity(self):
@@ -189,13 +197,14 @@ def _figure(plt, px):
 
 
 def _title(traj):
-    return {"sph": "SPH", "granular": "Grains", "lj": "Lennard-Jones"}[traj.law]
+    return traj.model.title or traj.law
 
 
 def _walls(traj, data):
-    """SPH wall particles (species 1): drawn grey, not coloured."""
-    if traj.law == "sph" and "species" in data:
-        return data["species"] == 1
+    """The model's wall particles (its ``wall_species``): drawn grey, not coloured."""
+    species = traj.model.wall_species
+    if species is not None and "species" in data:
+        return data["species"] == species
     return np.zeros(len(data["position"]), dtype=bool)
 
 
@@ -281,7 +290,7 @@ def _draw_box(ax, traj, h, v):
     x0, y0 = traj.lo[h], traj.lo[v]
     x1, y1 = x0 + traj.edges[h], y0 + traj.edges[v]
     ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="0.4", lw=0.8, ls="--")
-    if traj.law == "granular":
+    if traj.model.face_walls:
         for d, (a, b) in ((h, ((x0, x0), (x1, x1))), (v, ((y0, y0), (y1, y1)))):
             if traj.periodic[d]:
                 continue
@@ -320,7 +329,9 @@ def observables_plot(traj, series, out):
 
 def front_plot(traj, series, out):
     """front.png / front.csv of a dam break from ``series`` (None for other jobs)."""
-    a = traj.config.get("output", {}).get("front_column_width", 0.0)
+    # (the key's place in the files of earlier versions: output.front_column_width)
+    a = (traj.config.get("dam_break", {}).get("column_width")
+         or traj.config.get("output", {}).get("front_column_width", 0.0))
     if not a or "surge_front" not in series:
         return None
     from .dam_break import write_front

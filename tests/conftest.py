@@ -18,4 +18,4 @@ def cfg_factory():
     return make_config
 
 
-NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0", "output.front_column_width=0.0"]
+NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0"]

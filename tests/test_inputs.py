@@ -286,14 +286,11 @@ HOOKE = ["granular.model=\"hooke\"", "granular.young=1.0e7"]
 
 
 @pytest.mark.parametrize("path, override, words", [
-    (None, ["output.dir=\"out\"", "output.front_column_width=0.05"],
-     "output.front_column_width belongs to SPH jobs (the dam-break front); this job is lj"),
-    (GRANULAR, ["output.front_column_width=0.05"],
-     "output.front_column_width belongs to SPH jobs (the dam-break front); this job is granular"),
-    (None, ["integrator.cfl=0.25"], "integrator.cfl belongs to SPH jobs"),
-    (GRANULAR, ["integrator.force=0.1"], "integrator.force belongs to SPH jobs"),
-    (TANK, ["integrator.dt=1e-4", "integrator.viscous=0.1"],
-     "integrator.viscous has no effect: integrator.dt = 0.0001 fixes the time step"),
+    (None, ["output.dir=\"out\"", "dam_break.column_width=0.05"],
+     "[dam_break] belongs to SPH jobs; this job has no [sph] section"),
+    (GRANULAR, ["dam_break.column_width=0.05"], "[dam_break] does not belong to a granular job"),
+    (TANK, ["integrator.dt=1e-4", "sph.viscous=0.1"],
+     "sph.viscous has no effect: integrator.dt = 0.0001 fixes the time step"),
     (TANK, ["thermostat.seed=3"], "thermostat.seed belongs to MD jobs (the Bussi thermostat); this job is sph"),
     (GRANULAR, [*HOOKE[:1], "granular.young=1.0e7"],
      "granular.young belongs to model = 'hertz'; this job has granular.model = 'hooke'"),
@@ -326,13 +323,27 @@ def test_explicit_velocities_leave_no_temperature_to_give(tmp_path):
         config.load(job(tmp_path, EXPLICIT), [*sets, "system.temperature=1.0"])
 
 
-def test_a_feature_switched_off_by_its_key_is_accepted_on_any_job(tmp_path):
-    """``output.front_column_width = 0`` writes no front, true of every job: the overrides
-    that switch every file off (benchmarks, tests) use it on LJ and granular jobs too."""
+def test_the_overrides_that_switch_every_file_off_load_every_job(tmp_path):
+    """The benchmarks' and tests' "no files" overrides fit every job, the dam break's
+    comparison of its front too (without output.dir it is printed, not written)."""
     from conftest import NO_FILES
     from dd_sph import config
-    assert config.load(job(tmp_path, GOOD), NO_FILES).output.front_column_width == 0.0
-    assert config.load(GRANULAR, NO_FILES).law == "granular"
+    for path in sorted(Path(GRANULAR).parent.glob("*.toml")):
+        assert config.load(path, NO_FILES).output.dir == ""
+    assert config.load(job(tmp_path, GOOD), NO_FILES).law == "lj"
+
+
+@pytest.mark.parametrize("old, new", [("integrator.cfl=0.3", "sph.cfl"),
+                                      ("integrator.viscous=0.1", "sph.viscous"),
+                                      ("integrator.force=0.2", "sph.force"),
+                                      ("output.front_column_width=0.05", "dam_break.column_width")])
+def test_a_key_that_moved_names_its_new_place(old, new):
+    from dd_sph import config
+    from dd_sph.errors import ConfigError
+    table, key = new.split(".")
+    with pytest.raises(ConfigError, match=rf"^{old.split('=')[0]} is now {new}: give it as "
+                                          rf"{key} in the \[{table}\] table$"):
+        config.load(TANK, [old])
 
 
 # ------------------------------------------------------------------ blocks and the tank

@@ -88,7 +88,7 @@ LAST_FRAME_CASES = {  # job, its settings, extra environment
     "sph": ("dam_break.toml", ["fluid.dx=0.0028575", "run.time=0.0", "run.steps=30",
                                "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
                                "box.edges=[0.28575, 0.142875, 0.0142875]", "output.every=10",
-                               "checkpoint.every=0", "output.front_column_width=0.0"], {}),
+                               "checkpoint.every=0"], {}),
 }
 
 

@@ -27,14 +27,13 @@ import io
 import json
 import math
 import os
-import time
 import tomllib
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from ..comm import AGREE_SECONDS, gather_by_id, to_id_blocks
+from ..comm import gather_by_id, to_id_blocks
 from ..errors import OutputError, UserError, output_error
 from ..particles import BASE_FIELDS
 from .folder import check_space
@@ -148,7 +147,7 @@ def _write_parallel(comm, path, tmp, fields, natoms, attrs, bounds):
     except OSError as e:
         problem = output_error(path, e)
     # (also the barrier after which every rank has closed the file)
-    problem = next((p for p in comm.mpi.allgather(problem) if p is not None), None)
+    problem = comm.first_given(problem)
     if problem is None and comm.rank == 0:
         problem = _attempt(path, _sync, tmp)
     return problem
@@ -220,8 +219,8 @@ def _in_step(comm, call, *args):
 
     In parallel HDF5 a file system fault may reach some ranks only: rank 0 alone writes
     the metadata, and MPI-IO only the ranks it has write the bytes. With ``comm`` the
-    ranks therefore agree on the faults after each call (:func:`_agreed`), and every
-    rank raises the first rank's.
+    ranks therefore agree on the faults after each call (:meth:`Comm.agree_on_fault`), and
+    every rank raises the first rank's.
     """
     fault = None
     try:
@@ -229,7 +228,9 @@ def _in_step(comm, call, *args):
     except H5_ERRORS as e:
         fault = (getattr(e, "errno", None), getattr(e, "strerror", None) or one_line(e))
     if comm is not None:
-        fault = _agreed(comm, fault)
+        fault, alone = comm.agree_on_fault(fault)
+        if alone:
+            raise _Alone(*fault)
     if fault is not None:
         raise OSError(*fault)
     return result
@@ -237,34 +238,6 @@ def _in_step(comm, call, *args):
 
 class _Alone(OSError):
     """A fault that the other ranks did not come to agree on within ``AGREE_SECONDS``."""
-
-
-_unanswered = []  # timed-out agreements, kept with the buffers that MPI may still fill
-
-
-def _agreed(comm, fault):
-    """The first rank's fault (``(errno, reason)``) or None, the same on every rank.
-
-    A rank without a fault waits for the others as long as it takes (they may be slow
-    writers). A rank with one waits ``AGREE_SECONDS`` at most: a fault that made HDF5
-    skip one of its own collective steps holds the other ranks inside the call, where
-    no agreement can reach them, so it then raises :class:`_Alone` with its own.
-    """
-    mine = np.array([fault is not None], dtype=np.int8)
-    every = np.zeros(comm.size, dtype=np.int8)
-    request = comm.mpi.Iallgather(mine, every)
-    if fault is None:
-        request.Wait()
-    else:
-        deadline = time.monotonic() + AGREE_SECONDS
-        while not request.Test():
-            if time.monotonic() > deadline:
-                _unanswered.append((request, mine, every))
-                raise _Alone(*fault)
-            time.sleep(0.002)
-    if not every.any():
-        return None
-    return next(x for x in comm.mpi.allgather(fault) if x is not None)
 
 
 def _dataset(f, name, shape, dtype):

@@ -100,6 +100,11 @@ class Model:
     si = True
     columns = ()
     observables = ()
+    # how `dd-sph plot` draws its trajectories: the title, the species drawn as walls
+    # (None: none), whether the box's non-periodic faces are walls
+    title = ""
+    wall_species = None
+    face_walls = False
     # the job file (config.py reads and checks it through these)
     tables = {}  # the model's job tables, name -> dataclass with validate(); its own first
     implied_by = ()  # tables that select the model in a job that gives no model table
@@ -201,6 +206,11 @@ class Model:
     def observe(self, sim):
         """The values of the model's columns and observables (collective)."""
         raise NotImplementedError
+
+    def end_of_run(self, out, folder, rows):
+        """On rank 0 after a run: what the model makes of the whole run, printed to
+        ``out`` (or None) and written into ``folder`` (None: no files); ``rows(*keys)``
+        gives the thermo rows' columns of the whole job, restarts included."""
 
     # ---------------------------------------------------------------- escapes
     def walled(self, interior):

@@ -253,6 +253,8 @@ class Granular(Model):
     predicted velocities ``vt`` that the dashpots see."""
 
     name = "granular"
+    title = "Grains"
+    face_walls = True
     fields = {"radius": Field(np.float64, (), "radius", "m"), "vt": Field(np.float64, (3,))}
     forward = ("x", "vt")
     columns = (Column("ke", "KinEng", ".8g"), Column("pe", "PotEng", ".8g"),

@@ -25,6 +25,7 @@ class PointParticles(Model):
 
     tables = {"system": SystemConfig}
     job = "MD"
+    title = "Lennard-Jones"
     si = False
     thermostat = True
     owned_keys = {f"thermostat.{k}": "MD jobs (the Bussi thermostat)"

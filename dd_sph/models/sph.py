@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..config import FACES, FluidConfig, SPHConfig, WallsConfig, check_blocks
+from ..config import FACES, DamBreakConfig, FluidConfig, SPHConfig, WallsConfig, check_blocks
 from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
@@ -403,6 +403,8 @@ class SPH(Model):
     adaptive time step. Walls (``fixed``, species 1) do not move."""
 
     name = "sph"
+    title = "SPH"
+    wall_species = 1
     fields = {"rho": Field(np.float64, (), "density", "kg m-3"),
               "p": Field(np.float64, (), "pressure", "Pa"),
               "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,))}
@@ -417,13 +419,11 @@ class SPH(Model):
                    Observable("pressure", "p_mean", "Pa"), Observable("surge_front", "front", "m"),
                    Observable("density_max", "rho_max"), Observable("pressure_max", "p_max", "Pa"))
     default_dt = 0.0  # adaptive: the first force computation sets dt
-    tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig}
+    tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig,
+              "dam_break": DamBreakConfig}
     needs = {"fluid": "[sph] needs [fluid] with dx and [[fluid.blocks]]"}
     job = "SPH"
     box_need = "an SPH job needs the tank's inner size"
-    owned_keys = {**{f"integrator.{k}": "SPH jobs (their adaptive time step)"
-                     for k in ("cfl", "viscous", "force")},
-                  "output.front_column_width": "SPH jobs (the dam-break front)"}
     setup_bytes_per_particle = 370
     run_bytes_per_particle = 300
     bytes_per_pair = 24  # (it keeps three more lists: about 1000 bytes at h = 2 dx)
@@ -470,7 +470,7 @@ class SPH(Model):
     @classmethod
     def idle(cls, cfg, add):
         if cfg.integrator.dt is not None:
-            add("integrator", ("cfl", "viscous", "force"),
+            add("sph", ("cfl", "viscous", "force"),
                 f"has no effect: integrator.dt = {cfg.integrator.dt:g} fixes the time step "
                 "(leave integrator.dt out for the adaptive one)")
 
@@ -517,7 +517,8 @@ class SPH(Model):
         self.correct = s.gradient_correction
         self.gravity_ramp = s.gravity_ramp
         self.gravity = np.array(s.gravity, dtype=np.float64)
-        self.dt_factors = (cfg.integrator.cfl, cfg.integrator.viscous, cfg.integrator.force)
+        self.dt_factors = (s.cfl, s.viscous, s.force)
+        self.column_width = cfg.dam_break.column_width
         self.dx = cfg.fluid.dx
         self.walls = cfg.walls
         # the list without the pairs of two fixed particles and the density's start values
@@ -641,6 +642,14 @@ class SPH(Model):
                 "p_mean": psum / max(self.n_fluid, 1),
                 "front": xmax + 0.5 * self.dx - sim.interior.lo[0],
                 "rho_max": rho_max / self.rho0, "p_max": p_max}
+
+    def end_of_run(self, out, folder, rows):
+        """The surge front against Martin & Moyce (1952), with ``dam_break.column_width``."""
+        if self.column_width > 0:
+            from ..dam_break import report_front
+            t, x = rows("time", "front")
+            report_front(out, folder, t, x, self.column_width,
+                         float(np.linalg.norm(self.gravity)))
 
     # ---------------------------------------------------------------- escapes
     def walled(self, interior):
