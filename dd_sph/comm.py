@@ -1,16 +1,16 @@
 """All communication of dd_sph: the only module that imports mpi4py.
 
-``Comm`` wraps a communicator with the reductions of the step. ``HaloPlan``
-makes the ghosts at a rebuild and replays the same plan between rebuilds
-(``forward``), as LAMMPS' ``Comm::borders`` / ``forward_comm`` and Cabana's
-``Halo`` / ``Gather``: first one swap per x face with the left and right rank
-(the sender applies the periodic shift, ``pbc[iswap]`` in LAMMPS), then the y
-and z faces, which are swaps with itself and also image the x ghosts, so that
-edge and corner images exist. ``reverse`` replays the plan backwards and adds what
-the ghost rows gathered to their sources (``reverse_comm``), for laws that hold each
-local-ghost pair once (``newton``). ``Migration`` hands particles that left the slab
-to the rank that owns them. On one rank every swap is with itself and a send
-is a copy.
+``Comm`` wraps a communicator with the reductions of the step and the rank-0 helpers.
+``HaloPlan`` makes the ghosts at a rebuild from the swaps of the decomposition
+(decomposition.py) and replays the same plan between rebuilds (``forward``), as LAMMPS'
+``Comm::borders`` / ``forward_comm`` and Cabana's ``Halo`` / ``Gather``: dimension by
+dimension, one swap per face with the lower and upper neighbour (the sender applies
+the periodic shift, ``pbc[iswap]`` in LAMMPS); a dimension's swaps also image the
+ghosts of the dimensions before it, so that edge and corner images exist. ``reverse``
+replays the plan backwards and adds what the ghost rows gathered to their sources
+(``reverse_comm``), for models that hold each local-ghost pair once (``newton``).
+``Migration`` hands particles that left the rank's region to the rank that owns them.
+On one rank every swap is with itself and a send is a copy.
 """
 import math
 import os

@@ -2,9 +2,9 @@
 
 Every per-particle field is one contiguous array with a capacity of at least
 ``n_local + n_ghost`` rows; capacity grows geometrically so that steady runs
-allocate nothing. The base fields below are always there; a force law adds
-its own (``Model.fields``; SPH: ``rho``, ``p``, ``fixed``, ``L``). Ghosts are always the tail and are
-dropped before locals are reordered, migrated or compacted.
+allocate nothing. The base fields below are always there; a model adds its own
+(``Model.fields``; SPH: ``rho``, ``p``, ``fixed``, ``L``). Ghosts are always the tail and
+are dropped before locals are reordered, migrated or compacted.
 """
 import numpy as np
 

@@ -8,16 +8,16 @@ set-up dying of a MemoryError, or the node of its out-of-memory killer.
 What a rank holds, in bytes a particle (measured on one rank with tracemalloc and the
 resident set, then rounded up by about a tenth):
 
-* set-up: every rank makes the WHOLE system (positions, velocities, masses, the law's
+* set-up: every rank makes the WHOLE system (positions, velocities, masses, the model's
   fields, their temporaries) and keeps its share; about 250 (LJ), 370 (SPH), 330 (grains)
   bytes a particle of the whole system. SPH walls are cut from a lattice filling the whole
   outer box, the tank's inside too, which alone costs about 64 bytes a site of it (a few
   fluid particles in a big tank are cheap, their walls' set-up is not).
 * run: each rank holds its share, about N / P particles, with the ghosts at its slab's
   faces and the neighbour list: a base (fields, ghosts, cell list) plus bytes per pair of
-  the half list, whose length comes from the law's interaction range and the number
+  the half list, whose length comes from the model's interaction range and the number
   density: LJ 360 + 5 a pair (about 550 at r_c = 2.5, measured 509), SPH 300 + 24 a pair
-  (the law keeps three more lists: about 1000 at h = 2 dx, measured 855), grains 280 + 5
+  (the model keeps three more lists: about 1000 at h = 2 dx, measured 855), grains 280 + 5
   (about 300). Thin slabs (many ranks on a small box) have more ghosts than this counts,
   but then the set-up, which does not shrink with the rank count, is the larger need.
 

@@ -3,7 +3,7 @@
     /h5md                  version [1, 1]; author/name; creator/name, creator/version
     /particles/all/box     dimension, boundary; edges and offset as {step, time, value}
     /particles/all/<name>  {step, time, value[frame, particle, ...]} for position,
-                           velocity, id, species, mass, the law's fields (density,
+                           velocity, id, species, mass, the model's fields (density,
                            pressure, radius) and rank (the owner when written);
                            rows ordered by particle id
     /observables/<name>    {step, time, value[frame]}
