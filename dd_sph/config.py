@@ -516,10 +516,10 @@ def _select_model(raw):
     for cls in registry.values():
         if any(t in raw for t in cls.implied_by):
             return cls
+    from .models.base import Model
     for name, owner in model_tables().items():
-        if name in raw:  # a model's table without the model's own
-            raise ConfigError(f"[{name}] belongs to {owner.job} jobs; this job has no "
-                              f"[{owner.name}] section")
+        if name in raw:  # a model's table without the model's own: the default message
+            raise ConfigError(Model.foreign(name, owner))
     return None
 
 

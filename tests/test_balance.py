@@ -118,13 +118,13 @@ def test_time_weighted_cuts_follow_the_force_times_not_the_counts(tmp_path, nran
 
 
 def run_recorded(tmp_path, cfg, nranks, steps):
-    """``run`` through bal_run_and_dump.py: also the x and bounds of every rebuild."""
+    """``run`` through run_and_dump.py record-cuts: also the x and bounds of every rebuild."""
     from mpirun import run_parallel
 
     job = tmp_path / "job.json"
     job.write_text(json.dumps(cfg))
     out = tmp_path / f"rec{nranks}.npz"
-    r = run_parallel("bal_run_and_dump.py", [job, out, steps], nranks)
+    r = run_parallel("run_and_dump.py", [job, out, steps, "record-cuts"], nranks)
     assert r.returncode == 0, r.stderr[-3000:]
     return dict(np.load(out))
 

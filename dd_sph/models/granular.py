@@ -363,9 +363,6 @@ class Granular(Model):
     def integrator(self, cfg, comm):
         return VelocityVerlet(comm, predict=True)
 
-    def start(self, sim, restarted):
-        self.natoms = sim.natoms
-
     def walled(self, interior):
         return FACES  # every face that is not periodic is a wall
 
@@ -392,4 +389,4 @@ class Granular(Model):
         overlap = sim.comm.max(r.maxima["overlap"])
         return {"ke": ke, "pe": pe, "etotal": ke + pe, "contacts": round(contacts),
                 "wall_contacts": round(walls),
-                "coordination": 2.0 * contacts / max(self.natoms, 1), "overlap": overlap}
+                "coordination": 2.0 * contacts / max(sim.natoms, 1), "overlap": overlap}
