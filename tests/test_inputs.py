@@ -191,6 +191,8 @@ TANK = str(Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml
     (["sph.eos=\"ideal\""], ["sph.eos = 'ideal'", "'linear', 'tait'"]),
     (["sph.pressure=\"mean\""], ["sph.pressure = 'mean'", "'monaghan', 'muller'"]),
     (["sph.k=-1.0"], ["sph.k = -1.0: must be > 0"]),
+    (["sph.cfl=0.0"], ["sph.cfl = 0.0: must be > 0"]),
+    (["dam_break.column_width=-0.05"], ["dam_break.column_width = -0.05: must be >= 0"]),
 ])
 def test_bad_sph_input_is_refused_with_a_message(capsys, override, words):
     code, out, err = run_cli(capsys, ["run", TANK] + [a for o in override for a in ("--set", o)])
