@@ -2,7 +2,9 @@
 benchmarks/ab_trees.py OLD_TREE NEW_TREE [--repeats 3]`` runs each case with the old
 tree's dd_sph, then the new one's, ``--repeats`` times, and prints the median loop
 time of each and their ratio (new / old): a change's cost measured in one run, on the
-same machine state, as the harness' rows are.
+same machine state, as the harness' rows are. With the same tree twice and ``--old-set``
+/ ``--new-set``, two settings are compared instead (``--ranks 2
+--old-set 'decomposition.grid=[2, 1, 1]' --new-set 'decomposition.grid=[1, 2, 1]'``).
 """
 import argparse
 import os
@@ -40,16 +42,21 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--old-set", action="append", default=[], metavar="KEY=VALUE",
                     help="an override for the old tree only (a key its version spells otherwise)")
+    ap.add_argument("--new-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an override for the new tree only")
+    ap.add_argument("--ranks", type=int, help="only the cases on this many ranks")
     args = ap.parse_args()
     print(f"{'case':<18}{'ranks':>6}{'old s':>10}{'new s':>10}{'new/old':>9}  (medians of "
           f"{args.repeats} alternated runs, spread min..max of the ratios)")
     for name, ranks, job, overrides in CASES:
-        for tree, extra in ((args.old, args.old_set), (args.new, [])):  # compile, untimed
+        if args.ranks is not None and ranks != args.ranks:
+            continue
+        for tree, extra in ((args.old, args.old_set), (args.new, args.new_set)):  # compile
             loop_time(tree, ranks, job, ["run.steps=2", "run.time=0"], extra)
         old, new = [], []
         for _ in range(args.repeats):
             old.append(loop_time(args.old, ranks, job, overrides, args.old_set))
-            new.append(loop_time(args.new, ranks, job, overrides))
+            new.append(loop_time(args.new, ranks, job, overrides, args.new_set))
         ratios = [b / a for a, b in zip(old, new)]
         print(f"{name:<18}{ranks:>6}{statistics.median(old):10.3f}{statistics.median(new):10.3f}"
               f"{statistics.median(new) / statistics.median(old):9.3f}  "

@@ -4,7 +4,8 @@ Prints one table and writes it as JSON:
 
 * LAMMPS' ``bench/in.lj`` (fcc rho* = 0.8442, T* = 1.44, r_c = 2.5, skin 0.3, dt 0.005,
   NVE) at 32 000 and 256 000 atoms on 1 rank x 1 thread, 1 rank x 2 threads and
-  2 ranks x 1 thread: seconds per atom-step, atom-steps/s, parallel efficiency against
+  2 ranks x 1 thread, the last as the grids [2, 1, 1] (slabs) and [1, 2, 1] side by
+  side: seconds per atom-step, atom-steps/s, parallel efficiency against
   1 x 1 of the same size, peak resident memory per atom (RSS of all ranks over atoms,
   and the same above a 4 000-atom run, which is the interpreter and the compiled code),
   and the time breakdown;
@@ -55,6 +56,10 @@ variable        xx index 20
 variable        n index 100
 variable        every index 20
 variable        check index no
+variable        px index *
+variable        py index *
+variable        pz index *
+processors      ${px} ${py} ${pz}
 units           lj
 atom_style      atomic
 lattice         fcc 0.8442
@@ -92,7 +97,8 @@ def worker(spec):
                     for k in per_rank[0][0]}
         print("BENCH " + json.dumps({"loop": loop, "steps": spec["steps"], "natoms": sim.natoms,
                                      "sections": sections, "rss": sum(rss),
-                                     "builds": sim.neighbors.builds}), flush=True)
+                                     "builds": sim.neighbors.builds,
+                                     "grid": list(sim.decomposition.grid)}), flush=True)
 
 
 def _env(threads):
@@ -143,13 +149,16 @@ def find_lammps(given=None):
     return None
 
 
-def run_lammps(lmp, cells, steps, ranks, threads, check, folder):
-    """Seconds per atom-step of LAMMPS on in.lj (its own mpiexec, from its venv)."""
+def run_lammps(lmp, cells, steps, ranks, threads, check, folder, grid=None):
+    """Seconds per atom-step of LAMMPS on in.lj (its own mpiexec, from its venv), on the
+    processor grid ``grid`` (default: LAMMPS' own choice)."""
     inp = Path(folder) / "in.lj"
     inp.write_text(IN_LJ)
     every, chk = ("1", "yes") if check else ("20", "no")
     cmd = [str(lmp), "-in", str(inp), "-log", "none", "-var", "xx", str(cells),
            "-var", "n", str(steps), "-var", "every", every, "-var", "check", chk]
+    for name, p in zip(("px", "py", "pz"), grid or ()):
+        cmd += ["-var", name, str(p)]
     if threads > 1:
         cmd += ["-sf", "omp", "-pk", "omp", str(threads)]
     if ranks > 1:
@@ -168,8 +177,8 @@ def run_lammps(lmp, cells, steps, ranks, threads, check, folder):
 # ---------------------------------------------------------------------------- table
 def lj_cases(tiny):
     sizes = [(8, 20)] if tiny else [(20, 1000), (40, 100)]  # (cells per edge, steps)
-    layouts = [(1, 1), (1, 2), (2, 1)]
-    return [(c, s, r, t) for c, s in sizes for r, t in layouts]
+    layouts = [(1, 1, None), (1, 2, None), (2, 1, (2, 1, 1)), (2, 1, (1, 2, 1))]
+    return [(c, s, r, t, g) for c, s in sizes for r, t, g in layouts]
 
 
 def compile_times():
@@ -194,17 +203,19 @@ def measure(tiny=False, lammps=None, repeat=1):
     rows = []
     lmp = find_lammps(lammps)
     with tempfile.TemporaryDirectory() as folder:
-        for cells, steps, ranks, threads in lj_cases(tiny):
+        for cells, steps, ranks, threads, grid in lj_cases(tiny):
             for check in (False, True):
                 sets = [f"system.cells=[{cells}, {cells}, {cells}]",
                         "neighbor.every=1" if check else "neighbor.every=20",
                         f"neighbor.check={'true' if check else 'false'}"]
+                sets += [f"decomposition.grid={list(grid)}"] if grid else []
                 for _ in range(repeat):
                     rec, _ = run_case(JOBS / "lj_melt.toml", sets, steps, ranks, threads)
                     row = {"case": f"lj in.lj{' check' if check else ''} {rec['natoms']}",
                            "ranks": ranks, "threads": threads, **_rates(rec)}
                     if lmp is not None:  # right after: the same load on the machine
-                        row["lammps"] = run_lammps(lmp, cells, steps, ranks, threads, check, folder)
+                        row["lammps"] = run_lammps(lmp, cells, steps, ranks, threads, check,
+                                                   folder, grid)
                         row["lammps_ratio"] = row["s_per_step"] / row["lammps"]
                     rows.append(row)
         small, _ = run_case(JOBS / "lj_melt.toml", ["system.cells=[10, 10, 10]"], 2, 1, 1)
@@ -236,7 +247,7 @@ def _rates(rec):
     loop, steps, n = rec["loop"], rec["steps"], rec["natoms"]
     per = loop / max(steps * n, 1)
     sec = rec["sections"]
-    return {"natoms": n, "steps": steps, "loop": loop, "s_per_step": per,
+    return {"natoms": n, "steps": steps, "grid": rec["grid"], "loop": loop, "s_per_step": per,
             "steps_per_s": 1.0 / per if per > 0 else 0.0, "rss": rec["rss"],
             "rss_per_atom": rec["rss"] / n, "builds": rec["builds"],
             "breakdown": {k: 100.0 * v / loop if loop > 0 else 0.0 for k, v in sec.items()}}
@@ -253,7 +264,7 @@ def _efficiencies(rows):
 
 
 def table(result):
-    head = (f"{'case':<26}{'PxT':>5}{'s/atom-step':>13}{'atom-steps/s':>14}{'eff':>7}"
+    head = (f"{'case':<26}{'PxT':>5}{'grid':>7}{'s/atom-step':>13}{'atom-steps/s':>14}{'eff':>7}"
             f"{'B/atom':>9}{'above':>8}{'pair%':>7}{'neigh%':>7}{'comm%':>7}{'other%':>7}")
     if result["lammps"]:
         head += f"{'LAMMPS':>11}{'ratio':>7}"
@@ -262,7 +273,8 @@ def table(result):
         b = r["breakdown"]
         eff = f"{100 * r['efficiency']:6.0f}%" if "efficiency" in r else f"{'':>7}"
         above = r.get("rss_above_small_per_atom")
-        line = (f"{r['case']:<26}{r['ranks']}x{r['threads']:<3}{r['s_per_step']:13.3e}"
+        line = (f"{r['case']:<26}{r['ranks']}x{r['threads']:<3}{','.join(map(str, r['grid'])):>7}"
+                f"{r['s_per_step']:13.3e}"
                 f"{r['steps_per_s']:14.4g}{eff}{r['rss_per_atom']:9.0f}"
                 f"{above if above is not None else float('nan'):8.0f}"
                 f"{b['pair']:7.1f}{b['neigh']:7.1f}{b['comm']:7.1f}"

@@ -76,6 +76,7 @@ def orphaned_exit(rank, step):
     os._exit(2)
 
 
+_CARTESIAN = {}  # (communicator, grid, periodic) -> its Cartesian Comm
 _unanswered = []  # timed-out agreements, kept with the buffers that MPI may still fill
 
 
@@ -109,6 +110,25 @@ class Comm:
                 sys.stderr.flush()
                 MPI.COMM_WORLD.Abort(2)
             time.sleep(0.002)
+
+    def cartesian(self, grid, periodic):
+        """This communicator as the MPI Cartesian topology ``grid`` (C order, ranks kept:
+        no reordering), the one the halo and the migration talk through; made once per
+        grid and kept (communicators are a finite resource of the MPI library)."""
+        key = (self.mpi.py2f(), tuple(grid), tuple(bool(p) for p in periodic))
+        if key not in _CARTESIAN:
+            cart = Comm.__new__(Comm)
+            cart.mpi = self.mpi.Create_cart(list(grid), periods=list(key[2]), reorder=False)
+            cart.rank, cart.size, cart._errors = self.rank, self.size, None
+            cart.shifts = [tuple(-1 if r == MPI.PROC_NULL else r for r in cart.mpi.Shift(d, 1))
+                           for d in range(3)]
+            _CARTESIAN[key] = cart
+        return _CARTESIAN[key]
+
+    def neighbours(self, d):
+        """``(lower, upper)`` ranks along dimension ``d`` of a :meth:`cartesian`
+        communicator (``MPI_Cart_shift``), -1 where a wall closes the grid."""
+        return self.shifts[d]
 
     def sum(self, value):
         return self.mpi.allreduce(value, op=MPI.SUM)
@@ -267,7 +287,7 @@ class HaloPlan:
     from the swaps of the decomposition (:mod:`dd_sph.decomposition`)."""
 
     def __init__(self, comm, decomposition, width):
-        self.comm = comm
+        self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.width = width
         self.swaps = []
@@ -280,7 +300,7 @@ class HaloPlan:
         p.drop_ghosts()
         self.swaps = []
         lo, hi = self.decomposition.bounds(rank)
-        specs = self.decomposition.swaps(rank)
+        specs = self.decomposition.swaps(rank, self.comm.neighbours)
         for d in range(3):
             c = p.x[: p.n_total, d]
             planned = []
@@ -375,7 +395,7 @@ class Migration:
     dimension of the decomposition at a time."""
 
     def __init__(self, comm, decomposition):
-        self.comm = comm
+        self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.sent = 0  # particles this rank has handed on, over all exchanges
 
@@ -418,7 +438,7 @@ class Migration:
 
     def _hop(self, p, d, forward):
         dec, rank = self.decomposition, self.comm.rank
-        lower, upper = dec.neighbours(rank, d)
+        lower, upper = self.comm.neighbours(d)
         lo, hi = dec.bounds(rank)
         mine = dec.coords(np.array([rank]))[0, d]
         n = p.n_local

@@ -345,8 +345,22 @@ class NeighborConfig:
 
 
 @dataclass(frozen=True)
+class DecompositionConfig:
+    """The grid of bricks, one per rank (Px Py Pz = ranks); `[P, 1, 1]` is slabs along x. `auto` picks the factorisation of least ghost volume among those whose bricks are at least cutoff + skin wide (ties: most cuts along x)."""
+
+    grid: str | tuple[int, int, int] = _f("auto", "`\"auto\"` or `[Px, Py, Pz]`: bricks along x, y, z")
+
+    def validate(self):
+        if isinstance(self.grid, str):
+            _choice("decomposition.grid", self.grid, ("auto",))
+        elif any(g < 1 for g in self.grid):
+            raise ConfigError(f"decomposition.grid = {list(self.grid)}: each count must be >= 1 "
+                              "(or \"auto\")")
+
+
+@dataclass(frozen=True)
 class BalanceConfig:
-    """Slab bounds that follow the work (LAMMPS fix balance shift x), moved at a neighbour-list rebuild; the imbalance is the largest rank's work over the mean."""
+    """Cut planes that follow the work (LAMMPS fix balance shift xyz), moved at a neighbour-list rebuild; the imbalance is the largest brick's work over the mean."""
 
     mode: str = _f("off", "`off`, `count` (equal particle counts) or `time` (equal measured force time per rank)")
     threshold: float = _f(1.1, "rebalance at a rebuild where the imbalance exceeds this (>= 1)")
@@ -432,7 +446,7 @@ class CheckpointConfig:
 
 
 # the engine's tables; a model declares its own (dd_sph/models: ``Model.tables``)
-ENGINE = ("box", "neighbor", "balance", "integrator", "thermostat", "run", "output", "checkpoint")
+ENGINE = ("box", "decomposition", "neighbor", "balance", "integrator", "thermostat", "run", "output", "checkpoint")
 
 
 def _registry():
@@ -456,6 +470,7 @@ class Config:
     (None for a table of another model)."""
 
     box: BoxConfig = field(default_factory=BoxConfig)
+    decomposition: DecompositionConfig = field(default_factory=DecompositionConfig)
     neighbor: NeighborConfig = field(default_factory=NeighborConfig)
     balance: BalanceConfig = field(default_factory=BalanceConfig)
     integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
@@ -682,7 +697,9 @@ def _is_required(f):
 def _type_name(tp):
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
-        return _type_name(next(a for a in args if a is not type(None))) + " (optional)"
+        kinds = [a for a in args if a is not type(None)]
+        return (" or ".join(_type_name(a) for a in kinds)
+                + (" (optional)" if len(kinds) < len(args) else ""))
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
             inner = _type_name(args[0])
@@ -821,7 +838,19 @@ def _convert(tp, value, where):
     if origin in (typing.Union, types.UnionType):
         if value is None:
             return None
-        return _convert(next(a for a in args if a is not type(None)), value, where)
+        kinds = [a for a in args if a is not type(None)]
+        for kind in kinds[:-1]:  # (``"auto"`` or a list: the first kind that takes it)
+            try:
+                return _convert(kind, value, where)
+            except ConfigError:
+                pass
+        try:
+            return _convert(kinds[-1], value, where)
+        except ConfigError:
+            if len(kinds) == 1:
+                raise
+            raise ConfigError(f"{where} = {value!r}: expected "
+                              f"{' or '.join(map(_expected, kinds))}") from None
     if origin is tuple:
         if not isinstance(value, list):
             raise ConfigError(f"{where} = {value!r}: expected a list")
@@ -848,6 +877,14 @@ def _convert(tp, value, where):
 
 
 _NAMES = {int: "an integer", bool: "true or false", str: "a string"}
+
+
+def _expected(tp):
+    """What a value of type ``tp`` is, for a message."""
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        return "a list" if args[-1] is Ellipsis else f"a list of {len(args)} values"
+    return {float: "a number", **_NAMES}[tp]
 
 
 def _choice(key, value, allowed):

@@ -1,47 +1,45 @@
 """Domain decomposition: which rank owns which region of the box, and the geometry that
 the halo, the migration, the cell lists, the balancing and the checkpoint take from it.
 
-A decomposition is a grid of ``grid = (Px, Py, Pz)`` regions, one per rank, with
+The box is cut into a grid of ``grid = (Px, Py, Pz)`` bricks, one per rank, by planes:
+``cuts[d]`` holds the ``P_d + 1`` positions along dimension d (box faces at the ends),
+and brick ``(i, j, k)`` is ``[cuts[0][i], cuts[0][i+1]) x [cuts[1][j], ...) x ...``.
+Ranks are laid out in C order, rank = ``(i Py + j) Pz + k``, as ``MPI_Cart_create``
+numbers them (comm.py takes the neighbours from a Cartesian communicator). Slabs are
+the grid ``(P, 1, 1)``. A decomposition gives
 
     owner(x)             the rank owning each position (wrapped into the box)
-    coords(ranks)        the ranks' grid coordinates
-    bounds(rank)         ``(lo, hi)``: the rank's region ``[lo, hi)`` as 3-vectors
+    coords(ranks)        the ranks' grid coordinates, rank_at(c) back
+    bounds(rank)         ``(lo, hi)``: the rank's brick ``[lo, hi)`` as 3-vectors
     neighbours(rank, d)  the ``(lower, upper)`` ranks along dimension d (-1 at a wall)
     swaps(rank)          the halo's exchanges, dimension by dimension (:class:`Swap`)
-    check_width(w)       every region at least the ghost width; else the largest rank count
-    balancer(...)        what moves the bounds with the work
-    state() / restore()  the bounds a checkpoint stores
+    check_width(w)       every brick at least the ghost width; else the grids that fit
+    balancer(...)        what moves the cuts with the work
+    state() / restore()  the grid and the cuts a checkpoint stores
 
 The halo swaps dimension by dimension, x, then y including the x ghosts, then z
 including both (LAMMPS' ``Comm::borders``), so ghosts at edges and corners arrive
-without diagonal messages; along a dimension of one region a swap is the periodic
+without diagonal messages; along a dimension of one brick a swap is the periodic
 image of the rank's own rows (or none at a wall).
 
-``Slabs`` is the grid ``(P, 1, 1)``: every rank's x bounds in one array, so that
-rebalancing has one place to move them. ``Balancer`` moves the bounds so that the slabs
-follow the work (LAMMPS ``fix balance ... shift x``).
+``grid = "auto"`` (:func:`choose_grid`) takes, among the factorisations
+``Px Py Pz = P`` whose bricks are all at least the ghost width w wide, the one of least
+ghost volume per brick on a uniform density (LAMMPS' ``procs2box`` minimises the
+surface, ``MPI_Dims_create`` the spread of the factors),
 
-At a neighbour-list rebuild, before migration, the work of every slab under the
-current bounds is estimated from the particles' x: each particle carries the weight
-``w_r`` of the rank holding it, 1 (``balance.mode = "count"``) or that rank's force
-time since the last rebuild over its particle count (``"time"``, LAMMPS' ``weight
-time``). The imbalance is the largest slab's work over the mean,
+    V_g = prod_d (a_d + e_d) - prod_d a_d,   a_d = L_d / P_d,
+    e_d = 2 w along a periodic d,   2 w (P_d - 1) / P_d along a walled one,
 
-    I = max_k W_k / (W / P),   W_k = sum_r w_r #{x in [b_k, b_k+1)}.
+ties going to the grid cut most along x, then y (a cube on two ranks: ``(2, 1, 1)``).
 
-When ``I`` exceeds ``balance.threshold`` (or at every ``balance.every``-th rebuild),
-the P - 1 inner bounds move to the cuts of the cumulative work,
-``W(< b_k) = k W / P``: all cuts are bisected together, one SUM reduction of P - 1
-numbers per halving, then each cut is put in the middle of the gap between the
-particles on either side of it, so that none sits on a bound. Finally every slab is
-widened to at least the ghost width (one halo swap per face needs it); the outer
-bounds stay at the box faces. The particles that changed owner migrate in the
-rebuild's exchange.
+The cuts move with the work in ``balance.py`` (``Balancer``).
 """
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .balance import Balancer, widened
 from .errors import UserError
 
 
@@ -61,14 +59,17 @@ class Swap:
 
 class Decomposition:
     """The interface; a subclass gives ``grid``, :meth:`owner`, :meth:`coords`,
-    :meth:`bounds`, :meth:`check_width`, :meth:`balancer`, :meth:`state` and
-    :meth:`restore`. ``region`` names a rank's region in messages."""
-
-    region = "region"
+    :meth:`rank_at`, :meth:`bounds`, :meth:`narrowest`, :meth:`check_width`,
+    :meth:`balancer`, :meth:`state` and :meth:`restore`."""
 
     def __init__(self, box, nranks):
         self.box = box
         self.nranks = nranks
+
+    @property
+    def region(self):
+        """A rank's region in messages: a slab when only x is cut, else a brick."""
+        return "slab" if self.grid[1] == self.grid[2] == 1 else "brick"
 
     def neighbours(self, rank, d):
         """``(lower, upper)`` ranks along dimension ``d``; -1 where a non-periodic face
@@ -88,13 +89,15 @@ class Decomposition:
             out.append(self.rank_at(nc))
         return tuple(out)
 
-    def swaps(self, rank):
+    def swaps(self, rank, neighbours=None):
         """The halo's exchanges in order: along x, y, z, each to the lower, then to the
-        upper neighbour. Rows that cross the box's periodic seam are shifted by its edge."""
+        upper neighbour. Rows that cross the box's periodic seam are shifted by its edge.
+        ``neighbours(d)``: this rank's ``(lower, upper)`` along d as the communicator
+        knows them (default: :meth:`neighbours`)."""
         c = self.coords(np.array([rank]))[0]
         out = []
         for d in range(3):
-            lower, upper = self.neighbours(rank, d)
+            lower, upper = neighbours(d) if neighbours else self.neighbours(rank, d)
             for side, dest, source, first in ((0, lower, upper, c[d] == 0),
                                               (1, upper, lower, c[d] == self.grid[d] - 1)):
                 if dest < 0 and source < 0:  # (a wall on both sides: no swap at all)
@@ -107,162 +110,165 @@ class Decomposition:
 
     @property
     def split(self):
-        """The dimensions it cuts (migration hops and the jump check go along these)."""
-        return tuple(d for d in range(3) if self.grid[d] > 1)
+        """The dimensions it cuts, which migration hops and the jump check go along
+        (x on one rank too: one rank runs the same code path)."""
+        return tuple(d for d in range(3) if self.grid[d] > 1) or (0,)
 
     @property
     def max_hops(self):
-        """Hops that bring any particle to its owner after the bounds moved."""
+        """Hops that bring any particle to its owner after the cuts moved."""
         return max(self.grid) - 1
 
 
-class Slabs(Decomposition):
-    """Slabs along x, ``[cuts[r], cuts[r + 1])`` of rank r: the grid (P, 1, 1)."""
+class Bricks(Decomposition):
+    """The grid ``(Px, Py, Pz)`` of bricks between the planes ``cuts[d]``."""
 
-    region = "slab"
-    split = (0,)  # (one slab too: the same code path on one rank)
-
-    def __init__(self, box, nranks):
-        super().__init__(box, nranks)
-        self.grid = (nranks, 1, 1)
-        self.cuts = np.linspace(box.lo[0], box.hi[0], nranks + 1)
+    def __init__(self, box, grid):
+        grid = tuple(int(g) for g in grid)
+        super().__init__(box, math.prod(grid))
+        self.grid = grid
+        self.cuts = [np.linspace(box.lo[d], box.hi[d], grid[d] + 1) for d in range(3)]
 
     def coords(self, ranks):
-        ranks = np.asarray(ranks)
-        return np.stack([ranks, np.zeros_like(ranks), np.zeros_like(ranks)], axis=-1)
+        """Grid coordinates ``(n, 3)`` of the ranks, in C order (MPI_Cart_create's)."""
+        return np.stack(np.unravel_index(np.asarray(ranks), self.grid), axis=-1)
 
     def rank_at(self, c):
-        return int(c[0])
+        return int(np.ravel_multi_index(tuple(int(k) for k in c), self.grid))
 
     def bounds(self, rank):
-        lo, hi = self.box.lo.copy(), self.box.hi.copy()
-        lo[0], hi[0] = self.cuts[rank], self.cuts[rank + 1]
+        c = self.coords(np.array([rank]))[0]
+        lo = np.array([self.cuts[d][c[d]] for d in range(3)])
+        hi = np.array([self.cuts[d][c[d] + 1] for d in range(3)])
         return lo, hi
 
     def owner(self, x):
-        """Rank owning each position (already wrapped into the box)."""
-        r = np.searchsorted(self.cuts, x[:, 0], side="right")
-        r -= 1
-        return np.clip(r, 0, self.nranks - 1, out=r)
+        """Rank owning each position (already wrapped into the box; a wall particle
+        beyond a face belongs to the brick at that face)."""
+        c = []
+        for d in range(3):
+            k = np.searchsorted(self.cuts[d], x[:, d], side="right")
+            k -= 1
+            c.append(np.clip(k, 0, self.grid[d] - 1, out=k))
+        return np.ravel_multi_index(tuple(c), self.grid)
 
     def narrowest(self, d):
-        """The narrowest region along the split dimension ``d``."""
-        return float(np.min(np.diff(self.cuts)))
+        """The narrowest brick along the dimension ``d``."""
+        return float(np.min(np.diff(self.cuts[d])))
 
     def check_width(self, width):
-        """Every slab must be at least the ghost width wide (one swap per face).
-
-        One rank with a wall in x has no x swap, so any width does. Round-off of the
-        bounds (1e-9 relative) is forgiven: it eats into the skin, never into the cutoff.
-        """
-        if self.nranks == 1 and not self.box.periodic[0]:
+        """Every brick must be at least the ghost width wide along every dimension it
+        swaps along (one swap per face); a dimension of one brick with walls has no swap.
+        Round-off of the cuts (1e-9 relative) is forgiven: it eats into the skin, never
+        into the cutoff. The message names the grids of this rank count that fit."""
+        d = _too_narrow(self.box, self.grid, width)
+        if d is None:
             return
-        need = width * (1.0 - 1e-9)
-        if _narrowest(self.box, self.nranks) < need:
-            most = next((n for n in range(self.nranks - 1, 0, -1)
-                         if _narrowest(self.box, n) >= need), 1)
-            raise UserError(
-                f"slabs of {_narrowest(self.box, self.nranks):g} along x are narrower than the "
-                f"ghost width {width:g} (cutoff + skin) on {self.nranks} ranks: this box allows "
-                f"at most {most} rank{'s' if most > 1 else ''}")
+        edge = self.box.edges[d] / self.grid[d]
+        what = (f"slabs of {edge:g} along x" if self.region == "slab" else
+                f"bricks of {edge:g} along {'xyz'[d]} (the grid {list(self.grid)})")
+        raise UserError(f"{what} are narrower than the ghost width {width:g} (cutoff + skin) "
+                        f"on {self.nranks} ranks: {_what_fits(self.box, self.nranks, width)}")
 
     def balancer(self, cfg, comm, min_width, restored):
         return Balancer(cfg, comm, self, min_width, restored)
 
     def state(self):
-        """What a checkpoint stores: the cuts."""
-        return self.cuts
+        """What a checkpoint stores: the grid and the cuts."""
+        return {"grid": self.grid, "cuts": self.cuts}
 
-    def restore(self, cuts, min_width):
-        """Take a checkpoint's cuts when they are of as many ranks (widened: this job's
+    def restore(self, state, min_width):
+        """Take a checkpoint's cuts when they are of the same grid (widened: this job's
         ghost width may exceed the one they were cut for); returns whether it did."""
-        if cuts is None or len(cuts) != self.nranks + 1:
+        if state is None or tuple(state["grid"]) != self.grid:
             return False
-        self.cuts = widened(np.array(cuts, dtype=np.float64), min_width)
+        self.cuts = [widened(np.array(c, dtype=np.float64), min_width) for c in state["cuts"]]
         return True
 
 
-def _narrowest(box, n):
-    return float(np.min(np.diff(np.linspace(box.lo[0], box.hi[0], n + 1))))
+class Slabs(Bricks):
+    """Slabs along x, ``[cuts[0][r], cuts[0][r + 1])`` of rank r: the grid (P, 1, 1)."""
+
+    def __init__(self, box, nranks):
+        super().__init__(box, (nranks, 1, 1))
 
 
-BISECTIONS = 60  # halvings of the box edge: below the spacing of float64 numbers
+# ---------------------------------------------------------------------------- grids
+def factorisations(n):
+    """Every ``(Px, Py, Pz)`` with ``Px Py Pz = n``, x-major descending."""
+    out = []
+    for px in range(n, 0, -1):
+        if n % px:
+            continue
+        for py in range(n // px, 0, -1):
+            if (n // px) % py == 0:
+                out.append((px, py, n // px // py))
+    return out
 
 
-class Balancer:
-    """Moves ``slabs.cuts`` (shared with the halo and the migration) when due; its
-    reductions go through ``comm`` (a :class:`dd_sph.comm.Comm`)."""
-
-    def __init__(self, cfg, comm, slabs, min_width, restored=False):
-        self.mode, self.threshold, self.every = cfg.mode, cfg.threshold, cfg.every
-        self.comm, self.slabs, self.min_width = comm, slabs, min_width
-        self.restored = restored  # the bounds came from a checkpoint, no rebuild since
-        self.count = 0  # rebalances done
-        self.imbalance = 1.0  # of the last rebuild, before any rebalance there
-
-    def rebalance(self, x, force_time, build):
-        """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
-        positions, ``force_time`` its force computation since the last rebuild. Each
-        particle weighs 1, or with ``time`` its rank's force time over its count; while
-        no rank has timed a force computation (set-up) counts stand in, except at a
-        restart's replayed build, which keeps the time-balanced bounds of its checkpoint.
-        Collective; returns whether the bounds moved."""
-        restored, self.restored = self.restored, False
-        w = 1.0
-        if self.mode == "time":
-            if self.comm.sum(force_time) > 0.0:
-                w = force_time / max(len(x), 1)
-            elif restored:
-                return False
-        xs = np.sort(x[:, 0])
-        bounds = self.slabs.cuts
-        total = self.comm.sum(w * len(xs))
-        below = self.comm.sum_array(w * _counts_below(xs, bounds[1:-1]))
-        work = np.diff(np.concatenate([[0.0], below, [total]]))
-        self.imbalance = float(work.max() * len(work) / total) if total > 0 else 1.0
-        due = self.imbalance > self.threshold or (self.every and build % self.every == 0)
-        if not due or total <= 0:
-            return False
-        self.slabs.cuts = balanced_bounds(self.comm, xs, w, total, bounds[0], bounds[-1],
-                                          self.min_width)
-        self.count += 1
-        return True
+def _too_narrow(box, grid, width):
+    """The first dimension along which the grid's uniform bricks are narrower than
+    ``width`` (and which has swaps), or None."""
+    need = width * (1.0 - 1e-9)
+    for d in range(3):
+        if grid[d] == 1 and not box.periodic[d]:
+            continue
+        if box.edges[d] / grid[d] < need:
+            return d
+    return None
 
 
-def _counts_below(xs, cuts):
-    """``#{x < c}`` for each cut, of the sorted ``xs``."""
-    return np.searchsorted(xs, cuts, side="left").astype(np.float64)
+def fitting_grids(box, nranks, width):
+    """The grids of ``nranks`` bricks at least ``width`` wide, best (least ghost volume)
+    first."""
+    grids = [g for g in factorisations(nranks) if _too_narrow(box, g, width) is None]
+    return sorted(grids, key=lambda g: (round(ghost_volume(box, g, width), 9), [-k for k in g]))
 
 
-def balanced_bounds(comm, xs, w, total, lo, hi, min_width):
-    """Bounds ``lo = b_0 < ... < b_P = hi`` (P = ``comm.size``) cutting the work
-    ``total`` into equal shares, each slab at least ``min_width`` wide. ``xs``: this
-    rank's sorted x, each of weight ``w``. Collective."""
-    nranks = comm.size
-    target = total * np.arange(1, nranks) / nranks
-    a = np.full(nranks - 1, float(lo))  # invariant: W(< a) < target <= W(< b)
-    b = np.full(nranks - 1, float(hi))
-    for _ in range(BISECTIONS):
-        m = 0.5 * (a + b)
-        low = comm.sum_array(w * _counts_below(xs, m)) < target
-        a = np.where(low, m, a)
-        b = np.where(low, b, m)
-    # the gap around each cut, between the last particle before b and the first from b
-    # on (the box faces where a rank has none there: they lose every max and min)
-    padded = np.concatenate([[lo], xs, [hi]])
-    k = np.searchsorted(xs, b, side="left")
-    gap = comm.max_array(np.concatenate([padded[k], -padded[k + 1]]))
-    cuts = 0.5 * (gap[:nranks - 1] - gap[nranks - 1:])
-    return widened(np.concatenate([[lo], cuts, [hi]]), min_width)
+def ghost_volume(box, grid, width):
+    """``V_g`` of the module docstring relative to the brick's volume: the ghost layer of
+    one brick on average, on a uniform density."""
+    a = box.edges / np.asarray(grid)
+    e = np.array([2.0 * width if box.periodic[d] else 2.0 * width * (grid[d] - 1) / grid[d]
+                  for d in range(3)])
+    return float(np.prod(a + e) / np.prod(a) - 1.0)
 
 
-def widened(bounds, min_width):
-    """The bounds with every slab at least ``min_width`` wide, moving inner bounds as
-    little as it takes (left to right, then right to left); the ends stay."""
-    b = np.array(bounds, dtype=np.float64)
-    n = len(b) - 1
-    for k in range(1, n):
-        b[k] = max(b[k], b[k - 1] + min_width)
-    for k in range(n - 1, 0, -1):
-        b[k] = min(b[k], b[k + 1] - min_width)
-    return b
+def most_ranks(box, width, slabs=False):
+    """The largest rank count whose bricks (or slabs along x) can all be ``width`` wide."""
+    counts = [max(int(box.edges[d] / (width * (1.0 - 1e-9))), 1) for d in range(3)]
+    return counts[0] if slabs else math.prod(counts)
+
+
+def _what_fits(box, nranks, width):
+    """Which grids of ``nranks`` fit the box, or which rank counts do."""
+    slabs = most_ranks(box, width, slabs=True)
+    grids = fitting_grids(box, nranks, width)
+    if grids:
+        return ("grids of this rank count that fit the box: "
+                + ", ".join(str(list(g)) for g in grids[:6])
+                + f" (or decomposition.grid = \"auto\"); slabs allow at most {slabs} ranks")
+    most = most_ranks(box, width)
+    fewer = next((n for n in range(nranks - 1, 0, -1) if fitting_grids(box, n, width)), 1)
+    more = next((n for n in range(nranks + 1, most + 1) if fitting_grids(box, n, width)), None)
+    return (f"no grid of {nranks} ranks fits this box; {fewer}" + (f" or {more}" if more else "")
+            + f" ranks do, at most {most} (slabs along x: at most {slabs})")
+
+
+def choose_grid(box, nranks, width, grid="auto"):
+    """The decomposition of a job: ``grid`` as given (checked), or with ``"auto"`` the
+    fitting grid of least ghost volume. Raises :class:`UserError` naming the grids
+    that would fit."""
+    if grid == "auto":
+        grids = fitting_grids(box, nranks, width)
+        if not grids:
+            raise UserError(f"bricks must be at least the ghost width {width:g} (cutoff + skin) "
+                            f"wide: {_what_fits(box, nranks, width)}")
+        return Bricks(box, grids[0])
+    if math.prod(grid) != nranks:
+        raise UserError(f"decomposition.grid = {list(grid)} makes {math.prod(grid)} bricks, but "
+                        f"the job runs on {nranks} rank{'s' if nranks > 1 else ''}: "
+                        f"{_what_fits(box, nranks, width)}")
+    bricks = Bricks(box, grid)
+    bricks.check_width(width)
+    return bricks

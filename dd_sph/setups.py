@@ -1,7 +1,7 @@
 """Initial conditions that do not depend on the number of ranks.
 
 Lattices are generated whole (ids in lattice order) and each rank keeps what its
-slab owns. Velocities come from a counter-based hash of (seed, particle id), so a
+brick owns. Velocities come from a counter-based hash of (seed, particle id), so a
 particle starts with the same velocity on any number of ranks.
 """
 import math

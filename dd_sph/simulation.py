@@ -22,7 +22,7 @@ import numpy as np
 from . import checks, config, sizes, thermo
 from .comm import (Comm, HaloPlan, Migration, gather_by_id, install_abort_hook, launcher_watch,
                    orphaned_exit)
-from .decomposition import Slabs
+from .decomposition import choose_grid
 from .errors import UserError
 from .models import make_model
 from .neighbor import NeighborList
@@ -58,16 +58,16 @@ class Simulation:
         made = self.model.initial(cfg)
         self.box, self.interior = made.box, made.interior
         self.box.check_range(self.rlist, "cutoff + skin (interaction range + neighbor.skin)")
-        self.decomposition = Slabs(self.box, self.comm.size)
-        self.decomposition.check_width(self.rlist)
+        self.decomposition = choose_grid(self.box, self.comm.size, self.rlist,
+                                         cfg.decomposition.grid)
         state = None
         x, v, types, mass, extra = made.x, made.v, made.types, made.mass, made.extra
         if restart:
             # (h5py, and with it HDF5, is loaded only by jobs that read or write its files)
             from .io.checkpoint import read_restart, restart_arrays
             state = read_restart(self.comm, restart, self.model, len(x), self.box)
-            # its cuts, when written on as many ranks, before the particles are dealt out
-            state["restored"] = self.decomposition.restore(state["bounds"], self.rlist)
+            # its cuts, when written on the same grid, before the particles are dealt out
+            state["restored"] = self.decomposition.restore(state["decomposition"], self.rlist)
             x, v, types, mass, extra = restart_arrays(state, self.model, restart)
         ids = np.arange(len(x), dtype=np.int64)
         mine = self.decomposition.owner(x) == self.comm.rank

@@ -13,12 +13,12 @@ resident set, then rounded up by about a tenth):
   bytes a particle of the whole system. SPH walls are cut from a lattice filling the whole
   outer box, the tank's inside too, which alone costs about 64 bytes a site of it (a few
   fluid particles in a big tank are cheap, their walls' set-up is not).
-* run: each rank holds its share, about N / P particles, with the ghosts at its slab's
+* run: each rank holds its share, about N / P particles, with the ghosts at its brick's
   faces and the neighbour list: a base (fields, ghosts, cell list) plus bytes per pair of
   the half list, whose length comes from the model's interaction range and the number
   density: LJ 360 + 5 a pair (about 550 at r_c = 2.5, measured 509), SPH 300 + 24 a pair
   (the model keeps three more lists: about 1000 at h = 2 dx, measured 855), grains 280 + 5
-  (about 300). Thin slabs (many ranks on a small box) have more ghosts than this counts,
+  (about 300). Thin bricks (many ranks on a small box) have more ghosts than this counts,
   but then the set-up, which does not shrink with the rank count, is the larger need.
 
 The whole system's arrays are dropped when the simulation's constructor returns, before

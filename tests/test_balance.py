@@ -1,10 +1,10 @@
-"""Load balancing: slab bounds that follow the particles, on 1, 2 and 3 ranks."""
+"""Load balancing: cut planes that follow the particles, on 1, 2 and 3 ranks."""
 import json
 
 import numpy as np
 import pytest
 
-from dd_sph.decomposition import balanced_bounds, widened
+from dd_sph.balance import balanced_bounds, climbed_planes, widened
 from test_decomposition import LJ, min_image, run
 
 BALANCED = {"mode": "count", "every": 1}  # rebalance at every rebuild
@@ -29,7 +29,7 @@ class AllRanks:
 
 def test_cuts_split_a_crowd_into_equal_counts_between_particles():
     xs = np.sort(np.random.default_rng(1).uniform(0.0, 1.0, 30000))  # a crowd in [0, 1)
-    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 10.0, 0.1)
+    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 10.0, 0.1, 3)
     assert b[0] == 0.0 and b[-1] == 10.0
     counts = np.diff(np.searchsorted(xs, b))
     assert counts.tolist() == [10000, 10000, 10000]
@@ -40,16 +40,59 @@ def test_cuts_fall_in_the_middle_between_lattice_planes():
     """Planes of 100 particles at 0, 0.5, .., 4.5; shares of 1000/3: the first cut goes
     after 400 particles (300 would be short), midway between the planes at 1.5 and 2."""
     xs = np.repeat(0.5 * np.arange(10), 100)
-    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 5.0, 0.1)
+    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 5.0, 0.1, 3)
     assert b.tolist() == [0.0, 1.75, 3.25, 5.0]
 
 
 def test_slabs_are_never_narrower_than_the_ghost_width():
     xs = np.linspace(0.0, 0.01, 900)  # everything in one hundredth of the box
-    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 10.0, 1.0)
+    b = balanced_bounds(AllRanks(3), xs, 1.0, len(xs), 0.0, 10.0, 1.0, 3)
     assert b.tolist() == [0.0, 1.0, 2.0, 10.0]
     assert widened([0.0, 9.9, 9.95, 10.0], 1.0).tolist() == [0.0, 8.0, 9.0, 10.0]
     assert widened([0.0, 3.0, 7.0, 10.0], 1.0).tolist() == [0.0, 3.0, 7.0, 10.0]  # untouched
+
+
+def brick_works(work, planes):
+    """Numpy only: the sum of the histogram over each brick between the planes."""
+    out = np.zeros([len(p) - 1 for p in planes])
+    for b in np.ndindex(*out.shape):
+        out[b] = work[tuple(slice(planes[d][b[d]], planes[d][b[d] + 1]) for d in range(3))].sum()
+    return out
+
+
+def a_spreading_flow(n=64):
+    """A column at the left, a layer along the bottom, a sparse rest: the work of a
+    dam break that is not a product of its x and y marginals."""
+    w = np.full((n, n, 1), 0.2)
+    w[: n // 5, : 4 * n // 5] += 3.0
+    w[:, : n // 8] += 2.0
+    return w * (1.0 + 0.3 * np.random.default_rng(5).random(w.shape))
+
+
+def test_two_planes_are_placed_where_every_placement_would_be_worse():
+    """2 x 2 x 1: the climbed planes against all 63 x 63 placements on the bins."""
+    work = a_spreading_flow()
+    planes = climbed_planes(work, (2, 2, 1))
+    best = min(brick_works(work, [[0, i, 64], [0, j, 64], [0, 1]]).max()
+               for i in range(1, 64) for j in range(1, 64))
+    assert brick_works(work, planes).max() == pytest.approx(best, rel=1e-12)
+    marginal = [[0, 32, 64], [0, 32, 64], [0, 1]]  # (a lower bound on what they beat)
+    assert best < 0.95 * brick_works(work, marginal).max()
+
+
+@pytest.mark.parametrize("grid", [(3, 2, 1), (2, 2, 2), (4, 3, 1)])
+def test_more_planes_beat_the_cuts_of_the_marginals(grid):
+    work = a_spreading_flow(24) if grid[2] == 1 else np.tile(a_spreading_flow(24), (1, 1, 24))
+    planes = climbed_planes(work, grid)
+    total = work.sum()
+    marginal = []
+    for d in range(3):
+        m = np.concatenate([[0.0], np.cumsum(work.sum(axis=tuple(e for e in range(3) if e != d)))])
+        marginal.append([0, *np.searchsorted(m, total * np.arange(1, grid[d]) / grid[d]),
+                         work.shape[d]])
+    got, before = brick_works(work, planes), brick_works(work, marginal)
+    assert got.sum() == pytest.approx(total) and all(np.all(np.diff(p) > 0) for p in planes)
+    assert got.max() < before.max()
 
 
 # ------------------------------------------------------- time weights, by hand
@@ -219,6 +262,20 @@ def test_dam_break_on_2_ranks_stays_balanced_only_with_balancing(tmp_path):
     assert np.all(on["imbalance"] <= 1.10), on["imbalance"]
 
 
+def test_dam_break_on_2x2x1_bricks_stays_balanced_with_cuts_along_x_and_y(tmp_path):
+    """Four ranks: the planes along x and y follow the work, placed together on a histogram
+    (cuts of the marginals alone reached 1.115 on this run); the column falls and spreads, and
+    every thermo row stays within 1.10."""
+    long = {**DAM, "run": {"thermo_every": 50}, "decomposition": {"grid": [2, 2, 1]}}
+    off = run(tmp_path, {**long, "balance": {"mode": "off"}}, 4, 1500)
+    on = run(tmp_path, {**long, "balance": {"mode": "count"}}, 4, 1500)
+    assert on["grid"].tolist() == [2, 2, 1]
+    assert off["imbalance"].min() > 1.6  # the fluid starts in the two left bricks
+    assert on["rebalances"] >= 2 and np.all(on["imbalance"] <= 1.10), on["imbalance"]
+    # (the script checked the id set at every rebuild; a splashing flow 1500 steps on is
+    # not the same to round-off however it is cut: tests/test_grids.py compares 150 steps)
+
+
 def test_time_weights_balance_and_keep_the_id_set(tmp_path):
     got = run(tmp_path, {**DAM, "balance": {"mode": "time", "threshold": 1.05}}, 2, 200)
     assert got["rebalances"] >= 1  # at set-up by count, then by the measured force time
@@ -252,7 +309,7 @@ sim.run(2)  # balanced at set-up, checkpoint at the end
 raw["neighbor"] = {"skin": 0.005}  # the restart's ghost width (7 mm) exceeds the cut slabs
 again = Simulation(config.from_dict(raw), out=None, restart=out + "/checkpoint.h5")
 if again.comm.rank == 0:
-    print("widths", np.diff(sim.decomposition.cuts).min(), np.diff(again.decomposition.cuts).min(), again.rlist)
+    print("widths", np.diff(sim.decomposition.cuts[0]).min(), np.diff(again.decomposition.cuts[0]).min(), again.rlist)
 """
 
 

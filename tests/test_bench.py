@@ -19,6 +19,9 @@ def test_bench_smoke_run_writes_valid_json(tmp_path):
     assert "s/atom-step" in r.stdout and "JIT compile" in r.stdout
     result = json.loads(out.read_text())
     cases = {(row["case"].split()[0], row["ranks"], row["threads"]) for row in result["rows"]}
+    grids = {tuple(row["grid"]) for row in result["rows"]
+             if row["case"].startswith("lj") and row["ranks"] == 2}
+    assert grids == {(2, 1, 1), (1, 2, 1)}  # the 2-rank rows as slabs and as [1, 2, 1]
     assert {("lj", 1, 1), ("lj", 1, 2), ("lj", 2, 1), ("sph", 1, 1), ("sph", 2, 1),
             ("granular", 1, 1), ("granular", 2, 1)} <= cases
     for row in result["rows"]:

@@ -76,6 +76,9 @@ def same_state(a, b):
         if k == "particles":
             assert a[k].keys() == b[k].keys()
             assert all(np.array_equal(a[k][f], b[k][f]) for f in a[k])
+        elif k == "decomposition":
+            assert a[k]["grid"] == b[k]["grid"]
+            assert all(np.array_equal(c, e) for c, e in zip(a[k]["cuts"], b[k]["cuts"]))
         else:
             assert np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k], k
     return True
@@ -92,7 +95,9 @@ def test_the_checkpoint_holds_the_state_it_was_written_from_under_checksums(writ
     assert state["builds"] == sim.builds_total and state["segment"] == sim.output.segment
     assert state["config"] == sim.config_text
     assert state["thermostat"] == sim.integrator.thermostat.rng.bit_generator.state
-    assert np.array_equal(state["bounds"], sim.decomposition.cuts)
+    assert state["decomposition"]["grid"] == (1, 1, 1)
+    for d in range(3):
+        assert np.array_equal(state["decomposition"]["cuts"][d], sim.decomposition.cuts[d])
     assert np.array_equal(state["box_lo"], sim.box.lo)
     assert np.array_equal(state["box_hi"], sim.box.hi)
     assert state["periodic"].tolist() == [1, 1, 1]
@@ -102,7 +107,7 @@ def test_the_checkpoint_holds_the_state_it_was_written_from_under_checksums(writ
         names = []
         f.visit(names.append)
         datasets = [f[n] for n in names if isinstance(f[n], h5py.Dataset)]
-        assert len(datasets) == 10  # 6 particle fields, 3 texts, the bounds
+        assert len(datasets) == 13  # 6 particle fields, 3 texts, the grid and 3 cuts
         assert all(ds.chunks is not None and ds.fletcher32 for ds in datasets)
 
 
@@ -229,11 +234,20 @@ EDITS = {
                  "/text/config is not valid TOML"),
     "law_not_utf8": (lambda f: set_text(f, "law", b"l\xffj"), "/text/law is not UTF-8 text"),
     "other_law": (lambda f: set_text(f, "law", b"sph"), "holds a sph system, but this job is lj"),
-    "bounds_outside_box": (lambda f: changed(f, "slabs/bounds", 1, 1e3),
-                           "are not increasing from box_lo to box_hi along x"),
-    "bounds_for_two_ranks": (lambda f: replace(f, "slabs/bounds", np.array([0.0, 1.0, 2.0])),
-                             "/slabs/bounds has the shape (3,), not (2,)"),
-    "missing_bounds": (lambda f: f.__delitem__("slabs/bounds"), "/slabs/bounds is missing"),
+    "cuts_outside_box": (lambda f: changed(f, "decomposition/cuts_y", 1, 1e3),
+                         "/decomposition/cuts_y [ 0. 1000.] are not increasing from box_lo "
+                         "to box_hi along y"),
+    "cuts_for_two_ranks": (lambda f: replace(f, "decomposition/cuts_x", np.array([0.0, 1.0, 2.0])),
+                           "/decomposition/cuts_x has the shape (3,), not (2,)"),
+    "missing_cuts": (lambda f: f.__delitem__("decomposition/cuts_z"),
+                     "/decomposition/cuts_z is missing"),
+    "grid_of_other_ranks": (lambda f: replace(f, "decomposition/grid", np.array([2, 1, 1])),
+                            "/decomposition/grid [2 1 1] is not 3 counts >= 1 whose product is "
+                            "nranks = 1"),
+    "grid_not_counts": (lambda f: replace(f, "decomposition/grid", np.array([0.5, 2.0, 1.0])),
+                        "/decomposition/grid [0.5 2. 1. ] is not 3 counts"),
+    "missing_grid": (lambda f: f.__delitem__("decomposition/grid"),
+                     "/decomposition/grid is missing"),
     "format_1": (lambda f: f.attrs.modify("format", np.bytes_("dd_sph checkpoint 1")),
                  "was written by an older dd_sph ('dd_sph checkpoint 1', without checksums) "
                  "and cannot be verified"),
@@ -276,7 +290,7 @@ def attrs_of(state, **changes):
 
 def write_again(path, state, **changes):
     write_checkpoint(Comm(), path, state["particles"], state["natoms"],
-                     attrs_of(state, **changes), state["bounds"])
+                     attrs_of(state, **changes), state["decomposition"])
 
 
 def test_a_read_state_writes_back_to_the_same_state(written, tmp_path):
@@ -337,7 +351,7 @@ def test_the_parallel_writer_writes_what_one_rank_writes(written, tmp_path, job,
         assert np.array_equal(many["particles"][k], one["particles"][k]), k
     for k in ("step", "time", "dt", "natoms", "segment", "builds", "law", "thermostat"):
         assert many[k] == one[k], k
-    assert many["nranks"] == nranks and len(many["bounds"]) == nranks + 1
+    assert many["nranks"] == nranks and many["decomposition"]["grid"] == (nranks, 1, 1)
     with h5py.File(out, "r") as f:
         x = f["particles/x"]
         assert x.chunks == (100, 3) and x.fletcher32 and x.id.get_num_chunks() == 4
@@ -380,3 +394,36 @@ def test_info_verifies_a_checkpoint(written, tmp_path, capsys):
         f.attrs.modify("step", -50)
     assert main(["info", str(made)]) == 2
     assert "attribute 'step' = -50" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ format 2 (slabs)
+FORMAT2 = Path(__file__).parent / "data" / "checkpoint_format2"
+
+
+def test_a_format_2_checkpoint_reads_as_slabs():
+    state = read(FORMAT2 / "checkpoint.h5")
+    assert state["format"] == "dd_sph checkpoint 2" and state["nranks"] == 2
+    grid, cuts = state["decomposition"]["grid"], state["decomposition"]["cuts"]
+    assert grid == (2, 1, 1) and len(cuts[0]) == 3
+    assert [c.tolist() for c in cuts[1:]] == [[0.0, state["box_hi"][1]], [0.0, state["box_hi"][2]]]
+
+
+@pytest.mark.parametrize("nranks,grid", [(2, None), (1, None), (2, [1, 2, 1])])
+def test_a_format_2_checkpoint_continues_as_the_dd_sph_that_wrote_it(tmp_path, nranks, grid):
+    """Restarted from step 20 to 40: on its own slabs bit for bit what the dd_sph before
+    bricks made of it (continued.npz), on other grids and rank counts to round-off."""
+    args = ["-m", "dd_sph", "run", FORMAT2 / "job.toml", "--restart", FORMAT2 / "checkpoint.h5",
+            "--set", f'output.dir="{tmp_path}"']
+    if grid:
+        args += ["--set", f"decomposition.grid={grid}"]
+    r = run_python(args, nranks, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    got = read(tmp_path / "checkpoint.h5")
+    want = np.load(FORMAT2 / "continued.npz")
+    assert got["step"] == want["step"] == 40
+    assert got["format"] == checkpoint.FORMAT
+    x, v = got["particles"]["x"], got["particles"]["v"]
+    if nranks == 2 and grid is None:
+        assert np.array_equal(x, want["x"]) and np.array_equal(v, want["v"])
+    else:
+        assert np.abs(x - want["x"]).max() < 1e-9 and np.abs(v - want["v"]).max() < 1e-9

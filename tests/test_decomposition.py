@@ -73,13 +73,23 @@ def test_an_exception_on_one_rank_ends_the_whole_job(tmp_path):
     assert "[rank 1]" in r.stderr and "deliberate failure on rank 1" in r.stderr
 
 
-def test_a_slab_narrower_than_the_ghost_width_names_the_largest_rank_count(tmp_path):
-    job = tmp_path / "job.json"
-    job.write_text(json.dumps(LJ))
-    r = run_parallel("run_and_dump.py", [job, tmp_path / "x.npz", 10], 5, timeout=120)
-    assert r.returncode != 0
-    assert "narrower than the ghost width 2.8" in r.stderr
-    assert "at most 4 ranks" in r.stderr
+def test_a_rank_count_without_a_fitting_grid_stops_with_the_counts_that_fit(tmp_path):
+    """13.44 x 8.40 x 8.40 (sigma) with a ghost width of 2.8: 5 ranks have no grid (5 slabs
+    of 2.69), 4 and 6 have ([2, 2, 1], [3, 2, 1]); 4 x 2 x 2 bricks at most (8.40 / 3 < 2.8)."""
+    (tmp_path / "job.toml").write_text("""
+[system]
+cells = [8, 5, 5]
+[lj]
+pairs = [{types = [0, 0], cutoff = 2.5}]
+[run]
+steps = 10
+""")
+    r = run_python(["-m", "dd_sph", "run", tmp_path / "job.toml"], 5, timeout=120)
+    assert r.returncode == 2, r.stderr[-3000:]
+    assert ("bricks must be at least the ghost width 2.8 (cutoff + skin) wide: no grid of 5 "
+            "ranks fits this box; 4 or 6 ranks do, at most 16 (slabs along x: at most 4)"
+            in r.stderr), r.stderr
+    assert r.stderr.count("ERROR") == 1
 
 
 @pytest.mark.parametrize("nranks", [1, 2])

@@ -205,6 +205,27 @@ def test_column_continues_the_same_on_1_2_and_3_ranks(mid_collapse, nranks):
         assert rows[1][key] == pytest.approx(rows[0][key], rel=1e-9)
 
 
+@pytest.fixture(scope="module")
+def column_grids(mid_collapse):
+    """The collapsing column restarted from its 1-rank checkpoint onto the 8 grids of
+    tests/test_grids.py, 200 steps each."""
+    from test_grids import on_grids
+    case = {"job": str(JOBS / "granular_column.toml"), "set": ["run.time=0.0"], "steps": 200,
+            "restart": str(mid_collapse / "start" / "checkpoint.h5")}
+    (mid_collapse / "grids").mkdir()
+    return on_grids(mid_collapse / "grids", case)
+
+
+@pytest.mark.parametrize("grid", ["2x1x1", "1x2x1", "1x1x2", "2x2x1", "2x1x2", "3x2x1", "2x2x2"])
+def test_the_column_restarted_onto_a_grid_of_bricks_matches_one_rank(column_grids, grid):
+    ref, got = column_grids["1x1x1"], column_grids[grid]
+    assert got["grid"].tolist() == [int(k) for k in grid.split("x")]
+    assert np.array_equal(ref["id"], got["id"]) and np.array_equal(ref["id"], np.arange(1674))
+    assert np.abs(got["x"] - ref["x"]).max() < 1e-9
+    assert np.abs(got["v"] - ref["v"]).max() < 1e-9
+    assert np.allclose(got["energy"], ref["energy"], rtol=1e-9, atol=0)
+
+
 def test_column_restart_is_bit_for_bit(mid_collapse):
     """The predicted velocities the dashpots saw are part of the checkpoint: the run
     restarted from step 20000 is bit for bit the straight one, whose checkpoint at step

@@ -15,7 +15,7 @@ import pytest
 from mpi4py import MPI
 
 from dd_sph.comm import Comm, HaloPlan, Migration
-from dd_sph.decomposition import Slabs
+from dd_sph.decomposition import Bricks, Slabs
 from dd_sph.domain import Box
 from dd_sph.particles import Particles
 from mpirun import SCRIPTS, run_parallel, run_python
@@ -28,14 +28,18 @@ W = 2.0
 
 
 def global_particles(box, dec, seed=1):
+    """Random particles, and on every corner of every region and just inside its upper
+    corner: the rows on the faces, edges and corners of the bricks."""
     rng = np.random.default_rng(seed)
     x = rng.random((300, 3)) * EDGES
     special = []
-    for r in range(dec.nranks):  # on the lower and just below the upper face of each region
+    for r in range(dec.nranks):
         lo, hi = dec.bounds(r)
-        special += [[lo[0], 3.0, 3.0], [np.nextafter(hi[0], -np.inf), 3.0, 3.0]]
+        top = np.nextafter(hi, -np.inf)
+        special += [lo.tolist(), top.tolist(), [lo[0], 3.0, 3.0], [top[0], 3.0, 3.0],
+                    [lo[0], top[1], 3.0], [3.0, lo[1], top[2]]]
     special += [[0.0, 0.0, 0.0], (EDGES * (1 - 1e-12)).tolist(), [0.1, 6.4, 0.05]]
-    return np.vstack([x, special])
+    return np.unique(np.vstack([x, special]), axis=0)
 
 
 def local_store(comm, dec, x):
@@ -64,10 +68,13 @@ def ghosts_of(p):
     return sorted(zip(p.id[g].tolist(), map(tuple, p.x[g])))
 
 
-def check_halo(mpi_comm, periodic_x):
+def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
+    """The ghosts of every rank are exactly the periodic images within W of its region;
+    ``grid`` (default: slabs) and ``periodic`` (default: x as given, y and z periodic)."""
     comm = Comm(mpi_comm)
-    box = Box.from_edges(EDGES, periodic=(periodic_x, True, True))
-    dec = Slabs(box, comm.size)
+    periodic = periodic if periodic is not None else (periodic_x, True, True)
+    box = Box.from_edges(EDGES, periodic=periodic)
+    dec = Bricks(box, grid) if grid is not None else Slabs(box, comm.size)
     x = global_particles(box, dec)
     p = local_store(comm, dec, x)
     halo = HaloPlan(comm, dec, W)
@@ -84,9 +91,10 @@ def check_halo(mpi_comm, periodic_x):
     assert np.array_equal(p.v[g], -2.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0]))
     # the corner particle has all 7 images on one rank; with more ranks, the x images sit
     # on the neighbours: count them over all ranks
-    corner = len(x) - 3
+    corner = 0  # (at the origin: the first of the sorted rows)
+    assert x[corner].tolist() == [0.0, 0.0, 0.0]
     count = comm.sum(int(np.sum(p.id[p.n_local:p.n_total] == corner)))
-    assert count == (7 if periodic_x else 3)
+    assert count == 2 ** sum(periodic) - 1
     # reverse adds what the ghost rows hold to their owners, through the same images:
     # every particle receives the sum, over all ranks, of the values of its ghosts
     vals = np.random.default_rng(4 + comm.rank).normal(size=(p.n_total, 3))
@@ -106,13 +114,15 @@ def check_halo(mpi_comm, periodic_x):
     assert comm.sum(int(np.count_nonzero(expect[:, 0]))) == len(imaged) > 0
 
 
-def check_migration(mpi_comm):
+def check_migration(mpi_comm, grid=None):
+    """Particles moved by less than a region along each dimension reach their owners, with
+    their own fields, in one exchange."""
     comm = Comm(mpi_comm)
     box = Box.from_edges(EDGES)
-    dec = Slabs(box, comm.size)
+    dec = Bricks(box, grid) if grid is not None else Slabs(box, comm.size)
     x = global_particles(box, dec)
     p = local_store(comm, dec, x)
-    step = np.random.default_rng(3).uniform(-0.9, 0.9, x.shape) * (EDGES[0] / comm.size)
+    step = np.random.default_rng(3).uniform(-0.9, 0.9, x.shape) * (EDGES / np.array(dec.grid))
     p.x[:p.n_local] += step[p.id[:p.n_local]]
     box.wrap(p.x[:p.n_local])
     moved = x + step
@@ -125,11 +135,13 @@ def check_migration(mpi_comm):
     ids = np.sort(np.concatenate(comm.mpi.allgather(p.id[:n].copy())))
     assert np.array_equal(ids, np.arange(len(x)))
     # each particle arrived with its own position and velocity; exactly the ones whose new
-    # position lies in another slab were handed on
+    # position lies in another region were handed on
     assert np.array_equal(p.x[:n], moved[p.id[:n]])
     assert np.array_equal(p.v[:n], v[p.id[:n]])
-    leavers = np.count_nonzero(dec.owner(moved) != dec.owner(x))
-    assert comm.sum(migration.sent) == leavers > 0
+    # one send per dimension along which a particle changed brick (a diagonal move hops
+    # along x, then along y)
+    hops = np.count_nonzero(dec.coords(dec.owner(moved)) != dec.coords(dec.owner(x)))
+    assert comm.sum(migration.sent) == hops > 0
 
 
 @pytest.mark.parametrize("periodic_x", [True, False])

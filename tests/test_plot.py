@@ -129,3 +129,30 @@ def test_front_csv_is_the_thermo_rows_front_on_martin_and_moyce_axes(dam, tmp_pa
     assert np.allclose(front[:, 0], rows["time"]) and np.allclose(front[:, 2], rows["front"])
     assert np.allclose(front[:, 1], rows["time"] * np.sqrt(2 * 9.81 / a), rtol=1e-12)
     assert np.allclose(front[:, 3], rows["front"] / a, rtol=1e-12)
+
+
+def test_colour_by_rank_shows_the_bricks_of_a_2x2x1_grid(tmp_path):
+    """The frame written at step 0 of a dam break on [2, 2, 1]: each particle's rank is
+    the brick that holds it (four quadrants of the picture), and the snapshot draws it."""
+    import h5py
+    import numpy as np
+
+    from dd_sph.decomposition import Bricks
+    from dd_sph.domain import Box
+    from mpirun import run_python
+
+    sets = [*COARSE_DAM, "run.time=0.0", "run.steps=20", "output.every=20", "checkpoint.every=0",
+            "decomposition.grid=[2, 2, 1]", "balance.mode=\"off\"", f'output.dir="{tmp_path}"']
+    r = run_python(["-m", "dd_sph", "run", JOBS / "dam_break.toml",
+                    *[a for s in sets for a in ("--set", s)]], 4, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    with h5py.File(tmp_path / "trajectory.0000.h5", "r") as f:
+        x = f["particles/all/position/value"][0]
+        rank = f["particles/all/rank/value"][0]
+        lo, edges = f["particles/all/box/offset/value"][0], f["particles/all/box/edges/value"][0]
+    bricks = Bricks(Box.from_edges(edges, lo, (False, False, True)), (2, 2, 1))
+    assert np.array_equal(rank, bricks.owner(x))  # (equal bricks: balance is off here)
+    assert sorted(set(rank.tolist())) == [0, 1, 2, 3]
+    out = tmp_path / "plots"
+    assert main(["plot", str(tmp_path), "--out", str(out), "--color", "rank", "--frames", "0"]) == 0
+    assert png_size(out / "snapshot_000000000.png") == SNAPSHOT_PX

@@ -3,7 +3,8 @@ and that a restart verifies before it trusts a byte of it.
 
     /particles/<field>   every per-particle field, rows ordered by id
     /text/<name>         law, config (TOML), thermostat (RNG state as JSON, or empty)
-    /slabs/bounds        the slab bounds when it was written
+    /decomposition/grid  the grid of bricks (Px, Py, Pz) it was written on
+    /decomposition/cuts_x, cuts_y, cuts_z   its cut planes (P_d + 1 along each d)
     attrs                format, step, time, dt, natoms, nranks, segment (of the
                          trajectory), builds (neighbour-list builds so far, for
                          balance.every), box_lo, box_hi, periodic
@@ -14,7 +15,9 @@ superblock, object headers (attributes included) and chunk indexes carry checksu
 every dataset is chunked through the ``fletcher32`` filter, one checksum per chunk.
 Strings are fixed-length (variable-length ones live in the global heap, which has no
 checksum); text is UTF-8. The chunks depend on the particle count alone, so the file
-holds the same data whatever the number of ranks that wrote it.
+holds the same data whatever the number of ranks that wrote it. A restart may run on
+any grid; it takes the cuts when it runs on the one they were written on. Format 2
+(slabs only: ``/slabs/bounds``) is read as the grid ``(nranks, 1, 1)``.
 
 With parallel HDF5 every rank writes its id block into ``NAME.tmp`` (filters need
 collective writes there, which a rank without rows joins with an empty selection);
@@ -39,7 +42,8 @@ from ..particles import BASE_FIELDS
 from .folder import check_space
 from .h5md import parallel_hdf5
 
-FORMAT = "dd_sph checkpoint 2"
+FORMAT = "dd_sph checkpoint 3"
+SLAB_FORMAT = "dd_sph checkpoint 2"  # the cuts of slabs alone, /slabs/bounds; still read
 OLD_FORMATS = ("dd_sph checkpoint 1",)  # written without checksums
 LIBVER = ("v110", "v110")  # checksummed metadata, readable by every HDF5 since 1.10
 CHUNK_ROWS = 1 << 16  # particles per chunk, each under its own checksum
@@ -63,7 +67,7 @@ H5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
 
 
 # ---------------------------------------------------------------------------- writing
-def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
+def write_checkpoint(comm, path, fields, natoms, attrs, decomposition):
     """Collective: write the state to ``path`` atomically.
 
     ``attrs`` holds the keys of :data:`ATTRIBUTES` and the texts of :data:`TEXTS`. A file
@@ -74,9 +78,9 @@ def write_checkpoint(comm, path, fields, natoms, attrs, bounds):
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     if parallel_hdf5() and comm.size > 1:
-        problem = _write_parallel(comm, path, tmp, fields, natoms, attrs, bounds)
+        problem = _write_parallel(comm, path, tmp, fields, natoms, attrs, decomposition)
     else:
-        problem = _write_gathered(comm, path, tmp, fields, natoms, attrs, bounds)
+        problem = _write_gathered(comm, path, tmp, fields, natoms, attrs, decomposition)
     if comm.rank == 0:
         if problem is None:
             problem = _attempt(path, os.replace, tmp, path)
@@ -96,7 +100,7 @@ def _attempt(path, call, *args):
     return None
 
 
-def _write_gathered(comm, path, tmp, fields, natoms, attrs, bounds):
+def _write_gathered(comm, path, tmp, fields, natoms, attrs, decomposition):
     """Rank 0 gathers the particles and makes the whole file in memory, then writes its
     bytes with plain file I/O: a fault is then an ordinary ``OSError``, and HDF5 never
     meets it (HDF5 1.10 cannot close a file whose write failed, and crashes when it
@@ -104,20 +108,20 @@ def _write_gathered(comm, path, tmp, fields, natoms, attrs, bounds):
     block = gather_by_id(comm, fields)
     if comm.rank != 0:
         return None
-    return _attempt(path, _write_image, tmp, block, natoms, attrs, bounds)
+    return _attempt(path, _write_image, tmp, block, natoms, attrs, decomposition)
 
 
-def _write_image(tmp, block, natoms, attrs, bounds):
+def _write_image(tmp, block, natoms, attrs, decomposition):
     memory = io.BytesIO()
     with h5py.File(memory, "w", libver=LIBVER) as f:
-        _write_content(f, block, 0, natoms, attrs, bounds, None)
+        _write_content(f, block, 0, natoms, attrs, decomposition, None)
     with open(tmp, "wb") as out:
         out.write(memory.getbuffer())
         out.flush()
         os.fsync(out.fileno())  # on the disk before the rename makes it the checkpoint
 
 
-def _write_parallel(comm, path, tmp, fields, natoms, attrs, bounds):
+def _write_parallel(comm, path, tmp, fields, natoms, attrs, decomposition):
     """Every rank writes its id block with parallel HDF5; the problem, the same on every
     rank, or None.
 
@@ -139,7 +143,7 @@ def _write_parallel(comm, path, tmp, fields, natoms, attrs, bounds):
     if problem is not None:
         return problem
     try:
-        _write_file(tmp, block, first, natoms, attrs, bounds, comm)
+        _write_file(tmp, block, first, natoms, attrs, decomposition, comm)
     except _Alone as e:  # the other ranks may be held inside HDF5: no collective call
         if comm.rank == 0:
             tmp.unlink(missing_ok=True)
@@ -169,13 +173,13 @@ def _sync(tmp):
         os.close(fd)
 
 
-def _write_file(tmp, block, first, natoms, attrs, bounds, comm):
+def _write_file(tmp, block, first, natoms, attrs, decomposition, comm):
     """Write and close ``tmp`` with parallel HDF5. A fault is raised as an ``OSError``
     once every rank has tried to close the file, or at once as :class:`_Alone` when the
     ranks did not agree on it."""
     f = _in_step(comm, lambda: h5py.File(tmp, "w", driver="mpio", comm=comm.mpi, libver=LIBVER))
     try:
-        _write_content(f, block, first, natoms, attrs, bounds, comm)
+        _write_content(f, block, first, natoms, attrs, decomposition, comm)
     except _Alone:
         raise
     except OSError:
@@ -187,8 +191,8 @@ def _write_file(tmp, block, first, natoms, attrs, bounds, comm):
     _in_step(comm, f.close)
 
 
-def _write_content(f, block, first, natoms, attrs, bounds, comm):
-    """This rank's id ``block`` (rows from id ``first``), and from rank 0 the bounds and
+def _write_content(f, block, first, natoms, attrs, decomposition, comm):
+    """This rank's id ``block`` (rows from id ``first``), and from rank 0 the grid, cuts and
     the texts. The datasets and the attributes are made by every rank alike (parallel
     HDF5 wants that of metadata)."""
     shared = comm is None or comm.rank == 0
@@ -204,8 +208,12 @@ def _write_content(f, block, first, natoms, attrs, bounds, comm):
             _in_step(comm, f.attrs.create, k, np.asarray(v, dtype=dtype).reshape(shape))
     for k, a in block.items():
         _write_dataset(f, f"particles/{k}", (natoms,) + a.shape[1:], a.dtype, first, a, comm)
-    b = np.asarray(bounds, dtype=np.float64)
-    _write_dataset(f, "slabs/bounds", b.shape, b.dtype, 0, b if shared else b[:0], comm)
+    arrays = {"grid": np.asarray(decomposition["grid"], dtype=np.int64)}
+    arrays.update({f"cuts_{'xyz'[d]}": np.asarray(c, dtype=np.float64)
+                   for d, c in enumerate(decomposition["cuts"])})
+    for k, a in arrays.items():
+        _write_dataset(f, f"decomposition/{k}", a.shape, a.dtype, 0, a if shared else a[:0],
+                       comm)
 
 
 def _write_dataset(f, name, shape, dtype, first, rows, comm):
@@ -358,14 +366,14 @@ def load_checkpoint(path, fields_of):
 
 def _read(f, path, fields_of):
     """The state, checked field by field in the order of :data:`ATTRIBUTES`, texts,
-    particles and bounds (the first problem is the one named)."""
+    particles and decomposition (the first problem is the one named)."""
     # every attribute and object header read first: a damaged one raises here, where
     # h5py's ``in`` and ``get`` would take it for an absent one
     attrs = dict(f.attrs.items())
     datasets = {}
     f.visititems(lambda name, obj: _add_dataset(datasets, name, obj))
     _check_format(attrs, path)
-    state = {"format": FORMAT}
+    state = {"format": _decoded(attrs.get("format"))}
     for k in ATTRIBUTES:
         state[k] = _attribute(attrs, path, k)
     if not np.all(state["box_lo"] < state["box_hi"]):
@@ -377,7 +385,8 @@ def _read(f, path, fields_of):
     state["config"] = _toml(path, text["config"])
     state["thermostat"] = _rng_state(path, text["thermostat"])
     state["particles"] = _particles(datasets, path, state["natoms"], extra_fields)
-    state["bounds"] = _bounds(datasets, path, state)
+    state["decomposition"] = (_bricks(datasets, path, state) if state["format"] == FORMAT
+                              else _slabs(datasets, path, state))
     return state
 
 
@@ -388,7 +397,7 @@ def _add_dataset(datasets, name, obj):
 
 def _check_format(attrs, path):
     held = _decoded(attrs.get("format"))
-    if held == FORMAT:
+    if held in (FORMAT, SLAB_FORMAT):
         return
     if held in OLD_FORMATS:
         raise UserError(f"checkpoint {path} was written by an older dd_sph ({held!r}, without "
@@ -488,19 +497,43 @@ def _particles(datasets, path, natoms, extra_fields):
     return arrays
 
 
-def _bounds(datasets, path, state):
-    """The slab bounds: nranks + 1 increasing numbers from box_lo to box_hi along x."""
-    if "slabs/bounds" not in datasets:
-        _refuse(path, "/slabs/bounds is missing")
-    ds = datasets["slabs/bounds"]
-    if ds.shape != (state["nranks"] + 1,) or ds.dtype.kind not in "iuf":
-        _refuse(path, f"/slabs/bounds has the shape {ds.shape}, not {(state['nranks'] + 1,)} "
-                      "numbers (one more than nranks)")
+def _bricks(datasets, path, state):
+    """The grid (integers >= 1 whose product is nranks) and along each dimension its
+    P_d + 1 increasing cut planes from box_lo to box_hi."""
+    ds = datasets.get("decomposition/grid")
+    if ds is None:
+        _refuse(path, "/decomposition/grid is missing")
+    grid = ds[...] if ds.shape == (3,) and ds.dtype.kind in "iu" else None
+    if grid is None or np.any(grid < 1) or int(np.prod(grid)) != state["nranks"]:
+        _refuse(path, f"/decomposition/grid {_shown(ds[...])} is not 3 counts >= 1 whose "
+                      f"product is nranks = {state['nranks']}")
+    grid = tuple(int(g) for g in grid)
+    return {"grid": grid, "cuts": [_cuts(datasets, path, state, d,
+                                         f"decomposition/cuts_{'xyz'[d]}", grid[d])
+                                   for d in range(3)]}
+
+
+def _slabs(datasets, path, state):
+    """Format 2: the slab bounds along x, the grid (nranks, 1, 1)."""
+    n = int(state["nranks"])
+    cuts = [_cuts(datasets, path, state, 0, "slabs/bounds", n)]
+    cuts += [np.array([state["box_lo"][d], state["box_hi"][d]]) for d in (1, 2)]
+    return {"grid": (n, 1, 1), "cuts": cuts}
+
+
+def _cuts(datasets, path, state, d, name, parts):
+    """``parts + 1`` increasing numbers from box_lo to box_hi along ``d``."""
+    if name not in datasets:
+        _refuse(path, f"/{name} is missing")
+    ds = datasets[name]
+    if ds.shape != (parts + 1,) or ds.dtype.kind not in "iuf":
+        _refuse(path, f"/{name} has the shape {ds.shape}, not {(parts + 1,)} "
+                      f"numbers (one more than the {parts} regions along {'xyz'[d]})")
     b = ds[...].astype(np.float64)
-    lo, hi = state["box_lo"][0], state["box_hi"][0]
+    lo, hi = state["box_lo"][d], state["box_hi"][d]
     if not (np.all(np.isfinite(b)) and np.all(np.diff(b) > 0) and lo <= b[0] and b[-1] <= hi):
-        _refuse(path, f"/slabs/bounds {_shown(b)} are not increasing from box_lo to box_hi "
-                      f"along x ({lo:g} .. {hi:g})")
+        _refuse(path, f"/{name} {_shown(b)} are not increasing from box_lo to box_hi "
+                      f"along {'xyz'[d]} ({lo:g} .. {hi:g})")
     return b
 
 

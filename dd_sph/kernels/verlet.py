@@ -163,7 +163,7 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
     of the smaller of the ``ids``: see the module). Rows are built ``BLOCK`` at a time into a
     scratch of ``width`` columns, which grows (and the block is built again) when a row
     overflows, then packed: the list costs 4 bytes per pair, where a padded table would
-    cost its longest row (twice the mean: rows at a slab face hold all their ghost
+    cost its longest row (twice the mean: rows at a brick face hold all their ghost
     pairs) for every particle. ``nbr`` (the last build's array) is reused; without one,
     the rows are counted first, so that the array is allocated once, at its size.
     The cells: ``linked`` and ``head``/``nxt`` over locals and ghosts, else the sorted lists

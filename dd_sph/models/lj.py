@@ -73,7 +73,7 @@ class LJTables:
 @njit(cache=True, error_model="numpy")
 def row_chunks(first, nlocal, nchunks):
     """Row bounds that split the first ``nlocal`` rows into ``nchunks`` runs of about
-    equal pair counts (rows near a slab face hold every ghost pair, so rows differ)."""
+    equal pair counts (rows near a brick face hold every ghost pair, so rows differ)."""
     bounds = np.empty(nchunks + 1, dtype=np.int64)
     total = np.int64(first[nlocal]) - np.int64(first[0])
     bounds[0] = 0

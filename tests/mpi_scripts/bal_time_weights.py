@@ -12,7 +12,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from dd_sph.comm import Comm
-from dd_sph.decomposition import Balancer, Slabs
+from dd_sph.balance import Balancer
+from dd_sph.decomposition import Slabs
 from dd_sph.domain import Box
 
 comm = Comm()
@@ -21,13 +22,13 @@ for case in json.load(open(sys.argv[1])):
     lo, hi = case["box"]
     box = Box.from_edges([hi - lo, 1.0, 1.0], origin=[lo, 0.0, 0.0])
     slabs = Slabs(box, comm.size)
-    slabs.cuts = np.array(case["bounds"], dtype=np.float64)
+    slabs.cuts[0] = np.array(case["bounds"], dtype=np.float64)
     cfg = SimpleNamespace(mode=case["mode"], threshold=1.0, every=1)  # due at every call
     bal = Balancer(cfg, comm, slabs, case["min_width"])
     x = np.zeros((len(case["x"][comm.rank]), 3))
     x[:, 0] = case["x"][comm.rank]
     moved = bal.rebalance(x, float(case["force_time"][comm.rank]), 1)
-    out.append({"bounds": slabs.cuts.tolist(), "moved": bool(moved),
+    out.append({"bounds": slabs.cuts[0].tolist(), "moved": bool(moved),
                 "imbalance": bal.imbalance})
 if comm.rank == 0:
     print("RESULT", json.dumps(out))

@@ -67,8 +67,9 @@ def synthetic(natoms, out):
              "nranks": comm.size, "config": "[system]\n", "thermostat": "", "builds": 1,
              "segment": 0, "box_lo": np.zeros(3), "box_hi": np.ones(3),
              "periodic": np.ones(3, dtype=np.int8)}
-    checkpoint.write_checkpoint(comm, out, fields, natoms, attrs,
-                                np.linspace(0.0, 1.0, comm.size + 1))
+    slabs = {"grid": (comm.size, 1, 1),
+             "cuts": [np.linspace(0.0, 1.0, comm.size + 1), [0.0, 1.0], [0.0, 1.0]]}
+    checkpoint.write_checkpoint(comm, out, fields, natoms, attrs, slabs)
     if comm.rank == 0:
         state = checkpoint.read_checkpoint(out, "lj", {})
         assert np.array_equal(state["particles"]["id"], np.arange(natoms))

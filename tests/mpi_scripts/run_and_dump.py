@@ -3,9 +3,9 @@
 usage: run_and_dump.py CONFIG.json OUT.npz STEPS [raise-on-rank R | record-cuts]
 Writes, on rank 0: ids, forces at step 0, positions and velocities after STEPS,
 the number of rebuilds and of migrated particles, the load imbalance of every thermo
-row, the rebalances done and the final slab bounds. With ``record-cuts``, also ``rlist``
+row, the rebalances done and the final x cuts and the grid. With ``record-cuts``, also ``rlist``
 and per rebuild (after its migration, which moves no particle): ``cut_x`` (all x of the
-rebuild, concatenated; ``cut_n`` per rebuild), ``cut_bounds`` (the slab bounds) and
+rebuild, concatenated; ``cut_n`` per rebuild), ``cut_bounds`` (the x cuts) and
 ``cut_moved`` (whether that rebuild rebalanced).
 """
 import json
@@ -31,7 +31,7 @@ def check_ids(s):
     n = s.p.n_local
     x = s.p.x[:n]
     lo, hi = s.decomposition.bounds(s.comm.rank)
-    assert np.all((x >= lo) & (x < hi)), f"rank {s.comm.rank} holds a particle outside its slab"
+    assert np.all((x >= lo) & (x < hi)), f"rank {s.comm.rank} holds a particle outside its region"
     recording = option == "record-cuts"
     parts = s.comm.gather((s.p.id[:n].copy(), x[:, 0].copy() if recording else None))
     now = s.balancer.count if s.balancer is not None else 0
@@ -40,7 +40,7 @@ def check_ids(s):
         assert np.array_equal(ids, np.arange(s.natoms)), f"id set broken at step {s.step}"
         if recording:
             records.append((np.concatenate([p[1] for p in parts]),
-                            s.decomposition.cuts.copy(), now > count[0]))
+                            s.decomposition.cuts[0].copy(), now > count[0]))
     count[0] = now
 
 
@@ -63,4 +63,4 @@ if sim.comm.rank == 0:
              epair=np.array([t.values.get("epair", t.ke) for t in sim.history]),
              imbalance=np.array([t.imbalance for t in sim.history]),
              rebalances=sim.balancer.count if sim.balancer is not None else 0,
-             bounds=sim.decomposition.cuts, **cuts)
+             bounds=sim.decomposition.cuts[0], grid=sim.decomposition.grid, **cuts)

@@ -47,8 +47,16 @@ MUTATIONS = [
          edits=[("dd_sph/comm.py", "go_lower = target == lower_c", "go_lower = target == upper_c")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="balance-ignores-time", what="balance.mode = \"time\" weighs every particle 1",
-         edits=[("dd_sph/decomposition.py", "w = force_time / max(len(x), 1)", "w = 1.0")],
+         edits=[("dd_sph/balance.py", "w = force_time / max(len(x), 1)", "w = 1.0")],
          tests=["tests/test_balance.py"]),
+    dict(name="halo-no-corners", what="the y and z swaps image only the locals, not the "
+         "ghosts of the dimensions before (no edge and corner ghosts)",
+         edits=[("dd_sph/comm.py", "c = p.x[: p.n_total, d]", "c = p.x[: p.n_local, d]")],
+         tests=["tests/test_halo.py", "tests/test_bricks.py"]),
+    dict(name="bricks-marginal-cuts", what="the planes of a 2D or 3D grid stay at the cuts of "
+         "the marginals", edits=[("dd_sph/balance.py", "    improved = True\n    while improved:",
+                                  "    improved = False\n    while improved:")],
+         tests=["tests/test_balance.py", "-k", "planes"]),
     dict(name="checkpoint-no-velocities", what="checkpoints store zero velocities",
          edits=[("dd_sph/output.py", "fields = {k: getattr(p, k)[:n] for k in p.fields}",
                  "fields = {k: getattr(p, k)[:n] * (0 if k == \"v\" else 1) for k in p.fields}")],
