@@ -249,8 +249,12 @@ def _what_fits(box, nranks, width):
                 + ", ".join(str(list(g)) for g in grids[:6])
                 + f" (or decomposition.grid = \"auto\"); slabs allow at most {slabs} ranks")
     most = most_ranks(box, width)
-    fewer = next((n for n in range(nranks - 1, 0, -1) if fitting_grids(box, n, width)), 1)
-    more = next((n for n in range(nranks + 1, most + 1) if fitting_grids(box, n, width)), None)
+    if nranks > most:
+        return f"this box allows at most {most} ranks (slabs along x: at most {slabs})"
+    fewer = next((n for n in range(min(nranks - 1, most), 0, -1)
+                  if fitting_grids(box, n, width)), 1)
+    more = next((n for n in range(nranks + 1, min(most, 2 * nranks) + 1)
+                 if fitting_grids(box, n, width)), None)
     return (f"no grid of {nranks} ranks fits this box; {fewer}" + (f" or {more}" if more else "")
             + f" ranks do, at most {most} (slabs along x: at most {slabs})")
 

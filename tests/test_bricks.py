@@ -158,3 +158,12 @@ def test_the_halo_at_brick_edges_and_corners_and_the_cartesian_neighbours_on_8_r
     r = run_parallel("halo_on_grids.py", [out], 8, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert len(json.loads(out.read_text())) == 9
+
+
+def test_more_ranks_than_the_box_allows_names_the_most():
+    box = Box.from_edges([13.44, 8.4, 8.4])  # 4 x 3 x 3 bricks of 2.8 at most
+    with pytest.raises(UserError) as e:
+        choose_grid(box, 37, 2.8)
+    assert str(e.value) == ("bricks must be at least the ghost width 2.8 (cutoff + skin) wide: "
+                            "this box allows at most 36 ranks (slabs along x: at most 4)")
+    assert choose_grid(box, 36, 2.8).grid == (4, 3, 3)

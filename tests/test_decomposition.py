@@ -219,3 +219,23 @@ thermo_every = 1
     assert "particle 2 left the non-periodic box through x+ at step" in r.stderr
     assert r.stderr.count("ERROR") == 1
     assert r.stdout.count("Step") == 1  # thermo header from rank 0 only
+
+
+def test_a_particle_jumping_a_brick_along_y_stops_the_run_with_its_id(tmp_path):
+    """On the grid [1, 2, 1] the jump check watches y, the dimension that is cut."""
+    (tmp_path / "job.toml").write_text("""
+[system]
+lattice = "none"
+positions = [[3.0, 1.0, 3.0], [3.0, 7.0, 3.0], [3.0, 10.0, 3.0]]
+velocities = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 4000.0, 0.0]]
+[box]
+edges = [6.0, 13.0, 6.0]
+[decomposition]
+grid = [1, 2, 1]
+[run]
+steps = 5
+""")
+    r = run_python(["-m", "dd_sph", "run", tmp_path / "job.toml"], 2, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "particle 2 moved farther than one brick (6.5) along y" in r.stderr, r.stderr
+    assert r.stderr.count("ERROR") == 1
