@@ -45,11 +45,13 @@ def main():
     ap.add_argument("--new-set", action="append", default=[], metavar="KEY=VALUE",
                     help="an override for the new tree only")
     ap.add_argument("--ranks", type=int, help="only the cases on this many ranks")
+    ap.add_argument("--only", help="only the cases whose name starts with this")
     args = ap.parse_args()
     print(f"{'case':<18}{'ranks':>6}{'old s':>10}{'new s':>10}{'new/old':>9}  (medians of "
           f"{args.repeats} alternated runs, spread min..max of the ratios)")
     for name, ranks, job, overrides in CASES:
-        if args.ranks is not None and ranks != args.ranks:
+        if (args.ranks is not None and ranks != args.ranks
+                or args.only is not None and not name.startswith(args.only)):
             continue
         for tree, extra in ((args.old, args.old_set), (args.new, args.new_set)):  # compile
             loop_time(tree, ranks, job, ["run.steps=2", "run.time=0"], extra)

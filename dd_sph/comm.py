@@ -76,7 +76,7 @@ def orphaned_exit(rank, step):
     os._exit(2)
 
 
-_CARTESIAN = {}  # (communicator, grid, periodic) -> its Cartesian Comm
+_CARTESIAN = {}  # (communicator, grid, periodic) -> (communicator, its Cartesian Comm)
 _unanswered = []  # timed-out agreements, kept with the buffers that MPI may still fill
 
 
@@ -115,15 +115,15 @@ class Comm:
         """This communicator as the MPI Cartesian topology ``grid`` (C order, ranks kept:
         no reordering), the one the halo and the migration talk through; made once per
         grid and kept (communicators are a finite resource of the MPI library)."""
-        key = (self.mpi.py2f(), tuple(grid), tuple(bool(p) for p in periodic))
+        key = (id(self.mpi), tuple(grid), tuple(bool(p) for p in periodic))
         if key not in _CARTESIAN:
             cart = Comm.__new__(Comm)
             cart.mpi = self.mpi.Create_cart(list(grid), periods=list(key[2]), reorder=False)
             cart.rank, cart.size, cart._errors = self.rank, self.size, None
             cart.shifts = [tuple(-1 if r == MPI.PROC_NULL else r for r in cart.mpi.Shift(d, 1))
                            for d in range(3)]
-            _CARTESIAN[key] = cart
-        return _CARTESIAN[key]
+            _CARTESIAN[key] = (self.mpi, cart)  # (the parent kept: its id stays its own)
+        return _CARTESIAN[key][1]
 
     def neighbours(self, d):
         """``(lower, upper)`` ranks along dimension ``d`` of a :meth:`cartesian`
