@@ -384,6 +384,7 @@ def test_info_verifies_a_checkpoint(written, tmp_path, capsys):
     assert main(["info", str(written.path)]) == 0
     out = capsys.readouterr().out
     assert "checksums and values verified" in out and "step 10" in out
+    assert "written on 1 rank as the grid [1, 1, 1]" in out
     flipped = copy(written, tmp_path, "flipped.h5")
     data = flipped.read_bytes()
     flip(flipped, data.index(np.int64(10).tobytes(), data.index(b"step\x00")))

@@ -38,7 +38,9 @@ def _describe_checkpoint(path):
     a = load_checkpoint(path, fields_of)
     lines = [f"{path}: dd_sph checkpoint of a {a['law']} system (checksums and values verified)",
              f"  step {a['step']}, time {a['time']:.6g}, dt {a['dt']:.6g}, "
-             f"{a['natoms']} particles, written on {a['nranks']} ranks",
+             f"{a['natoms']} particles, written on {a['nranks']} "
+             f"rank{'s' if a['nranks'] != 1 else ''} as the grid "
+             f"{list(a['decomposition']['grid'])}",
              f"  fields: {', '.join(sorted(a['particles']))}",
              "  configuration:", _indent(a["config"])]
     return "\n".join(lines)
