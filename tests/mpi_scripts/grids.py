@@ -77,7 +77,7 @@ def check_ids(s):
         assert np.array_equal(ids, np.arange(s.natoms)), f"id set broken at step {s.step}"
 
 
-def run_one(comm, case, grid, folder, restart, steps, out):
+def run_one(comm, grid, folder, restart, steps, out, case):
     sim = Simulation(make_config(case, grid, folder), comm=comm, out=None, restart=restart)
     assert sim.decomposition.grid == tuple(grid)
     sim.on_rebuild.append(check_ids)
@@ -93,8 +93,9 @@ def run_one(comm, case, grid, folder, restart, steps, out):
                  energy=np.array([t.values.get("epair", t.ke) for t in sim.history]))
 
 
-def play(world, runs, case, outdir):
-    """Each phase: its runs on consecutive ranks, the other ranks idle."""
+def play(world, runs, action):
+    """Each phase: its runs on consecutive ranks, each ``action(sub-communicator, *run)``
+    (a run's first element is its grid), the other ranks idle."""
     for phase in phases(runs, world.size):
         start, color = 0, MPI.UNDEFINED
         for k, run in enumerate(phase):
@@ -104,8 +105,7 @@ def play(world, runs, case, outdir):
             start += n
         sub = world.Split(color, world.rank)
         if sub != MPI.COMM_NULL:
-            grid, folder, restart, steps, out = phase[color]
-            run_one(sub, case, grid, folder, restart, steps, out)
+            action(sub, *phase[color])
         idle_wait(world)
 
 
@@ -115,13 +115,13 @@ def main():
     world = MPI.COMM_WORLD
     grids = [tuple(g) for g in case.get("grids", GRIDS)]
     steps = case["steps"]
-    runs = [(g, outdir / name(g), case.get("restart"), steps, outdir / f"{name(g)}.npz")
+    runs = [(g, outdir / name(g), case.get("restart"), steps, outdir / f"{name(g)}.npz", case)
             for g in grids]
-    play(world, runs, case, outdir)
+    play(world, runs, run_one)
     again = [(tuple(b), outdir / f"{name(a)}-to-{name(b)}",
               outdir / name(a) / "checkpoint.h5", case["more"],
-              outdir / f"{name(a)}-to-{name(b)}.npz") for a, b in case.get("restarts", [])]
-    play(world, again, case, outdir)
+              outdir / f"{name(a)}-to-{name(b)}.npz", case) for a, b in case.get("restarts", [])]
+    play(world, again, run_one)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import numpy as np
 from mpi4py import MPI
 
 sys.path.insert(0, str(Path(__file__).parents[1]))
-from grids import idle_wait, phases  # noqa: E402
+from grids import play  # noqa: E402
 from test_halo import EDGES, check_halo, check_migration  # noqa: E402
 
 from dd_sph.comm import Comm, install_abort_hook  # noqa: E402
@@ -40,21 +40,9 @@ def check(mpi_comm, grid, periodic):
 def main():
     install_abort_hook()  # (a failed check on one rank ends them all)
     world = MPI.COMM_WORLD
-    done = []
-    for phase in phases([(g, p) for g, p in CASES], world.size):
-        start, color = 0, MPI.UNDEFINED
-        for k, (grid, _) in enumerate(phase):
-            n = int(np.prod(grid))
-            if start <= world.rank < start + n:
-                color = k
-            start += n
-        sub = world.Split(color, world.rank)
-        if sub != MPI.COMM_NULL:
-            check(sub, *phase[color])
-        idle_wait(world)
-        done += [[list(g), list(p)] for g, p in phase]
+    play(world, CASES, check)
     if world.rank == 0:
-        Path(sys.argv[1]).write_text(json.dumps(done))
+        Path(sys.argv[1]).write_text(json.dumps([[list(g), list(p)] for g, p in CASES]))
 
 
 if __name__ == "__main__":
