@@ -144,6 +144,10 @@ class SPHConfig:
     k: float = _f(400.0, "stiffness of p = k (rho - rho0) (m^2/s^2); sound speed c = sqrt(k)")
     mu: float = _f(0.001, "dynamic viscosity (Pa s)")
     h_over_dx: float = _f(2.0, "support radius h of the smoothing functions over the particle spacing")
+    kernel: str = _f("poly6_spiky", "`poly6_spiky` (Müller et al. 2003: poly6 density, spiky gradient) or "
+                                    "`wendland_c2` (Wendland 1995; h_over_dx 2.4 to 2.6, 60 to 80 neighbours)")
+    viscosity: str = _f("muller", "`morris` (Morris, Fox & Zhu 1997: laminar, exact on a linear shear) or "
+                                  "`muller` (the viscosity Laplacian of Müller et al. 2003; poly6_spiky only)")
     eos: str = _f("linear", "`linear` p = k (rho - rho0), or `tait` p = rho0 k / 7 ((rho/rho0)^7 - 1)")
     pressure: str = _f("monaghan", "pair pressure force: `monaghan` (p_i/rho_i^2 + p_j/rho_j^2, consistent) "
                                    "or `muller` ((p_i + p_j)/(2 rho_i rho_j): half of -grad p)")
@@ -153,7 +157,7 @@ class SPHConfig:
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
     gravity_ramp: float = _f(0.0, "seconds over which gravity is switched on smoothly (0: at once)")
     cfl: float = _f(0.25, "adaptive time step: dt <= cfl h / (c + v_max)")
-    viscous: float = _f(0.125, "adaptive time step: dt <= viscous h^2 rho0 / mu")
+    viscous: float = _f(0.125, "adaptive time step: dt <= viscous (h/2)^2 rho0 / mu (Morris et al. 1997, h/2 the smoothing length)")
     force: float = _f(0.25, "adaptive time step: dt <= force sqrt(h / a_max)")
 
     def validate(self):
@@ -168,6 +172,12 @@ class SPHConfig:
             raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be >= 1 (a particle needs neighbours)")
         _choice("sph.eos", self.eos, ("linear", "tait"))
         _choice("sph.pressure", self.pressure, ("monaghan", "muller"))
+        _choice("sph.kernel", self.kernel, ("poly6_spiky", "wendland_c2"))
+        _choice("sph.viscosity", self.viscosity, ("morris", "muller"))
+        if self.viscosity == "muller" and self.kernel != "poly6_spiky":
+            raise ConfigError(f"sph.viscosity = \"muller\" needs sph.kernel = \"poly6_spiky\" (the "
+                              f"viscosity Laplacian is that kernel's), not {self.kernel!r}: use "
+                              "sph.viscosity = \"morris\"")
 
 
 @dataclass(frozen=True)
@@ -217,18 +227,56 @@ class FluidConfig:
 
 
 @dataclass(frozen=True)
+class MovingWall:
+    """A wall face moving along itself at a prescribed velocity (Couette flow, a lid-driven cavity); its particles stay in place."""
+
+    face: str = _required("the face, e.g. \"y+\"")
+    velocity: Vec3 = _required("velocity [vx, vy, vz] (m/s), along the face")
+
+
+@dataclass(frozen=True)
 class WallsConfig:
     """Fixed boundary particles closing every non-periodic face (but `open`), and box obstacles."""
 
     layers: int = _f(3, "layers of wall particles (at least h / dx)")
     open: tuple[str, ...] = _f((), "faces without a wall, e.g. [\"y+\"]: a particle leaving one stops the run")
     obstacles: tuple[Block, ...] = _f((), "`[[walls.obstacles]]` boxes filled with wall particles: lo, hi")
+    model: str = _f("summation", "`adami` (Adami, Hu & Adams 2012: pressure extrapolated from the fluid, "
+                                 "no-slip velocity) or `summation` (walls sum their density like fluid)")
+    free_slip: tuple[str, ...] = _f((), "faces whose wall exerts no shear on the fluid, e.g. [\"y+\"] (the others are no-slip)")
+    moving: tuple[MovingWall, ...] = _f((), "`[[walls.moving]]` tables: face, velocity")
 
     def validate(self):
         if self.layers < 1:
             raise ConfigError(f"walls.layers = {self.layers}: must be >= 1")
         for face in self.open:
             _choice("walls.open", face, FACES)
+        _choice("walls.model", self.model, ("adami", "summation"))
+        for face in self.free_slip:
+            _choice("walls.free_slip", face, FACES)
+        for k, wall in enumerate(self.moving):
+            _choice(f"walls.moving[{k}].face", wall.face, FACES)
+            d = "xyz".index(wall.face[0])
+            if wall.velocity[d] != 0.0:
+                raise ConfigError(f"walls.moving[{k}].velocity = {list(wall.velocity)} moves the "
+                                  f"{wall.face} wall through its face (velocity {wall.face[0]} = "
+                                  f"{wall.velocity[d]:g}): a wall moves along itself only")
+            for m, other in enumerate(self.moving[:k]):
+                if other.face == wall.face:
+                    raise ConfigError(f"walls.moving[{k}] and walls.moving[{m}] both move the "
+                                      f"{wall.face} wall: give each face once")
+                if other.face[0] != wall.face[0] and other.velocity != wall.velocity:
+                    raise ConfigError(f"walls.moving[{k}] ({wall.face}) and walls.moving[{m}] "
+                                      f"({other.face}) meet at an edge with different velocities: "
+                                      "the particles of that edge cannot take both")
+            if wall.face in self.free_slip:
+                raise ConfigError(f"walls.moving[{k}] moves the {wall.face} wall, which "
+                                  "walls.free_slip makes free-slip: a wall without shear drags "
+                                  "nothing along")
+        for key, faces in (("walls.free_slip", self.free_slip), ("walls.moving", [w.face for w in self.moving])):
+            for face in faces:
+                if face in self.open:
+                    raise ConfigError(f"{key} names {face!r}, which walls.open leaves without a wall")
 
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
@@ -242,6 +290,16 @@ class DamBreakConfig:
 
     def validate(self):
         _nonnegative("dam_break.column_width", self.column_width)
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """SPH flow between plates at y- and y+ along a periodic x, from rest: the profile of every trajectory frame against Morris et al. (1997), printed at the end of a run and written to `profile.csv` (needs `output.dir`)."""
+
+    flow: str = _f("none", "`poiseuille` (driven by sph.gravity along x), `couette` (the y+ wall moving along x) or `none`")
+
+    def validate(self):
+        _choice("channel.flow", self.flow, ("none", "poiseuille", "couette"))
 
 
 @dataclass(frozen=True)

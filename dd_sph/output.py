@@ -23,6 +23,7 @@ from . import thermo
 from .errors import OutputError, UserError
 from .io.folder import clear, hold, summary, write_text
 from .io.observables import ThermoCSV
+from .particles import BASE_FIELDS
 from .progress import Progress, clock
 
 
@@ -149,7 +150,8 @@ class Output:
     def checkpoint(self, path):
         sim = self.sim
         p, n = sim.p, sim.p.n_local
-        fields = {k: getattr(p, k)[:n] for k in p.fields}
+        saved = [*BASE_FIELDS, *sim.model.saved_fields()]
+        fields = {k: getattr(p, k)[:n] for k in saved}
         attrs = {"step": sim.step, "time": sim.time, "dt": sim.dt, "natoms": sim.natoms,
                  "law": sim.model.name, "nranks": self.comm.size, "config": sim.config_text,
                  "thermostat": sim.integrator.state(), "builds": sim.builds_total,

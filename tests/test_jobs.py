@@ -14,7 +14,7 @@ CASES = sorted(p.stem for p in JOBS.glob("*.toml"))
 
 def test_the_cases_are_there():
     assert {"lj_melt", "lj_liquid_nvt", "hydrostatic_tank", "dam_break",
-            "granular_column"} <= set(CASES)
+            "granular_column", "poiseuille", "couette"} <= set(CASES)
     assert (JOBS / "slurm_lj_melt.sbatch").exists()
 
 

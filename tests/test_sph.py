@@ -8,7 +8,7 @@ import pytest
 
 from dd_sph import config
 from dd_sph.dam_break import experiment
-from dd_sph.models.sph import spiky_gradient_factor
+from dd_sph.kernels.smoothing import spiky_gradient_factor
 from dd_sph.simulation import Simulation
 from conftest import NO_FILES
 from mpirun import run_parallel, run_python
@@ -28,7 +28,7 @@ def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles()
     h = 0.2
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.ones(3), maxn=400)
     rho, (near, near_first, grad_w, _) = density(x, mass, nbr, nn, h)
-    vol, _ = volumes(mass, rho, rho)
+    vol, *_ = volumes(mass, rho, rho)
     L = correction(x, vol, np.zeros(len(x), np.int8), near, near_first, grad_w)
     grad = np.array([0.3, -1.7, 2.2])
     fval = x @ grad

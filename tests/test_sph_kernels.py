@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from dd_sph.models.sph import (lattice_mass, poly6, sph_correction_inverse, sph_correction_sums,
-                               sph_density, sph_fixed_pairs, sph_forces, sph_volumes,
-                               spiky_gradient_factor, viscosity_laplacian)
+from dd_sph.kernels.smoothing import (poly6, spiky_gradient_factor, viscosity_laplacian,
+                                      wendland_c2, wendland_gradient_factor)
+from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correction_sums,
+                               sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
 from test_neighbour_lists import build
 
 
@@ -20,6 +21,22 @@ def test_poly6_integrates_to_one(h):
     val = radial_integral(lambda r: poly6(r * r, h), h)
     assert val == pytest.approx(1.0, rel=1e-10)
     assert poly6(h * h, h) == 0.0 and poly6(1.1 * h * h, h) == 0.0
+
+
+@pytest.mark.parametrize("h", [0.3, 1.0, 2.5])
+def test_wendland_c2_integrates_to_one_and_its_gradient_is_its_derivative(h):
+    assert radial_integral(lambda r: wendland_c2(r * r, h), h) == pytest.approx(1.0, rel=1e-10)
+    # the form of Dehnen & Aly (2012), table 1: 21 / (16 pi h_s^3) (1 - q/2)^4 (2 q + 1), q = r/h_s
+    hs = h / 2
+    for r in np.linspace(0.0, 1.2, 13) * h:
+        q = r / hs
+        expect = 21 / (16 * np.pi * hs ** 3) * max(1 - q / 2, 0.0) ** 4 * (2 * q + 1)
+        assert wendland_c2(r * r, h) == pytest.approx(expect, rel=1e-12, abs=1e-300)
+    e = 1e-6 * h
+    for r in np.linspace(0.05, 0.95, 7) * h:
+        dW = (wendland_c2((r + e) ** 2, h) - wendland_c2((r - e) ** 2, h)) / (2 * e)
+        assert wendland_gradient_factor(r, h) * r == pytest.approx(dW, rel=1e-7)
+    assert wendland_c2(h * h, h) == 0.0 and wendland_gradient_factor(1.01 * h, h) == 0.0
 
 
 def spiky(r, h):
@@ -54,15 +71,21 @@ def random_fluid(n=500, seed=1):
     return x, v, mass
 
 
-def density(x, mass, nbr, nn, h, fixed=None):
-    """The density, and the pairs within h with their kernel factors, as the SPH stage makes them."""
+def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed=False):
+    """The density, and the pairs within h with their kernel factors, as the SPH stage
+    makes them (``mixed``: also the pairs of a fixed and a mobile particle)."""
     n, m = len(x), int(nn[len(x)]) - int(nn[0]) + 1
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     grad, lap = np.empty(m), np.empty(m)
     fixed = np.zeros(n, np.int8) if fixed is None else fixed
     nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
-    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, nbr_m, first_m, rho_start)
-    sph_density(x, mass, n, nbr_m, first_m, h, rho_start, rho, near, near_first, grad, lap)
+    wf, wf_first = np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
+    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, wendland, nbr_m, first_m, mixed, wf, wf_first,
+                    rho_start)
+    sph_density(x, mass, n, nbr_m, first_m, h, wendland, morris, rho_start, rho, near,
+                near_first, grad, lap)
+    if mixed:
+        return rho, (near, near_first, grad, lap), (wf, wf_first)
     return rho, (near, near_first, grad, lap)
 
 
@@ -74,10 +97,12 @@ def correction(x, vol, fixed, near, near_first, grad):
     return L
 
 
-def volumes(mass, rho, p):
-    vol, q = np.empty(len(rho)), np.empty(len(rho))
-    sph_volumes(mass, rho, p, len(rho), vol, q)
-    return vol, q
+def volumes(mass, rho, p, slip=None):
+    """V = m / rho, p / rho^2 and the viscous volumes (0 where ``slip``)."""
+    vol, q, vvol = np.empty(len(rho)), np.empty(len(rho)), np.empty(len(rho))
+    slip = np.zeros(len(rho), np.int8) if slip is None else slip
+    sph_volumes(mass, rho, p, slip, len(rho), vol, q, vvol)
+    return vol, q, vvol
 
 
 def test_density_equals_brute_force_sum():
@@ -117,7 +142,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     p = 30.0 * (rho - rho.mean()) + np.random.default_rng(2).normal(0, 5, len(x))
     f = np.empty_like(x)
     for muller in (True, False):
-        sph_forces(x, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
+        sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
                    len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
                    np.zeros((1, 9)), f)
         assert np.abs(f).max() > 1.0
@@ -129,10 +154,11 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nbr2 = np.array([1], dtype=np.uint32)  # the pair (0, 1), once
     nn2 = np.array([0, 1, 1], dtype=np.uint32)
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
-    sph_forces(x2, np.zeros((2, 3)), one, one, one, *volumes(one, one, one), np.zeros(2, np.int8),
-               2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
+    sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
+               np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
-    sph_forces(x2, np.array([[1.0, 0, 0], [0, 0, 0]]), one, one, 0 * one,
+    v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
+    sph_forces(x2, v2, v2, one, one, 0 * one,
                *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
     assert f2[0, 0] < 0 < f2[1, 0]
@@ -144,16 +170,22 @@ def test_lattice_mass_gives_rest_density_on_the_lattice():
     g = np.arange(-3, 4) * dx
     r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
     assert m * sum(poly6(r, h) for r in r2) == pytest.approx(rho0, rel=1e-12)
+    h = 0.026  # Wendland C2 at its usual support
+    m = lattice_mass(rho0, dx, h, "wendland_c2")
+    g = np.arange(-3, 4) * dx
+    r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
+    assert m * sum(wendland_c2(r, h) for r in r2) == pytest.approx(rho0, rel=1e-12)
+    assert 79 <= np.count_nonzero(r2 < h * h) - 1 <= 81  # the neighbours the docs state
 
 
 def test_time_step_is_the_smallest_of_the_three_limits():
     from dd_sph.models.sph import time_step
     h, c, mu, rho0 = 0.02, 20.0, 0.5, 1000.0
     cfl = 0.25 * h / (c + 1.0)
-    visc = 0.125 * h * h * rho0 / mu
+    visc = 0.125 * (h / 2) ** 2 * rho0 / mu  # Morris' limit with the smoothing length h / 2
     force = 0.25 * np.sqrt(h / 50.0)
     assert time_step(h, c, mu, rho0, 50.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(min(cfl, visc, force))
-    assert time_step(h, c, 5000.0, rho0, 0.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(0.125 * h * h * rho0 / 5000.0)
+    assert time_step(h, c, 5000.0, rho0, 0.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(0.125 * (h / 2) ** 2 * rho0 / 5000.0)
     assert time_step(h, c, 0.0, rho0, 1e6, 0.0, 0.25, 0.125, 0.25) == pytest.approx(0.25 * np.sqrt(h / 1e6))
 
 
@@ -174,19 +206,27 @@ def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():
     assert adaptive.dt == pytest.approx(0.25 * h / (c + vmax), rel=1e-14)
 
 
-def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller, rows=None, L=None):
-    """The force equations of dd_sph/forces/sph.py summed over all pairs with numpy:
+def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller, rows=None, L=None,
+                       wendland=False, morris=False, vw=None, slip=None):
+    """The force equations of dd_sph/models/sph.py summed over all pairs with numpy:
     Bonet-Lok L_i (identity where fixed or det A_i < 0.1), then, over the pairs not both fixed,
-    F_i = m_i g + sum_j [m_i m_j (P_ij + Pi_ij) s_ij (L_i + L_j)/2 d_ij + mu V_i V_j lapW (v_j - v_i)]
+    F_i = m_i g + sum_j [m_i m_j (P_ij + Pi_ij) s_ij (L_i + L_j)/2 d_ij + mu V~_i V~_j lap_ij (w_j - w_i)]
     with d = x_i - x_j, -grad W = s d, P_ij = p_i/rho_i^2 + p_j/rho_j^2 (Monaghan) or
-    (p_i + p_j) / (2 rho_i rho_j) (Müller), Pi_ij = -alpha c mu_ij / rho_bar for approaching pairs.
+    (p_i + p_j) / (2 rho_i rho_j) (Müller), Pi_ij = -alpha c mu_ij / rho_bar for approaching pairs,
+    lap_ij Müller's viscosity Laplacian or Morris' -2 d . grad W / (r^2 + 0.01 (h/2)^2), the
+    viscous velocities w = ``vw`` (default v) and V~ = V but 0 where ``slip``.
     ``rows``: only those F_i (against every j), with the given ``L`` (n, 3, 3) of every j."""
     rows = np.arange(len(x)) if rows is None else rows
+    vw = v if vw is None else vw
+    slip = np.zeros(len(x), bool) if slip is None else slip.astype(bool)
+    d, r2, inside, s, lap = pair_terms(x, h, rows, wendland)
     if L is None:
-        L = brute_force_correction(x, mass / rho, fixed, h, np.arange(len(x)))
-    d, r2, inside, s, lap = pair_terms(x, h, rows)
+        L = brute_force_correction(x, mass / rho, fixed, h, np.arange(len(x)), wendland)
+    if morris:
+        lap = 2 * s * r2 / (r2 + 0.01 * (h / 2) ** 2)
     moves = inside & ~(fixed[rows, None].astype(bool) & fixed[None, :].astype(bool))
     vol = mass / rho
+    vvol = np.where(slip, 0.0, vol)
     mm = mass[rows, None] * mass[None, :]
     if muller:
         P = (p[rows, None] + p[None, :]) / (2 * rho[rows, None] * rho[None, :])
@@ -198,45 +238,54 @@ def brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller, ro
     mu_ij = hs * vr / (r2 + 0.01 * hs * hs)
     Pi = np.where(vr < 0, -alpha * c * mu_ij / (0.5 * (rho[rows, None] + rho[None, :])), 0.0)
     e = 0.5 * np.einsum("ijab,ijb->ija", L[rows][:, None] + L[None, :], d)
-    f = (mm * (P + Pi) * s)[..., None] * e - (mu * vol[rows, None] * vol[None, :] * lap)[..., None] * dv
+    dw = vw[rows, None, :] - vw[None, :, :]
+    f = (mm * (P + Pi) * s)[..., None] * e - (mu * vvol[rows, None] * vvol[None, :] * lap)[..., None] * dw
     f *= moves[..., None]  # two fixed particles: no force (a wall's F is the fluid's on it)
     return f.sum(1) + np.where(fixed[rows, None] == 1, 0.0, mass[rows, None] * g)
 
 
-def pair_terms(x, h, rows):
-    """d = x_i - x_j, r^2, 0 < r < h, the spiky factor s (-grad W = s d) and lap W, rows i."""
+def pair_terms(x, h, rows, wendland=False):
+    """d = x_i - x_j, r^2, 0 < r < h, the gradient factor s (-grad W = s d: spiky or
+    Wendland C2) and Müller's lap W, rows i."""
     d = x[rows, None, :] - x[None, :, :]
     r2 = (d ** 2).sum(-1)
     inside = (r2 < h * h) & (r2 > 0)
     r = np.sqrt(np.where(inside, r2, 1.0))
+    if wendland:
+        return (d, r2, inside, np.where(inside, 210 / (np.pi * h ** 5) * (1 - r / h) ** 3, 0.0),
+                np.zeros_like(r))
     cg = 45 / (np.pi * h ** 6)
     return (d, r2, inside, np.where(inside, cg * (h - r) ** 2 / r, 0.0),
             np.where(inside, cg * (h - r), 0.0))
 
 
-def brute_force_correction(x, vol, fixed, h, rows):
+def brute_force_correction(x, vol, fixed, h, rows, wendland=False):
     """Bonet-Lok L_i = A_i^-1, A_i = sum_j V_j s_ij d (x) d over the pairs not both fixed
     (identity where i is fixed or det A_i < 0.1), for ``rows``, as (len(rows), 3, 3)."""
-    d, _, inside, s, _ = pair_terms(x, h, rows)
+    d, _, inside, s, _ = pair_terms(x, h, rows, wendland)
     moves = inside & ~(fixed[rows, None].astype(bool) & fixed[None, :].astype(bool))
     A = np.einsum("j,ij,ija,ijb->iab", vol, s * moves, d, d)
     return np.array([np.eye(3) if fixed[i] or np.linalg.det(a) < 0.1 else np.linalg.inv(a)
                      for i, a in zip(rows, A)])
 
 
-@pytest.mark.parametrize("muller", [False, True])
-def test_forces_equal_a_brute_force_sum_of_the_equations(muller):
+@pytest.mark.parametrize("muller, wendland, morris", [(False, False, False), (True, False, False),
+                                                      (False, False, True), (False, True, True)])
+def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morris):
     x, v, mass = random_fluid(600, seed=5)
     h, mu, alpha, c, g = 0.45, 0.3, 0.4, 12.0, np.array([0.0, -9.81, 0.0])
     fixed = (x[:, 1] < 0.3).astype(np.int8)  # a floor of fixed particles
+    slip = (fixed == 1) & (x[:, 0] < 0.5)  # part of it free-slip
+    vw = v + np.where(fixed[:, None] == 1, 0.7, 0.0)  # walls show the viscous term their own
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    rho, pairs = density(x, mass, nbr, nn, h, fixed)
+    rho, pairs = density(x, mass, nbr, nn, h, fixed, wendland, morris)
     p = 30.0 * (rho - rho.mean())
-    vol, q = volumes(mass, rho, p)
+    vol, q, vvol = volumes(mass, rho, p, slip.astype(np.int8))
     L = correction(x, vol, fixed, *pairs[:3])
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
-    sph_forces(x, v, mass, rho, p, vol, q, fixed, len(x), *pairs, h, mu, g, muller, alpha, c,
-               True, L, f)
-    expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller)
+    sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, g, muller,
+               alpha, c, True, L, f)
+    expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
+                                wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())

@@ -300,7 +300,7 @@ def read_restart(comm, path, model, natoms, box):
     that only rank 0 can see (a node-local path) restarts, and a damaged one stops every
     rank at once with the same message. Its box and particle count must be the job's."""
     def read():
-        state = read_checkpoint(path, model.name, model.extra_fields())
+        state = read_checkpoint(path, model.name, model.saved_fields())
         check_matches(state, path, natoms, box)
         return state
 
@@ -317,7 +317,7 @@ def restart_arrays(state, model, path):
     arrays = state["particles"]
     model.check_restart(arrays, path)
     return (arrays["x"], arrays["v"], arrays["type"], arrays["mass"],
-            {k: arrays[k] for k in model.fields})
+            {k: arrays[k] for k in model.saved_fields()})
 
 
 def check_matches(state, path, natoms, box):

@@ -33,7 +33,7 @@ def _describe_checkpoint(path):
         from ..models import REGISTRY
         if law not in REGISTRY:
             raise UserError(f"checkpoint {path} holds a system of the unknown law {law!r}")
-        return REGISTRY[law].extra_fields()
+        return REGISTRY[law].saved_fields()
 
     a = load_checkpoint(path, fields_of)
     lines = [f"{path}: dd_sph checkpoint of a {a['law']} system (checksums and values verified)",

@@ -6,7 +6,8 @@ class states
 
     name          the job table that selects it (``[lj]``, ``[sph]``, ``[granular]``)
     fields        per-particle arrays beyond the base ones (id, type, x, v, f, mass):
-                  dtype, trailing shape, H5MD element name and unit (None: not written)
+                  dtype, trailing shape, H5MD element name and unit (None: not written),
+                  whether checkpoints hold it
     forward       the fields the halo refreshes at every step between list builds
                   (at a build every field is copied to the ghosts)
     newton        the list holds each local-ghost pair once over all ranks, in the row
@@ -33,12 +34,14 @@ SI_BASE_UNITS = {"position": "m", "velocity": "m s-1", "mass": "kg", "time": "s"
 @dataclass(frozen=True)
 class Field:
     """A per-particle array: dtype and trailing shape; ``h5md`` names its trajectory
-    element (None: kept in checkpoints only), ``unit`` its SI unit."""
+    element (None: kept in checkpoints only), ``unit`` its SI unit. A field that is not
+    ``saved`` is left out of checkpoints: the model sets it again at every start."""
 
     dtype: type
     shape: tuple = ()
     h5md: str | None = None
     unit: str | None = None
+    saved: bool = True
 
 
 @dataclass(frozen=True)
@@ -154,6 +157,11 @@ class Model:
     def extra_fields(cls):
         """``{name: (dtype, trailing shape)}`` of the model's per-particle arrays."""
         return {k: (f.dtype, f.shape) for k, f in cls.fields.items()}
+
+    @classmethod
+    def saved_fields(cls):
+        """``{name: (dtype, trailing shape)}`` of the model's fields that checkpoints hold."""
+        return {k: (f.dtype, f.shape) for k, f in cls.fields.items() if f.saved}
 
     @classmethod
     def elements(cls):

@@ -36,6 +36,13 @@ mu_ij = h_s v_ij . r_ij / (r_ij^2 + 0.01 h_s^2), h_s = h / 2, for approaching pa
 removes it.
 Fixed (wall) particles take part in density and pressure; they feel no gravity and
 the integrator does not move them.
+
+Options for viscous flow: ``viscosity = "morris"``, the laminar operator of Morris, Fox
+& Zhu (1997), F_i^v = sum_j m_i m_j (mu_i + mu_j) r_ij . grad W_ij / (rho_i rho_j
+(r_ij^2 + 0.01 h_s^2)) v_ij, divided by its lattice factor (:func:`morris_lattice_factor`);
+``walls.model = "adami"``, the wall boundary condition of Adami, Hu & Adams (2012)
+(:mod:`dd_sph.models.sph_walls`: pressure extrapolated from the fluid, no-slip or
+free-slip, moving walls); ``kernel = "wendland_c2"`` (:mod:`dd_sph.kernels.smoothing`).
 """
 import math
 
@@ -43,81 +50,46 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..config import FACES, DamBreakConfig, FluidConfig, SPHConfig, WallsConfig, check_blocks
+from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig, WallsConfig,
+                      check_blocks)
 from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
+from ..kernels.smoothing import FUSED, density_norm, kernel_value
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
+from .sph_walls import SUMS, set_wall_motion, sph_wall_state, sph_wall_sums
 
 
 EOS_KINDS = ("linear", "tait")
 
-# The pair loops let the compiler fuse a * b + c into one FMA instruction (LLVM's
-# ``contract``, which GCC applies by default where the CPU has FMA). It rounds once
-# instead of twice, so a sum changes in its last bits, never more; nothing is
-# reordered, approximated or assumed finite, and each pair term is still formed once and
-# added to both particles with opposite signs. Measured on the dam break at h = 2.6 dx:
-# density 10 %, correction sums 19 %, forces 13 % faster. (The LJ pair loop gains
-# nothing from it and keeps plain rounding.)
-FUSED = {"contract"}
-
-
-@njit(inline="always")
-def _poly6(r2, h2, c):
-    """c (h^2 - r^2)^3 inside the support, c = 315 / (64 pi h^9)."""
-    return c * (h2 - r2) ** 3 if r2 < h2 else 0.0
-
-
-@njit(inline="always")
-def _spiky_gradient(r, h, c):
-    """grad W = value * r_vec with value = -c (h - r)^2 / r, c = 45 / (pi h^6)."""
-    return -c * (h - r) ** 2 / r if 0.0 < r < h else 0.0
-
-
-@njit(inline="always")
-def _viscosity_laplacian(r, h, c):
-    """c (h - r) inside the support, c = 45 / (pi h^6)."""
-    return c * (h - r) if r < h else 0.0
-
 
 @njit(cache=True, error_model="numpy")
-def poly6(r2, h):
-    return _poly6(r2, h * h, 315.0 / (64.0 * math.pi * h ** 9))
-
-
-@njit(cache=True, error_model="numpy")
-def spiky_gradient_factor(r, h):
-    """grad W = factor * r_vec, i.e. factor = -45 / (pi h^6) (h - r)^2 / r."""
-    return _spiky_gradient(r, h, 45.0 / (math.pi * h ** 6))
-
-
-@njit(cache=True, error_model="numpy")
-def viscosity_laplacian(r, h):
-    return _viscosity_laplacian(r, h, 45.0 / (math.pi * h ** 6))
-
-
-@njit(cache=True, error_model="numpy")
-def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_start):
+def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, first_m, keep_mixed,
+                    mixed, mixed_first, rho_start):
     """Once per list build: split off the pairs of two fixed particles, whose distance
     never changes. Their density terms are summed here, with each local's own term,
     into ``rho_start`` (rho_start_i = m_i W(0) + sum_{j, i and j fixed} m_j W(r_ij)); the
     other pairs are copied, row by row, to ``nbr_m`` (row i's are
-    ``nbr_m[first_m[i]:first_m[i + 1]]``), the list the density pass of every step walks.
+    ``nbr_m[first_m[i]:first_m[i + 1]]``), the list the density pass of every step walks,
+    and with ``keep_mixed`` those of a fixed and a mobile particle also to ``mixed`` (rows
+    ``mixed_first``), the pairs the wall boundary condition sums over.
     A wall thus costs its density, forces and gradient sums only where fluid is near
     (the pairs of two fixed particles would only move what never moves).
     ``rho_start`` has a row for every ``j``: the ghost rows gather the ghosts' share,
     which the caller adds to their owners (``reverse``; the list holds each local-ghost
     pair once)."""
-    h2 = h * h
-    c = 315.0 / (64.0 * math.pi * h ** 9)
+    c = density_norm(h, wendland)
     for i in range(nlocal):
-        rho_start[i] = mass[i] * _poly6(0.0, h2, c)
+        rho_start[i] = mass[i] * kernel_value(0.0, h, c, wendland)
     for i in range(nlocal, len(rho_start)):
         rho_start[i] = 0.0
     m = 0
+    mm = 0
     for i in range(nlocal):
         first_m[i] = m
+        if keep_mixed:
+            mixed_first[i] = mm
         xi, yi, zi, mi, wall = x[i, 0], x[i, 1], x[i, 2], mass[i], fixed[i] != 0
         acc = 0.0
         for k in range(first[i], first[i + 1]):
@@ -126,27 +98,36 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, nbr_m, first_m, rho_s
                 dx = xi - x[j, 0]
                 dy = yi - x[j, 1]
                 dz = zi - x[j, 2]
-                w = _poly6(dx * dx + dy * dy + dz * dz, h2, c)
+                w = kernel_value(dx * dx + dy * dy + dz * dz, h, c, wendland)
                 acc += mass[j] * w
                 rho_start[j] += mi * w
             else:
                 nbr_m[m] = j
                 m += 1
+                if keep_mixed and (wall or fixed[j] != 0):
+                    mixed[mm] = j
+                    mm += 1
         rho_start[i] += acc
     first_m[nlocal] = m
+    if keep_mixed:
+        mixed_first[nlocal] = mm
 
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, grad, lap):
+def sph_density(x, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho, near,
+                near_first, grad, lap):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
 
     It also writes the pairs with 0 < r_ij < h, row by row, to ``near`` (row i's are
-    ``near[near_first[i]:near_first[i + 1]]``), with their spiky gradient factor
-    ``grad`` (-grad W = grad * (x_i - x_j)) and viscosity Laplacian ``lap``, so that the
-    later pair loops of the step visit only those (the Verlet list also holds the
-    skin's pairs, half of it) and take no square root.
+    ``near[near_first[i]:near_first[i + 1]]``), with their gradient factor ``grad``
+    (-grad W = grad * (x_i - x_j): spiky, or Wendland C2 with ``wendland``) and viscous
+    factor ``lap``, so that the later pair loops of the step visit only those (the Verlet
+    list also holds the skin's pairs, half of it) and take no square root. ``lap`` is
+    Müller's viscosity Laplacian, or with ``morris`` the factor of Morris, Fox & Zhu
+    (1997), -2 r . grad W / (r^2 + 0.01 h_s^2) = 2 grad r^2 / (r^2 + 0.01 h_s^2)
+    (h_s = h / 2), so that both viscous forces are mu V_i V_j lap (v_j - v_i).
     ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
     ghost row gathers the ghost's share, which the caller adds to its owner (``reverse``).
     The loop has no branch on the distance, which half of the list's pairs would
@@ -156,8 +137,10 @@ def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first
     As in every pair loop here, row i's values are read into locals once: the stores
     to row j could alias them, so the compiler would otherwise reload them per pair."""
     h2 = h * h
-    c = 315.0 / (64.0 * math.pi * h ** 9)
-    cg = 45.0 / (math.pi * h ** 6)
+    c = density_norm(h, wendland)
+    cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
+    inv_h = 1.0 / h
+    eps2 = 0.0025 * h2  # 0.01 h_s^2
     for i in range(nlocal):
         rho[i] = rho_start[i]
     for i in range(nlocal, len(rho)):
@@ -173,15 +156,26 @@ def sph_density(x, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
-            e = max(h2 - r2, 0.0)
-            w = c * e * e * e
+            r = math.sqrt(r2)
+            if wendland:
+                e = max(1.0 - r * inv_h, 0.0)
+                e3 = e * e * e
+                w = c * e3 * e * (1.0 + 4.0 * r * inv_h)
+                s = cg * e3
+                visc = 0.0
+            else:
+                e = max(h2 - r2, 0.0)
+                w = c * e * e * e
+                u = h - r
+                s = cg * u * u / r
+                visc = cg * u
+            if morris:
+                visc = 2.0 * s * r2 / (r2 + eps2)
             acc += mass[j] * w
             rho[j] += mi * w
-            r = math.sqrt(r2)
-            u = h - r
             near[m] = j
-            grad[m] = cg * u * u / r
-            lap[m] = cg * u
+            grad[m] = s
+            lap[m] = visc
             m += (r2 < h2) & (r2 > 0.0)
         rho[i] += acc
     near_first[nlocal] = m
@@ -199,12 +193,15 @@ def sph_pressure(rho, n, rho0, k, tait, clamp, p):
 
 
 @njit(cache=True, error_model="numpy")
-def sph_volumes(mass, rho, p, n, vol, q):
+def sph_volumes(mass, rho, p, slip, n, vol, q, vvol):
     """Per particle, so that no pair loop divides by a density: the volume
-    V_i = m_i / rho_i and q_i = p_i / rho_i^2, for the first ``n`` rows (ghosts too)."""
+    V_i = m_i / rho_i, q_i = p_i / rho_i^2 and the volume the viscous term sees, V_i but
+    0 for a free-slip wall particle (``slip``), which exerts no shear (Adami, Hu & Adams
+    2012), for the first ``n`` rows (ghosts too)."""
     for i in range(n):
         vol[i] = mass[i] / rho[i]
         q[i] = p[i] / (rho[i] * rho[i])
+        vvol[i] = 0.0 if slip[i] else vol[i]
 
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
@@ -280,8 +277,8 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad, lap, h, mu,
-               gravity, muller, alpha, c, correct, L, f):
+def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, grad, lap,
+               h, mu, gravity, muller, alpha, c, correct, L, f):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -294,6 +291,9 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
     momentum is kept). ``near``, ``grad``, ``lap``: the pairs within the support and
     their kernel factors, from :func:`sph_density`, which leaves out the pairs of two
     fixed particles: a fixed particle's F is the force of the mobile ones on it.
+    The viscous term mu V_i V_j lap (v_j - v_i) takes the velocities ``vw`` and volumes
+    ``vvol`` (:func:`sph_volumes`): a wall particle shows the fluid the velocity of the
+    wall boundary condition (``v`` itself without one).
     """
     hs = 0.5 * h  # smoothing length: half the support
     eps2 = 0.01 * hs * hs
@@ -310,7 +310,8 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
         mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
-        mu_vi, hv_i = mu * vol[i], 0.5 * vol[i]
+        mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
+        ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
         if correct:
             l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
         fx = 0.0
@@ -338,7 +339,7 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
                 r2 = dx * dx + dy * dy + dz * dz
                 pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
             fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
-            fv = mu_vi * vol[j] * lap[k]  # along v_j - v_i
+            fv = mu_vi * vvol[j] * lap[k]  # along v_j - v_i (the viscous velocities)
             ex, ey, ez = dx, dy, dz
             if correct:  # L is symmetric: six of its nine entries
                 sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
@@ -346,9 +347,9 @@ def sph_forces(x, v, mass, rho, p, vol, q, fixed, nlocal, near, near_first, grad
                 ex = sxx * dx + sxy * dy + sxz * dz
                 ey = sxy * dx + syy * dy + syz * dz
                 ez = sxz * dx + syz * dy + szz * dz
-            gx = fp * ex - fv * du
-            gy = fp * ey - fv * dv
-            gz = fp * ez - fv * dw
+            gx = fp * ex - fv * (ai - vw[j, 0])
+            gy = fp * ey - fv * (bi - vw[j, 1])
+            gz = fp * ez - fv * (ci - vw[j, 2])
             fx += gx
             fy += gy
             fz += gz
@@ -374,23 +375,54 @@ def sph_speeds(f, v, mass, fixed, nlocal):
     return amax, vmax
 
 
-def lattice_mass(rho0, dx, h):
+def lattice_mass(rho0, dx, h, kernel="poly6_spiky"):
     """Particle mass that makes the summation density of a simple-cubic lattice of
-    spacing ``dx`` exactly ``rho0`` (m = rho0 / sum_j W(r_j)); for h = 2 dx it is
-    0.99 rho0 dx^3, so the fluid starts at rest instead of 1 % compressed."""
+    spacing ``dx`` exactly ``rho0`` (m = rho0 / sum_j W(r_j)); for poly6 at h = 2 dx it
+    is 0.99 rho0 dx^3, so the fluid starts at rest instead of 1 % compressed."""
     n = int(np.ceil(h / dx)) + 1
     g = np.arange(-n, n + 1) * dx
     r2 = (g[:, None, None] ** 2 + g[None, :, None] ** 2 + g[None, None, :] ** 2).ravel()
     r2 = r2[r2 < h * h]
-    return rho0 / float(np.sum(315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3))
+    if kernel == "wendland_c2":
+        q = np.sqrt(r2) / h
+        w = 21.0 / (2.0 * np.pi * h ** 3) * (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+    else:
+        w = 315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3
+    return rho0 / float(np.sum(w))
+
+
+def morris_lattice_factor(dx, h, kernel):
+    """lambda = sum_j V lap_j y_j^2 / 2 over a simple-cubic lattice of spacing ``dx``
+    (V = 1 / sum_j W_j, as :func:`lattice_mass` makes it): the Morris operator's
+    Laplacian of y^2, whose exact value is 2, over 2. The lattice sum falls short of the
+    integral (6 % for poly6/spiky at h = 2 dx, 4 % for Wendland C2 at h = 2.6 dx, the
+    0.01 h_s^2 of the denominator included), so the viscous force is divided by lambda,
+    as the lattice mass makes the summation density exact on the lattice."""
+    n = int(np.ceil(h / dx)) + 1
+    g = np.arange(-n, n + 1) * dx
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    r2 = (grid ** 2).sum(axis=1)
+    inside = r2 < h * h
+    grid, r2 = grid[inside], r2[inside]
+    r = np.sqrt(r2)
+    if kernel == "wendland_c2":
+        w = 21.0 / (2.0 * np.pi * h ** 3) * (1.0 - r / h) ** 4 * (1.0 + 4.0 * r / h)
+        s = 210.0 / (np.pi * h ** 5) * (1.0 - r / h) ** 3
+    else:
+        w = 315.0 / (64.0 * np.pi * h ** 9) * (h * h - r2) ** 3
+        s = 45.0 / (np.pi * h ** 6) * (h - r) ** 2 / np.where(r > 0, r, 1.0)
+    lap = np.where(r2 > 0, 2.0 * s * r2 / (r2 + 0.0025 * h * h), 0.0)
+    return float(np.sum(lap * grid[:, 1] ** 2) / np.sum(w)) / 2.0
 
 
 def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
-    """dt = min(cfl h / (c + vmax), visc h^2 rho0 / mu, force sqrt(h / amax))
-    (Monaghan 1992 and Morris et al. 1997, with h the support radius)."""
+    """dt = min(cfl h / (c + vmax), visc h_s^2 rho0 / mu, force sqrt(h / amax))
+    (Monaghan 1992 and Morris et al. 1997), h the support radius and h_s = h / 2 the
+    smoothing length of Morris' viscous limit: at visc h^2 rho0 / mu, 4 times longer,
+    a Poiseuille flow at h = 2 dx grows a particle-scale oscillation within 100 steps."""
     dt = cfl * h / (c + vmax)
     if mu > 0.0:
-        dt = min(dt, visc * h * h * rho0 / mu)
+        dt = min(dt, visc * 0.25 * h * h * rho0 / mu)
     if amax > 0.0:
         dt = min(dt, force * math.sqrt(h / amax))
     return dt
@@ -407,7 +439,9 @@ class SPH(Model):
     wall_species = 1
     fields = {"rho": Field(np.float64, (), "density", "kg m-3"),
               "p": Field(np.float64, (), "pressure", "Pa"),
-              "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,))}
+              "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,)),
+              # a free-slip wall particle; the velocity a particle shows the viscous term
+              "slip": Field(np.int8, (), saved=False), "vw": Field(np.float64, (3,), saved=False)}
     forward = ("x", "v")  # the viscous term needs the ghosts' velocities
     newton = True
     columns = (Column("dt", "Dt", ".4g"), Column("ke", "KinEng", ".8g"),
@@ -420,13 +454,13 @@ class SPH(Model):
                    Observable("density_max", "rho_max"), Observable("pressure_max", "p_max", "Pa"))
     default_dt = 0.0  # adaptive: the first force computation sets dt
     tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig,
-              "dam_break": DamBreakConfig}
+              "dam_break": DamBreakConfig, "channel": ChannelConfig}
     needs = {"fluid": "[sph] needs [fluid] with dx and [[fluid.blocks]]"}
     job = "SPH"
     box_need = "an SPH job needs the tank's inner size"
     setup_bytes_per_particle = 370
-    run_bytes_per_particle = 300
-    bytes_per_pair = 24  # (it keeps three more lists: about 1000 bytes at h = 2 dx)
+    run_bytes_per_particle = 400  # (with the Adami walls' sums, 64 bytes a row)
+    bytes_per_pair = 28  # (it keeps four more lists: about 1100 bytes at h = 2 dx)
     wall_site_bytes = 64  # a site of the outer box while the walls are cut from it
 
     # ---------------------------------------------------------------- the job file
@@ -466,6 +500,36 @@ class SPH(Model):
             if b.periodic["xyz".index(face[0])]:
                 raise ConfigError(f"walls.open = {face!r} has no effect: box.periodic makes "
                                   f"{face[0]} periodic, so there is no wall to open")
+        for key, faces in (("walls.free_slip", w.free_slip),
+                           ("walls.moving", [m.face for m in w.moving])):
+            for face in faces:
+                if b.periodic["xyz".index(face[0])]:
+                    raise ConfigError(f"{key} names {face!r}, but box.periodic makes {face[0]} "
+                                      "periodic: there is no wall at that face")
+        cls._validate_channel(cfg)
+
+    @staticmethod
+    def _validate_channel(cfg):
+        """A channel flow runs along a periodic x between no-slip walls at y- and y+."""
+        flow, w, b = cfg.channel.flow, cfg.walls, cfg.box
+        if flow == "none":
+            return
+        need = f"channel.flow = {flow!r} needs"
+        if not b.periodic[0] or b.periodic[1]:
+            raise ConfigError(f"{need} box.periodic = [true, false, ...]: the flow runs along a "
+                              "periodic x between walls at y- and y+")
+        for face in ("y-", "y+"):
+            if face in w.open or face in w.free_slip:
+                raise ConfigError(f"{need} a no-slip wall at {face}")
+        moving = {m.face: m.velocity for m in w.moving}
+        if flow == "poiseuille" and (moving or cfg.sph.gravity[0] == 0.0
+                                     or any(cfg.sph.gravity[1:])):
+            raise ConfigError(f"{need} walls at rest and sph.gravity = [F, 0, 0], F != 0 (the "
+                              "body force that drives it)")
+        if flow == "couette" and (set(moving) != {"y+"} or moving["y+"][0] == 0.0
+                                  or moving["y+"][2] != 0.0 or any(cfg.sph.gravity)):
+            raise ConfigError(f"{need} one [[walls.moving]] with face = \"y+\" and velocity = "
+                              "[U, 0, 0], U != 0, and sph.gravity = [0, 0, 0]")
 
     @classmethod
     def idle(cls, cfg, add):
@@ -513,12 +577,20 @@ class SPH(Model):
         self.tait = s.eos == "tait"
         self.clamp = s.clamp_negative
         self.muller = s.pressure == "muller"
+        self.wendland = s.kernel == "wendland_c2"
+        self.morris = s.viscosity == "morris"
+        # the viscous force's mu: Morris' operator made exact on the lattice
+        self.mu_pairs = (s.mu / morris_lattice_factor(cfg.fluid.dx, self.h, s.kernel)
+                         if self.morris else s.mu)
+        self.adami = cfg.walls.model == "adami"
         self.alpha = s.alpha
         self.correct = s.gradient_correction
         self.gravity_ramp = s.gravity_ramp
         self.gravity = np.array(s.gravity, dtype=np.float64)
         self.dt_factors = (s.cfl, s.viscous, s.force)
         self.column_width = cfg.dam_break.column_width
+        self.channel = cfg.channel.flow
+        self.interior_y0, self.interior_height = cfg.box.origin[1], cfg.box.edges[1]
         self.dx = cfg.fluid.dx
         self.walls = cfg.walls
         # the list without the pairs of two fixed particles and the density's start values
@@ -526,6 +598,9 @@ class SPH(Model):
         # factors (sph_density)
         self._nbr = np.empty(0, dtype=np.int32)
         self._first = np.empty(0, dtype=np.int64)
+        self._mixed = np.empty(0, dtype=np.int32)  # the pairs of a wall and a fluid particle
+        self._mixed_first = np.empty(0, dtype=np.int64)
+        self._S = np.empty((0, SUMS))  # their sums per wall particle, ghosts included
         self._rho_start = np.empty(0)
         self._near = np.empty(0, dtype=np.int32)
         self._grad = np.empty(0)
@@ -533,6 +608,7 @@ class SPH(Model):
         self._near_first = np.empty(0, dtype=np.int64)
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
+        self._vvol = np.empty(0)  # the viscous term's volumes: 0 for free-slip walls
         self._A = np.empty((0, 6))  # the gradient correction's matrices, ghosts included
 
     def gravity_at(self, t):
@@ -550,20 +626,27 @@ class SPH(Model):
         n, nt = p.n_local, p.n_total
         if len(self._nbr) < len(nbr):  # grown with the Verlet list's storage, never per step
             self._nbr = np.empty(len(nbr), dtype=nbr.dtype)
+            if self.adami:
+                self._mixed = np.empty(len(nbr), dtype=nbr.dtype)
             self._near = np.empty(len(nbr) + 1, dtype=nbr.dtype)
             self._grad = np.empty(len(nbr) + 1)
             self._lap = np.empty(len(nbr) + 1)
         if len(self._first) < n + 1:
             self._first = np.empty(n + 1, dtype=first.dtype)
+            if self.adami:
+                self._mixed_first = np.empty(n + 1, dtype=np.int64)
             self._near_first = np.empty(n + 1, dtype=np.int64)
         if len(self._rho_start) < nt:  # rows for the ghosts too, as the particles have
             self._rho_start = np.empty(len(p.x))
             self._vol = np.empty(len(p.x))
             self._q = np.empty(len(p.x))
+            self._vvol = np.empty(len(p.x))
             self._A = np.empty((len(p.x), 6))
+            if self.adami:
+                self._S = np.empty((len(p.x), SUMS))
         rho_start = self._rho_start[:nt]
-        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self._nbr, self._first,
-                        rho_start)
+        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self.wendland, self._nbr,
+                        self._first, self.adami, self._mixed, self._mixed_first, rho_start)
         ghosts.reverse((rho_start,))
 
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
@@ -574,21 +657,31 @@ class SPH(Model):
         is used. Returns this rank's largest |a| and |v| (mobile particles)."""
         n, nt = p.n_local, p.n_total
         near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
-        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self._rho_start, p.rho[:nt],
-                    near, near_first, grad, lap)
+        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self.wendland, self.morris,
+                    self._rho_start, p.rho[:nt], near, near_first, grad, lap)
         ghosts.reverse((p.rho,))
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         ghosts.forward(("rho", "p"))
-        sph_volumes(p.mass, p.rho, p.p, nt, self._vol, self._q)
+        gravity = self.gravity_at(t)
+        if self.adami:  # the walls' pressure, density and velocity from the fluid near them
+            S = self._S[:nt]
+            sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, self._mixed, self._mixed_first,
+                          self.h, self.wendland, S)
+            ghosts.reverse((S,))
+            sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
+                           self.clamp, p.p, p.rho, p.vw)
+            ghosts.forward(("rho", "p", "vw"))
+        sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct:
             A = self._A[:nt]
             sph_correction_sums(p.x, self._vol, n, near, near_first, grad, A)
             ghosts.reverse((A,))
             sph_correction_inverse(A, p.fixed, n, p.L)
             ghosts.forward(("L",))
-        sph_forces(p.x, p.v, p.mass, p.rho, p.p, self._vol, self._q, p.fixed, n, near,
-                   near_first, grad, lap, self.h, self.mu, self.gravity_at(t), self.muller,
-                   self.alpha, self.c, self.correct, p.L, p.f[:nt])
+        sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
+                   self._q, self._vvol, p.fixed, n, near, near_first, grad, lap, self.h,
+                   self.mu_pairs, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
+                   p.f[:nt])
         ghosts.reverse((p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})
@@ -613,11 +706,15 @@ class SPH(Model):
         walls = np.vstack([walls] + [setups.cubic_block(o.lo, o.hi, f.dx) for o in w.obstacles])
         x = np.vstack([fluid, walls])
         fixed = np.r_[np.zeros(len(fluid), np.int8), np.ones(len(walls), np.int8)]
-        mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.h))
+        mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.h, cfg.sph.kernel))
         self.n_fluid = len(fluid)
         return Initial(Box(lo, hi, tank.periodic), tank, x, np.zeros_like(x), mass,
                        fixed.astype(np.int32),  # species: 0 fluid, 1 wall
                        {"fixed": fixed, "rho": np.full(len(x), cfg.sph.rho0)})
+
+    def start(self, sim, restarted):
+        """The walls' prescribed velocities and free-slip flags, from the job file."""
+        set_wall_motion(sim.p, sim.p.n_local, sim.interior, self.walls)
 
     def integrator(self, cfg, comm):
         return SymplecticEuler("fixed", adaptive=cfg.integrator.dt is None)
@@ -636,7 +733,9 @@ class SPH(Model):
         xmax, rho_max, p_max = sim.comm.max_array(local)
         pe_local = gravitational_energy(p.mass[:n][mobile], p.x[:n][mobile], self.gravity,
                                         sim.interior)
-        ke, pe, psum = sim.comm.sum_array(np.array([kinetic_energy(p.v, p.mass, n), pe_local,
+        moving = np.ascontiguousarray(p.v[:n][mobile])  # (the walls' motion is prescribed)
+        ke_local = kinetic_energy(moving, p.mass[:n][mobile], len(moving))
+        ke, pe, psum = sim.comm.sum_array(np.array([ke_local, pe_local,
                                                     float(p.p[:n][mobile].sum())]))
         return {"dt": sim.dt, "ke": ke, "pe": pe, "etotal": ke + pe,
                 "p_mean": psum / max(self.n_fluid, 1),
@@ -644,7 +743,13 @@ class SPH(Model):
                 "rho_max": rho_max / self.rho0, "p_max": p_max}
 
     def end_of_run(self, out, folder, rows):
-        """The surge front against Martin & Moyce (1952), with ``dam_break.column_width``."""
+        """The surge front against Martin & Moyce (1952), with ``dam_break.column_width``;
+        a channel flow's profiles against Morris et al. (1997), with ``channel.flow``."""
+        if self.channel != "none" and folder is not None:
+            from ..channel import report_channel
+            drive = self.gravity[0] if self.channel == "poiseuille" else self.walls.moving[0].velocity[0]
+            report_channel(out, folder, self.channel, drive, self.mu / self.rho0,
+                           self.interior_height, self.interior_y0, self.dx)
         if self.column_width > 0:
             from ..dam_break import report_front
             t, x = rows("time", "front")

@@ -1,0 +1,123 @@
+"""The generalized wall boundary condition of Adami, Hu & Adams (2012), J. Comput. Phys.
+231, 7057, for the SPH model's wall particles.
+
+A wall particle w takes the pressure the fluid f near it extrapolates to its place,
+with the body force g (eq. 27; a wall that moves at constant velocity has no
+acceleration of its own):
+
+    p_w = (sum_f p_f W_wf + g . sum_f rho_f (x_w - x_f) W_wf) / sum_f W_wf
+
+and the density of the equation of state at p_w; for the viscous term it shows the
+fluid the velocity (eqs. 22, 23)
+
+    v~_w = 2 u_w - sum_f v_f W_wf / sum_f W_wf
+
+(u_w the wall's prescribed velocity), which makes the velocity zero relative to the
+wall at its surface: the no-slip condition. A free-slip wall takes no part in the
+viscous term. A wall particle without fluid in its support gets p = 0, rho = rho0 and
+v~ = u_w. The sums run over the pairs of a wall and a fluid particle within the
+support; in a half list each pair is held once over all ranks, so the caller adds the
+ghost rows' share to their owners (``reverse``) between :func:`sph_wall_sums` and
+:func:`sph_wall_state`.
+"""
+import numpy as np
+from numba import njit
+
+from ..kernels.smoothing import FUSED, density_norm, kernel_value
+
+SUMS = 8  # sum W, sum p W, sum rho W (x_w - x_f) (3), sum v W (3)
+
+
+@njit(cache=True, error_model="numpy", fastmath=FUSED)
+def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S):
+    """S_w = (sum_f W_wf, sum_f p_f W_wf, sum_f rho_f W_wf (x_w - x_f), sum_f v_f W_wf) over
+    the pairs of a wall and a fluid particle (``mixed``, rows ``mixed_first``, from
+    :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (a ghost row gathers
+    the ghost's share)."""
+    h2 = h * h
+    c = density_norm(h, wendland)
+    for i in range(len(S)):
+        for m in range(SUMS):
+            S[i, m] = 0.0
+    for i in range(nlocal):
+        wall_i = fixed[i] != 0
+        for k in range(mixed_first[i], mixed_first[i + 1]):
+            j = mixed[k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= h2:
+                continue
+            w = kernel_value(r2, h, c, wendland)
+            if wall_i:  # x_w - x_f = x_i - x_j
+                wall, fl, sign = i, j, 1.0
+            else:
+                wall, fl, sign = j, i, -1.0
+            rw = rho[fl] * w * sign
+            S[wall, 0] += w
+            S[wall, 1] += p[fl] * w
+            S[wall, 2] += rw * dx
+            S[wall, 3] += rw * dy
+            S[wall, 4] += rw * dz
+            S[wall, 5] += v[fl, 0] * w
+            S[wall, 6] += v[fl, 1] * w
+            S[wall, 7] += v[fl, 2] * w
+
+
+@njit(cache=True, error_model="numpy")
+def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, p, rho, vw):
+    """The wall locals' pressure, density (the equation of state inverted: linear
+    rho0 + p / k, or Tait) and viscous velocity ``vw`` from their sums ``S``
+    (:func:`sph_wall_sums`, the ghosts' shares added); a fluid local's ``vw`` is its
+    velocity."""
+    for i in range(nlocal):
+        if fixed[i] == 0 or S[i, 0] <= 0.0:
+            for d in range(3):
+                vw[i, d] = v[i, d]
+            if fixed[i] != 0:
+                p[i] = 0.0
+                rho[i] = rho0
+            continue
+        sw = S[i, 0]
+        pw = (S[i, 1] + gravity[0] * S[i, 2] + gravity[1] * S[i, 3] + gravity[2] * S[i, 4]) / sw
+        if clamp:
+            pw = max(pw, 0.0)
+        p[i] = pw
+        if tait:  # p = rho0 k / 7 ((rho / rho0)^7 - 1)
+            rho[i] = rho0 * max(1.0 + 7.0 * pw / (rho0 * k), 1e-6) ** (1.0 / 7.0)
+        else:
+            rho[i] = rho0 + pw / k
+        for d in range(3):
+            vw[i, d] = 2.0 * v[i, d] - S[i, 5 + d] / sw
+
+
+def beyond_faces(x, interior):
+    """``{face: mask}`` of the points ``x`` beyond each non-periodic face of ``interior``
+    (the tank's inside): the wall layers of that face, corners in several."""
+    out = {}
+    for d, axis in enumerate("xyz"):
+        if not interior.periodic[d]:
+            out[axis + "-"] = x[:, d] < interior.lo[d]
+            out[axis + "+"] = x[:, d] >= interior.hi[d]
+    return out
+
+
+def set_wall_motion(p, n, interior, walls):
+    """The wall locals' prescribed velocity (``walls.moving``; a moving face's velocity
+    holds for the edges it shares, as a lid spans the cavity) and free-slip flag (beyond a
+    ``walls.free_slip`` face and beyond no other wall face); obstacles are fixed and
+    no-slip. Set at every start, so a restart follows the job file."""
+    wall = p.fixed[:n] != 0
+    faces = beyond_faces(p.x[:n], interior)
+    v = p.v[:n]
+    v[wall] = 0.0
+    for m in walls.moving:
+        v[wall & faces[m.face]] = m.velocity
+    slip = np.zeros(n, dtype=bool)
+    for face in walls.free_slip:
+        slip |= faces[face]
+    for face, beyond in faces.items():
+        if face not in walls.free_slip:
+            slip &= ~beyond
+    p.slip[:n] = slip & wall
