@@ -391,15 +391,17 @@ def lattice_mass(rho0, dx, h, kernel="poly6_spiky"):
     return rho0 / float(np.sum(w))
 
 
-def morris_lattice_factor(dx, h, kernel):
-    """lambda = sum_j V lap_j y_j^2 / 2 over a simple-cubic lattice of spacing ``dx``
-    (V = 1 / sum_j W_j, as :func:`lattice_mass` makes it): the Morris operator's
+def morris_lattice_factor(h_over_dx, kernel):
+    """lambda = sum_j V lap_j y_j^2 / 2 over a simple-cubic lattice at support
+    ``h_over_dx`` (V = 1 / sum_j W_j, as :func:`lattice_mass` makes it; in units of the
+    spacing, since lambda does not depend on the scale): the Morris operator's
     Laplacian of y^2, whose exact value is 2, over 2. The lattice sum falls short of the
     integral (6 % for poly6/spiky at h = 2 dx, 4 % for Wendland C2 at h = 2.6 dx, the
     0.01 h_s^2 of the denominator included), so the viscous force is divided by lambda,
     as the lattice mass makes the summation density exact on the lattice."""
-    n = int(np.ceil(h / dx)) + 1
-    g = np.arange(-n, n + 1) * dx
+    h = h_over_dx
+    n = int(np.ceil(h)) + 1
+    g = np.arange(-n, n + 1, dtype=np.float64)
     grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     r2 = (grid ** 2).sum(axis=1)
     inside = r2 < h * h
@@ -580,7 +582,7 @@ class SPH(Model):
         self.wendland = s.kernel == "wendland_c2"
         self.morris = s.viscosity == "morris"
         # the viscous force's mu: Morris' operator made exact on the lattice
-        self.mu_pairs = (s.mu / morris_lattice_factor(cfg.fluid.dx, self.h, s.kernel)
+        self.mu_pairs = (s.mu / morris_lattice_factor(s.h_over_dx, s.kernel)
                          if self.morris else s.mu)
         self.adami = cfg.walls.model == "adami"
         self.alpha = s.alpha
