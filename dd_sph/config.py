@@ -152,6 +152,8 @@ class SPHConfig:
     pressure: str = _f("monaghan", "pair pressure force: `monaghan` (p_i/rho_i^2 + p_j/rho_j^2, consistent) "
                                    "or `muller` ((p_i + p_j)/(2 rho_i rho_j): half of -grad p)")
     alpha: float = _f(0.3, "Monaghan artificial viscosity; damps the energy the spiky/poly6 mismatch injects")
+    density: str = _f("summation", "`summation` (rho_i = sum_j m_j W_ij) or `continuity` (d rho/dt = sum_j m_j v_ij . grad W_ij, with δ-SPH)")
+    delta: float = _f(0.1, "δ-SPH density diffusion (Molteni & Colagrossi 2009; Antuono et al. 2010) with `continuity`; 0: none")
     gradient_correction: bool = _f(True, "correct the pressure gradient per particle (Bonet & Lok 1999)")
     clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
@@ -173,6 +175,8 @@ class SPHConfig:
         _choice("sph.eos", self.eos, ("linear", "tait"))
         _choice("sph.pressure", self.pressure, ("monaghan", "muller"))
         _choice("sph.kernel", self.kernel, ("poly6_spiky", "wendland_c2"))
+        _choice("sph.density", self.density, ("summation", "continuity"))
+        _nonnegative("sph.delta", self.delta)
         _choice("sph.viscosity", self.viscosity, ("morris", "muller"))
         if self.viscosity == "muller" and self.kernel != "poly6_spiky":
             raise ConfigError(f"sph.viscosity = \"muller\" needs sph.kernel = \"poly6_spiky\" (the "

@@ -198,6 +198,8 @@ TANK = str(Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml
     (["sph.kernel=\"wendland_c2\"", "sph.h_over_dx=2.6"],
      ["sph.viscosity = \"muller\" needs sph.kernel = \"poly6_spiky\"", "use sph.viscosity = \"morris\""]),
     (["walls.model=\"mirror\""], ["walls.model = 'mirror'", "'adami', 'summation'"]),
+    (["sph.density=\"integrated\""], ["sph.density = 'integrated'", "'summation', 'continuity'"]),
+    (["sph.density=\"continuity\"", "sph.delta=-0.1"], ["sph.delta = -0.1: must be >= 0"]),
     (["walls.free_slip=[\"z+\"]"], ["walls.free_slip names 'z+'", "box.periodic makes z periodic"]),
     (["walls.free_slip=[\"y+\"]", "walls.open=[\"y+\"]"], ["walls.free_slip names 'y+'", "walls.open"]),
     (["walls.free_slip=[\"top\"]"], ["walls.free_slip = 'top'", "'y+'"]),

@@ -8,6 +8,8 @@ from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correct
                                sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
 from test_neighbour_lists import build
 
+NO_DELTA = (0.0, np.zeros((1, 3)), np.zeros(1))  # sph_forces' last arguments
+
 
 def radial_integral(fn, h):
     """int_0^h 4 pi r^2 fn(r) dr by 60-point Gauss-Legendre (exact for these polynomials)."""
@@ -71,9 +73,10 @@ def random_fluid(n=500, seed=1):
     return x, v, mass
 
 
-def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed=False):
+def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed=False, v=None):
     """The density, and the pairs within h with their kernel factors, as the SPH stage
-    makes them (``mixed``: also the pairs of a fixed and a mobile particle)."""
+    makes them (``mixed``: also the pairs of a fixed and a mobile particle; ``v``: also
+    the continuity equation's rate, returned last)."""
     n, m = len(x), int(nn[len(x)]) - int(nn[0]) + 1
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     grad, lap = np.empty(m), np.empty(m)
@@ -82,8 +85,11 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed
     wf, wf_first = np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, wendland, nbr_m, first_m, mixed, wf, wf_first,
                     rho_start)
-    sph_density(x, mass, n, nbr_m, first_m, h, wendland, morris, rho_start, rho, near,
-                near_first, grad, lap)
+    drho = np.empty(n)
+    sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
+                morris, rho_start, rho, near, near_first, grad, lap, v is not None, drho)
+    if v is not None:
+        return rho, (near, near_first, grad, lap), drho
     if mixed:
         return rho, (near, near_first, grad, lap), (wf, wf_first)
     return rho, (near, near_first, grad, lap)
@@ -144,7 +150,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     for muller in (True, False):
         sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
                    len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
-                   np.zeros((1, 9)), f)
+                   np.zeros((1, 9)), f, *NO_DELTA)
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
     # and the pressure part pushes a compressed pair apart, the viscous part drags them together
@@ -155,12 +161,12 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nn2 = np.array([0, 1, 1], dtype=np.uint32)
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
-               np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
+               np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA)
     assert f2[0, 0] < 0 < f2[1, 0]
     v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
     sph_forces(x2, v2, v2, one, one, 0 * one,
                *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0,
-               np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2)
+               np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA)
     assert f2[0, 0] < 0 < f2[1, 0]
 
 
@@ -285,7 +291,56 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, g, muller,
-               alpha, c, True, L, f)
+               alpha, c, True, L, f, *NO_DELTA)
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
+
+
+@pytest.mark.parametrize("wendland", [False, True])
+def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
+    """d rho_i/dt = sum_j m_j v_ij . grad W_ij + delta h_s c sum_j psi_ij . grad W_ij V_j
+    (mobile pairs), psi_ij = 2 (rho_j - rho_i) (x_j - x_i)/r^2 - (g_i + g_j), g = L G,
+    G_i = sum_j V_j (rho_j - rho_i) grad W_ij (Antuono et al. 2010), with numpy; and the
+    diffusion vanishes for a linear density."""
+    from dd_sph.models.sph import sph_density_gradient_sums, sph_renormalized_gradient
+    x, v, mass = random_fluid(600, seed=9)
+    mass *= 1000.0 * 8.0 / 600.0  # V = m / rho about the volume per particle: L at work
+    h, c, delta = 0.45, 12.0, 0.1
+    fixed = (x[:, 1] < 0.3).astype(np.int8)
+    nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
+    _, pairs, cont = density(x, mass, nbr, nn, h, fixed, wendland, True, v=v)
+    for rho in (1000.0 + np.random.default_rng(1).normal(0, 5, len(x)),
+                1000.0 + x @ np.array([3.0, -20.0, 7.0])):  # random, then linear
+        p = 30.0 * (rho - 1000.0)
+        vol, q, vvol = volumes(mass, rho, p)
+        A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 9)), np.empty((len(x), 3)), np.empty((len(x), 3))
+        sph_correction_sums(x, vol, len(x), *pairs[:3], A)
+        sph_correction_inverse(A, fixed, len(x), L)
+        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:3], G)
+        sph_renormalized_gradient(L, G, len(x), gr)
+        f, diffusion = np.empty_like(x), np.empty(len(x))
+        sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0,
+                   np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion)
+        drho = cont + diffusion
+        d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)
+        listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))
+        gradW = -(s * listed)[..., None] * d
+        G_bf = np.einsum("j,ij,ija->ia", vol, rho[None, :] - rho[:, None], gradW)
+        g = np.einsum("iab,ib->ia", L.reshape(-1, 3, 3), G_bf)
+        assert np.allclose(gr, g, rtol=1e-9, atol=1e-9 * np.abs(g).max())
+        vij = v[:, None, :] - v[None, :, :]
+        rate = np.einsum("j,ija,ija->i", mass, vij, gradW)
+        psi = (2 * (rho[None, :] - rho[:, None])[..., None] * -d / np.where(inside, r2, 1.0)[..., None]
+               - (g[:, None, :] + g[None, :, :]))
+        mobile = (fixed[:, None] == 0) & (fixed[None, :] == 0)
+        rate += delta * h / 2 * c * np.einsum("ij,ija,ija,j->i", mobile, psi, gradW, vol)
+        m = fixed == 0
+        assert np.allclose(drho[m], rate[m], rtol=1e-9, atol=1e-9 * np.abs(rate[m]).max())
+        corrected = (L != np.eye(3).ravel()).any(axis=1)
+        assert corrected[m].mean() > 0.5
+    # where i and its mobile neighbours have their gradient corrected (full enough support)
+    interior = m & corrected & ~(inside & mobile & ~corrected[None, :]).any(axis=1)
+    assert interior.sum() > 100
+    # the linear density: the diffusion is exact zero up to the renormalization's rounding
+    assert np.abs(diffusion[interior]).max() < 1e-8 * np.abs(cont[interior]).max()

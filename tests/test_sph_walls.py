@@ -1,6 +1,6 @@
-"""Adami walls (no-slip, free-slip, moving), Morris viscosity and Wendland C2: the wall
-state against its equations, channel flows against their series solutions, rank-count
-independence and restarts."""
+"""Adami walls (no-slip, free-slip, moving), Morris viscosity, Wendland C2 and the
+continuity equation with δ-SPH: the wall state against its equations, channel flows
+against their series solutions, rank-count independence and restarts."""
 import json
 from pathlib import Path
 
@@ -157,9 +157,10 @@ def small_tank(**sph):
             "box": {"edges": [0.04, 0.032, 0.014], "periodic": [False, False, True]}}
 
 
-def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path):
+@pytest.mark.parametrize("density", ["summation", "continuity"])
+def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path, density):
     job = tmp_path / "job.json"
-    job.write_text(json.dumps(small_tank()))
+    job.write_text(json.dumps(small_tank(density=density)))
     got = {}
     for n in (1, 2, 3):
         out = tmp_path / f"out{n}.npz"
@@ -173,10 +174,11 @@ def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path):
     assert np.abs(got[1]["v"]).max() > 1e-2  # the fluid has started to move
 
 
-def test_a_restart_of_the_wall_terms_is_bit_for_bit(tmp_path, capsys):
+@pytest.mark.parametrize("density", ["summation", "continuity"])
+def test_a_restart_of_the_wall_terms_is_bit_for_bit(tmp_path, capsys, density):
     from dd_sph.cli import main
     job = tmp_path / "job.toml"
-    job.write_text(config.to_toml(config.from_dict(small_tank())))
+    job.write_text(config.to_toml(config.from_dict(small_tank(density=density))))
     common = ["--set", "output.every=20", "--set", "run.thermo_every=20", "--set", "checkpoint.every=40"]
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(job), "--set", f"output.dir=\"{straight}\"", "--set", "run.steps=80",

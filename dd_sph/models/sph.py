@@ -42,7 +42,9 @@ Options for viscous flow: ``viscosity = "morris"``, the laminar operator of Morr
 (r_ij^2 + 0.01 h_s^2)) v_ij, divided by its lattice factor (:func:`morris_lattice_factor`);
 ``walls.model = "adami"``, the wall boundary condition of Adami, Hu & Adams (2012)
 (:mod:`dd_sph.models.sph_walls`: pressure extrapolated from the fluid, no-slip or
-free-slip, moving walls); ``kernel = "wendland_c2"`` (:mod:`dd_sph.kernels.smoothing`).
+free-slip, moving walls); ``kernel = "wendland_c2"`` (:mod:`dd_sph.kernels.smoothing`);
+``density = "continuity"``, the density integrated with the continuity equation and
+diffused by δ-SPH (Molteni & Colagrossi 2009; Antuono et al. 2010), ``delta``.
 """
 import math
 
@@ -114,8 +116,8 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
 
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density(x, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho, near,
-                near_first, grad, lap):
+def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho, near,
+                near_first, grad, lap, continuity, drho):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
@@ -128,6 +130,9 @@ def sph_density(x, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho
     Müller's viscosity Laplacian, or with ``morris`` the factor of Morris, Fox & Zhu
     (1997), -2 r . grad W / (r^2 + 0.01 h_s^2) = 2 grad r^2 / (r^2 + 0.01 h_s^2)
     (h_s = h / 2), so that both viscous forces are mu V_i V_j lap (v_j - v_i).
+    With ``continuity`` it writes the rate of the continuity equation into ``drho``
+    (every row; a ghost row gathers the ghost's share),
+    d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
     ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
     ghost row gathers the ghost's share, which the caller adds to its owner (``reverse``).
     The loop has no branch on the distance, which half of the list's pairs would
@@ -145,11 +150,16 @@ def sph_density(x, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho
         rho[i] = rho_start[i]
     for i in range(nlocal, len(rho)):
         rho[i] = 0.0
+    if continuity:
+        for i in range(len(drho)):
+            drho[i] = 0.0
     m = 0
     for i in range(nlocal):
         near_first[i] = m
         xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
+        ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
         acc = 0.0
+        rate = 0.0
         for k in range(first[i], first[i + 1]):
             j = nbr[k]
             dx = xi - x[j, 0]
@@ -173,13 +183,30 @@ def sph_density(x, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho
                 visc = 2.0 * s * r2 / (r2 + eps2)
             acc += mass[j] * w
             rho[j] += mi * w
+            kept = (r2 < h2) & (r2 > 0.0)
+            if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
+                cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
+                                              + (wi - v[j, 2]) * dz)
+                rate += mass[j] * cr
+                drho[j] += mi * cr
             near[m] = j
             grad[m] = s
             lap[m] = visc
-            m += (r2 < h2) & (r2 > 0.0)
+            m += kept
         rho[i] += acc
+        if continuity:
+            drho[i] += rate
     near_first[nlocal] = m
 
+
+@njit(cache=True, error_model="numpy")
+def sph_density_step(rho, drho, ddelta, fixed, n, dt, delta):
+    """rho += dt (d rho/dt + D) for the mobile of the first ``n`` particles: the rate of
+    the continuity equation at this step's positions and velocities, and the δ-SPH
+    diffusion D of the last force computation (``delta``: whether there is one)."""
+    for i in range(n):
+        if not fixed[i]:
+            rho[i] += dt * (drho[i] + ddelta[i]) if delta else dt * drho[i]
 
 @njit(cache=True, error_model="numpy")
 def sph_pressure(rho, n, rho0, k, tait, clamp, p):
@@ -249,6 +276,43 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, grad, A):
         A[i, 5] += a5
 
 
+@njit(cache=True, error_model="numpy", fastmath=FUSED)
+def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, grad, G):
+    """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (a ghost row
+    gathers the ghost's share): with L_i, the renormalized density gradient of
+    Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
+    both rows of a pair get -(rho_j - rho_i) s d times the other's volume."""
+    for i in range(len(G)):
+        for m in range(3):
+            G[i, m] = 0.0
+    for i in range(nlocal):
+        xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
+        g0 = g1 = g2 = 0.0
+        for k in range(near_first[i], near_first[i + 1]):
+            j = near[k]
+            e = (ri - rho[j]) * grad[k]  # -(rho_j - rho_i) s
+            t0, t1, t2 = e * (xi - x[j, 0]), e * (yi - x[j, 1]), e * (zi - x[j, 2])
+            vj = vol[j]
+            g0 += vj * t0
+            g1 += vj * t1
+            g2 += vj * t2
+            G[j, 0] += vi * t0
+            G[j, 1] += vi * t1
+            G[j, 2] += vi * t2
+        G[i, 0] += g0
+        G[i, 1] += g1
+        G[i, 2] += g2
+
+
+@njit(cache=True, error_model="numpy")
+def sph_renormalized_gradient(L, G, nlocal, out):
+    """out_i = L_i G_i (L from :func:`sph_correction_inverse`, G from
+    :func:`sph_density_gradient_sums`) for the first ``nlocal`` rows."""
+    for i in range(nlocal):
+        for a in range(3):
+            out[i, a] = L[i, 3 * a] * G[i, 0] + L[i, 3 * a + 1] * G[i, 1] + L[i, 3 * a + 2] * G[i, 2]
+
+
 @njit(cache=True, error_model="numpy")
 def sph_correction_inverse(A, fixed, nlocal, L):
     """L_i = A_i^-1 (from :func:`sph_correction_sums`), so that
@@ -278,7 +342,7 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, grad, lap,
-               h, mu, gravity, muller, alpha, c, correct, L, f):
+               h, mu, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -294,6 +358,13 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     The viscous term mu V_i V_j lap (v_j - v_i) takes the velocities ``vw`` and volumes
     ``vvol`` (:func:`sph_volumes`): a wall particle shows the fluid the velocity of the
     wall boundary condition (``v`` itself without one).
+
+    With ``delta`` > 0 the same pass writes the δ-SPH diffusion of the density (Antuono
+    et al. 2010) into ``ddelta`` (ghost rows: their share), between mobile particles,
+    D_i = delta h_s c sum_j psi_ij . grad W_ij V_j,
+    psi_ij = 2 (rho_j - rho_i) (x_j - x_i) / r^2 - (<grad rho>_i + <grad rho>_j),
+    with the renormalized gradients ``grad_rho`` (:func:`sph_renormalized_gradient`): it
+    vanishes for a linear density (a hydrostatic column) and keeps the total mass.
     """
     hs = 0.5 * h  # smoothing length: half the support
     eps2 = 0.01 * hs * hs
@@ -306,12 +377,21 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
             f[i, d] = 0.0
     l0 = l1 = l2 = l4 = l5 = l8 = 0.0
     half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
+    dcoef = delta * hs * c
+    if dcoef > 0.0:
+        for i in range(len(ddelta)):
+            ddelta[i] = 0.0
     for i in range(nlocal):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
         mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
         mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
         ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
+        mobile_i = fixed[i] == 0
+        gi0 = gi1 = gi2 = 0.0
+        if dcoef > 0.0:
+            gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
+        rate = 0.0
         if correct:
             l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
         fx = 0.0
@@ -339,6 +419,11 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
                 r2 = dx * dx + dy * dy + dz * dz
                 pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
             fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
+            if dcoef > 0.0 and mobile_i and fixed[j] == 0:
+                dd = dcoef * grad[k] * (2.0 * (rho[j] - ri) + (gi0 + grad_rho[j, 0]) * dx
+                                        + (gi1 + grad_rho[j, 1]) * dy + (gi2 + grad_rho[j, 2]) * dz)
+                rate += dd * vol[j]
+                ddelta[j] -= dd * vol[i]
             fv = mu_vi * vvol[j] * lap[k]  # along v_j - v_i (the viscous velocities)
             ex, ey, ez = dx, dy, dz
             if correct:  # L is symmetric: six of its nine entries
@@ -359,6 +444,8 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
         f[i, 0] += fx
         f[i, 1] += fy
         f[i, 2] += fz
+        if dcoef > 0.0:
+            ddelta[i] += rate
 
 
 @njit(cache=True, error_model="numpy")
@@ -443,7 +530,12 @@ class SPH(Model):
               "p": Field(np.float64, (), "pressure", "Pa"),
               "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,)),
               # a free-slip wall particle; the velocity a particle shows the viscous term
-              "slip": Field(np.int8, (), saved=False), "vw": Field(np.float64, (3,), saved=False)}
+              "slip": Field(np.int8, (), saved=False), "vw": Field(np.float64, (3,), saved=False),
+              # the continuity equation's rate, the δ-SPH diffusion of the last force
+              # computation and the renormalized density gradient
+              "drho": Field(np.float64, (), saved=False),
+              "ddelta": Field(np.float64, (), saved=False),
+              "grad_rho": Field(np.float64, (3,), saved=False)}
     forward = ("x", "v")  # the viscous term needs the ghosts' velocities
     newton = True
     columns = (Column("dt", "Dt", ".4g"), Column("ke", "KinEng", ".8g"),
@@ -461,7 +553,7 @@ class SPH(Model):
     job = "SPH"
     box_need = "an SPH job needs the tank's inner size"
     setup_bytes_per_particle = 370
-    run_bytes_per_particle = 400  # (with the Adami walls' sums, 64 bytes a row)
+    run_bytes_per_particle = 480  # (with the Adami walls' sums and the δ-SPH rows)
     bytes_per_pair = 28  # (it keeps four more lists: about 1100 bytes at h = 2 dx)
     wall_site_bytes = 64  # a site of the outer box while the walls are cut from it
 
@@ -585,6 +677,9 @@ class SPH(Model):
         self.mu_pairs = (s.mu / morris_lattice_factor(s.h_over_dx, s.kernel)
                          if self.morris else s.mu)
         self.adami = cfg.walls.model == "adami"
+        self.continuity = s.density == "continuity"
+        self.delta = s.delta if self.continuity else 0.0
+        self._advanced_to = None  # the time the integrated density has reached
         self.alpha = s.alpha
         self.correct = s.gradient_correction
         self.gravity_ramp = s.gravity_ramp
@@ -612,6 +707,8 @@ class SPH(Model):
         self._q = np.empty(0)
         self._vvol = np.empty(0)  # the viscous term's volumes: 0 for free-slip walls
         self._A = np.empty((0, 6))  # the gradient correction's matrices, ghosts included
+        self._G = np.empty((0, 3))  # the density gradient's sums (δ-SPH), ghosts included
+        self._rho_sum = np.empty(0)  # the summed density, with the continuity equation
 
     def gravity_at(self, t):
         """Body force at time t: ramped up smoothly over ``gravity_ramp`` seconds
@@ -644,6 +741,10 @@ class SPH(Model):
             self._q = np.empty(len(p.x))
             self._vvol = np.empty(len(p.x))
             self._A = np.empty((len(p.x), 6))
+            if self.continuity:
+                self._rho_sum = np.empty(len(p.x))
+            if self.delta > 0.0:
+                self._G = np.empty((len(p.x), 3))
             if self.adami:
                 self._S = np.empty((len(p.x), SUMS))
         rho_start = self._rho_start[:nt]
@@ -659,9 +760,16 @@ class SPH(Model):
         is used. Returns this rank's largest |a| and |v| (mobile particles)."""
         n, nt = p.n_local, p.n_total
         near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
-        sph_density(p.x, p.mass, n, self._nbr, self._first, self.h, self.wendland, self.morris,
-                    self._rho_start, p.rho[:nt], near, near_first, grad, lap)
-        ghosts.reverse((p.rho,))
+        # the density: summed, or with the continuity equation integrated (walls without
+        # Adami's condition keep the summed one)
+        rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
+        sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
+                    self.morris, self._rho_start, rho_sum, near, near_first, grad, lap,
+                    self.continuity, p.drho[:nt])
+        if self.continuity:
+            self._advance_density(p, ghosts, rho_sum, t, dt)
+        else:
+            ghosts.reverse((rho_sum,))
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
         ghosts.forward(("rho", "p"))
         gravity = self.gravity_at(t)
@@ -674,19 +782,46 @@ class SPH(Model):
                            self.clamp, p.p, p.rho, p.vw)
             ghosts.forward(("rho", "p", "vw"))
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
-        if self.correct:
+        if self.correct or self.delta > 0.0:
             A = self._A[:nt]
             sph_correction_sums(p.x, self._vol, n, near, near_first, grad, A)
-            ghosts.reverse((A,))
+            sums = (A,)
+            if self.delta > 0.0:
+                G = self._G[:nt]
+                sph_density_gradient_sums(p.x, self._vol, p.rho, n, near, near_first, grad, G)
+                sums = (A, G)
+            ghosts.reverse(sums)
             sph_correction_inverse(A, p.fixed, n, p.L)
-            ghosts.forward(("L",))
+            if self.delta > 0.0:
+                sph_renormalized_gradient(p.L, G, n, p.grad_rho)
+            ghosts.forward(("L",) * self.correct + ("grad_rho",) * (self.delta > 0.0))
         sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
                    self._q, self._vvol, p.fixed, n, near, near_first, grad, lap, self.h,
                    self.mu_pairs, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
-                   p.f[:nt])
-        ghosts.reverse((p.f,))
+                   p.f[:nt], self.delta, p.grad_rho, p.ddelta[:nt])
+        ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})
+
+    def _advance_density(self, p, ghosts, rho_sum, t, dt):
+        """The continuity equation's step, rho(t) = rho(t - dt) + dt (d rho/dt + D), once
+        per step: at the first force computation at a new time, with this step's positions
+        and velocities, so that the velocity kick and the density step pair as a symplectic
+        Euler step does (with the rate of the step's start it grows every acoustic mode:
+        a tank at rest at cfl = 0.25 reached 0.2 m/s in 0.3 s). D, the δ-SPH diffusion,
+        is the last force computation's. The set-up's and a checkpoint's force
+        computations are at a time already reached and leave rho as it is. Walls without
+        Adami's condition take the summed density."""
+        n = p.n_local
+        if self.adami:
+            ghosts.reverse((p.drho,))
+        else:
+            ghosts.reverse((p.drho, rho_sum))
+            walls = p.fixed[:n] != 0
+            p.rho[:n][walls] = rho_sum[:n][walls]
+        if self._advanced_to is not None and t > self._advanced_to:
+            sph_density_step(p.rho, p.drho, p.ddelta, p.fixed, n, dt, self.delta > 0.0)
+        self._advanced_to = t
 
     def time_step(self, maxima):
         return time_step(self.h, self.c, self.mu, self.rho0, maxima["amax"], maxima["vmax"],
