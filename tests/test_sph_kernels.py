@@ -73,7 +73,7 @@ def random_fluid(n=500, seed=1):
     return x, v, mass
 
 
-def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed=False, v=None):
+def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None):
     """The density, and the pairs within h with their kernel factors, as the SPH stage
     makes them (``mixed``: also the pairs of a fixed and a mobile particle; ``v``: also
     the continuity equation's rate, returned last)."""
@@ -87,7 +87,7 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, morris=False, mixed
                     rho_start)
     drho = np.empty(n)
     sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
-                morris, rho_start, rho, near, near_first, grad, lap, v is not None, drho)
+                rho_start, rho, near, near_first, grad, lap, v is not None, drho)
     if v is not None:
         return rho, (near, near_first, grad, lap), drho
     if mixed:
@@ -149,7 +149,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     f = np.empty_like(x)
     for muller in (True, False):
         sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
-                   len(x), *pairs, h, 0.7, np.zeros(3), muller, 0.3, 10.0, False,
+                   len(x), *pairs, h, 0.7, False, np.zeros(3), muller, 0.3, 10.0, False,
                    np.zeros((1, 9)), f, *NO_DELTA)
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
@@ -161,11 +161,12 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     nn2 = np.array([0, 1, 1], dtype=np.uint32)
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
-               np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA)
+               np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, False, np.zeros(3), False, 0.0, 1.0,
+               False, np.zeros((1, 9)), f2, *NO_DELTA)
     assert f2[0, 0] < 0 < f2[1, 0]
     v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
     sph_forces(x2, v2, v2, one, one, 0 * one,
-               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0,
+               *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0, False,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA)
     assert f2[0, 0] < 0 < f2[1, 0]
 
@@ -284,13 +285,13 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     slip = (fixed == 1) & (x[:, 0] < 0.5)  # part of it free-slip
     vw = v + np.where(fixed[:, None] == 1, 0.7, 0.0)  # walls show the viscous term their own
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    rho, pairs = density(x, mass, nbr, nn, h, fixed, wendland, morris)
+    rho, pairs = density(x, mass, nbr, nn, h, fixed, wendland)
     p = 30.0 * (rho - rho.mean())
     vol, q, vvol = volumes(mass, rho, p, slip.astype(np.int8))
     L = correction(x, vol, fixed, *pairs[:3])
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
-    sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, g, muller,
+    sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
                alpha, c, True, L, f, *NO_DELTA)
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
@@ -309,7 +310,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
     h, c, delta = 0.45, 12.0, 0.1
     fixed = (x[:, 1] < 0.3).astype(np.int8)
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    _, pairs, cont = density(x, mass, nbr, nn, h, fixed, wendland, True, v=v)
+    _, pairs, cont = density(x, mass, nbr, nn, h, fixed, wendland, v=v)
     for rho in (1000.0 + np.random.default_rng(1).normal(0, 5, len(x)),
                 1000.0 + x @ np.array([3.0, -20.0, 7.0])):  # random, then linear
         p = 30.0 * (rho - 1000.0)
@@ -320,7 +321,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
         sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:3], G)
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
-        sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0,
+        sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,
                    np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion)
         drho = cont + diffusion
         d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)

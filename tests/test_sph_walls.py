@@ -25,7 +25,7 @@ def wall_state(x, v, mass, fixed, rho, p, h, g, rho0=1000.0, k=400.0, tait=False
                wendland=False):
     """The wall state as the SPH stage makes it, on one rank without ghosts."""
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    *_, (mixed, mixed_first) = density(x, mass, nbr, nn, h, fixed, wendland, True, mixed=True)
+    *_, (mixed, mixed_first) = density(x, mass, nbr, nn, h, fixed, wendland, mixed=True)
     S = np.empty((len(x), SUMS))
     sph_wall_sums(x, v, rho, p, fixed, len(x), mixed, mixed_first, h, wendland, S)
     p, rho, vw = p.copy(), rho.copy(), np.empty_like(v)

@@ -116,7 +116,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
 
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, morris, rho_start, rho, near,
+def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, near,
                 near_first, grad, lap, continuity, drho):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
@@ -124,12 +124,10 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, morris, rho_start, 
 
     It also writes the pairs with 0 < r_ij < h, row by row, to ``near`` (row i's are
     ``near[near_first[i]:near_first[i + 1]]``), with their gradient factor ``grad``
-    (-grad W = grad * (x_i - x_j): spiky, or Wendland C2 with ``wendland``) and viscous
-    factor ``lap``, so that the later pair loops of the step visit only those (the Verlet
-    list also holds the skin's pairs, half of it) and take no square root. ``lap`` is
-    Müller's viscosity Laplacian, or with ``morris`` the factor of Morris, Fox & Zhu
-    (1997), -2 r . grad W / (r^2 + 0.01 h_s^2) = 2 grad r^2 / (r^2 + 0.01 h_s^2)
-    (h_s = h / 2), so that both viscous forces are mu V_i V_j lap (v_j - v_i).
+    (-grad W = grad * (x_i - x_j): spiky, or Wendland C2 with ``wendland``) and Müller's
+    viscosity Laplacian ``lap`` (0 for Wendland C2, which has none), so that the later
+    pair loops of the step visit only those (the Verlet list also holds the skin's pairs,
+    half of it) and take no square root.
     With ``continuity`` it writes the rate of the continuity equation into ``drho``
     (every row; a ghost row gathers the ghost's share),
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
@@ -145,7 +143,6 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, morris, rho_start, 
     c = density_norm(h, wendland)
     cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
     inv_h = 1.0 / h
-    eps2 = 0.0025 * h2  # 0.01 h_s^2
     for i in range(nlocal):
         rho[i] = rho_start[i]
     for i in range(nlocal, len(rho)):
@@ -179,8 +176,6 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, morris, rho_start, 
                 u = h - r
                 s = cg * u * u / r
                 visc = cg * u
-            if morris:
-                visc = 2.0 * s * r2 / (r2 + eps2)
             acc += mass[j] * w
             rho[j] += mi * w
             kept = (r2 < h2) & (r2 > 0.0)
@@ -342,7 +337,7 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, grad, lap,
-               h, mu, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta):
+               h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -357,7 +352,9 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     fixed particles: a fixed particle's F is the force of the mobile ones on it.
     The viscous term mu V_i V_j lap (v_j - v_i) takes the velocities ``vw`` and volumes
     ``vvol`` (:func:`sph_volumes`): a wall particle shows the fluid the velocity of the
-    wall boundary condition (``v`` itself without one).
+    wall boundary condition (``v`` itself without one). lap is Müller's viscosity
+    Laplacian (``lap``), or with ``morris`` the factor of Morris, Fox & Zhu (1997),
+    -2 r . grad W / (r^2 + 0.01 h_s^2) = 2 s r^2 / (r^2 + 0.01 h_s^2).
 
     With ``delta`` > 0 the same pass writes the δ-SPH diffusion of the density (Antuono
     et al. 2010) into ``ddelta`` (ghost rows: their share), between mobile particles,
@@ -419,12 +416,17 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
                 r2 = dx * dx + dy * dy + dz * dz
                 pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
             fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
+            if morris:
+                r2 = dx * dx + dy * dy + dz * dz
+                visc = 2.0 * grad[k] * r2 / (r2 + eps2)
+            else:
+                visc = lap[k]
             if dcoef > 0.0 and mobile_i and fixed[j] == 0:
                 dd = dcoef * grad[k] * (2.0 * (rho[j] - ri) + (gi0 + grad_rho[j, 0]) * dx
                                         + (gi1 + grad_rho[j, 1]) * dy + (gi2 + grad_rho[j, 2]) * dz)
                 rate += dd * vol[j]
                 ddelta[j] -= dd * vol[i]
-            fv = mu_vi * vvol[j] * lap[k]  # along v_j - v_i (the viscous velocities)
+            fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
             ex, ey, ez = dx, dy, dz
             if correct:  # L is symmetric: six of its nine entries
                 sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
@@ -764,8 +766,8 @@ class SPH(Model):
         # Adami's condition keep the summed one)
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
         sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
-                    self.morris, self._rho_start, rho_sum, near, near_first, grad, lap,
-                    self.continuity, p.drho[:nt])
+                    self._rho_start, rho_sum, near, near_first, grad, lap, self.continuity,
+                    p.drho[:nt])
         if self.continuity:
             self._advance_density(p, ghosts, rho_sum, t, dt)
         else:
@@ -797,7 +799,7 @@ class SPH(Model):
             ghosts.forward(("L",) * self.correct + ("grad_rho",) * (self.delta > 0.0))
         sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
                    self._q, self._vvol, p.fixed, n, near, near_first, grad, lap, self.h,
-                   self.mu_pairs, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
+                   self.mu_pairs, self.morris, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
                    p.f[:nt], self.delta, p.grad_rho, p.ddelta[:nt])
         ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
