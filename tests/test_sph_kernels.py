@@ -8,7 +8,7 @@ from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correct
                                sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
 from test_neighbour_lists import build
 
-NO_DELTA = (0.0, np.zeros((1, 3)), np.zeros(1))  # sph_forces' last arguments
+NO_DELTA = (0.0, np.zeros((1, 3)), np.zeros(1), False)  # sph_forces' last arguments
 
 
 def radial_integral(fn, h):
@@ -292,7 +292,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
-               alpha, c, True, L, f, *NO_DELTA)
+               alpha, c, True, L, f, *NO_DELTA[:3], True)
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
@@ -322,7 +322,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
         sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,
-                   np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion)
+                   np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion, False)
         drho = cont + diffusion
         d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)
         listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))

@@ -337,7 +337,8 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 @njit(cache=True, error_model="numpy", fastmath=FUSED)
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, grad, lap,
-               h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta):
+               h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta,
+               wall_velocities):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -352,7 +353,8 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     fixed particles: a fixed particle's F is the force of the mobile ones on it.
     The viscous term mu V_i V_j lap (v_j - v_i) takes the velocities ``vw`` and volumes
     ``vvol`` (:func:`sph_volumes`): a wall particle shows the fluid the velocity of the
-    wall boundary condition (``v`` itself without one). lap is Müller's viscosity
+    wall boundary condition (read only with ``wall_velocities``: without, the viscous
+    term takes ``v``, and ``vvol`` may be ``vol``). lap is Müller's viscosity
     Laplacian (``lap``), or with ``morris`` the factor of Morris, Fox & Zhu (1997),
     -2 r . grad W / (r^2 + 0.01 h_s^2) = 2 s r^2 / (r^2 + 0.01 h_s^2).
 
@@ -434,9 +436,11 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
                 ex = sxx * dx + sxy * dy + sxz * dz
                 ey = sxy * dx + syy * dy + syz * dz
                 ez = sxz * dx + syz * dy + szz * dz
-            gx = fp * ex - fv * (ai - vw[j, 0])
-            gy = fp * ey - fv * (bi - vw[j, 1])
-            gz = fp * ez - fv * (ci - vw[j, 2])
+            if wall_velocities:
+                du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
+            gx = fp * ex - fv * du
+            gy = fp * ey - fv * dv
+            gz = fp * ez - fv * dw
             fx += gx
             fy += gy
             fz += gz
@@ -797,10 +801,12 @@ class SPH(Model):
             if self.delta > 0.0:
                 sph_renormalized_gradient(p.L, G, n, p.grad_rho)
             ghosts.forward(("L",) * self.correct + ("grad_rho",) * (self.delta > 0.0))
+        # (without free-slip walls the viscous volumes are the volumes)
+        vvol = self._vvol if self.walls.free_slip else self._vol
         sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
-                   self._q, self._vvol, p.fixed, n, near, near_first, grad, lap, self.h,
+                   self._q, vvol, p.fixed, n, near, near_first, grad, lap, self.h,
                    self.mu_pairs, self.morris, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
-                   p.f[:nt], self.delta, p.grad_rho, p.ddelta[:nt])
+                   p.f[:nt], self.delta, p.grad_rho, p.ddelta[:nt], self.adami)
         ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})
