@@ -8,7 +8,7 @@
 
 Each integrates to one over its support in 3D. In the smoothing-length convention of
 Dehnen & Aly (2012), h = 2 h_s for Wendland C2; h = 2.4 to 2.6 dx (h_s = 1.2 to 1.3 dx)
-gives 60 to 80 neighbours on a cubic lattice, poly6 at h = 2 dx 32. The inline
+gives 56 to 80 neighbours on a cubic lattice, poly6 at h = 2 dx 26. The inline
 functions are the pair loops' building blocks; the compiled wrappers are for tests and
 set-up.
 """

@@ -524,10 +524,12 @@ def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
 
 
 class SPH(Model):
-    """Fluid and wall particles: density -> reverse(rho) -> EOS -> forward(rho, p) ->
-    V = m / rho, p / rho^2 -> correction sums -> reverse(A) -> L = A^-1 -> forward(L) ->
-    pressure, viscosity and body forces -> reverse(F); symplectic Euler with the
-    adaptive time step. Walls (``fixed``, species 1) do not move."""
+    """Fluid and wall particles: density (summed, or its rate and step) -> reverse ->
+    EOS -> forward(rho, p) -> [Adami walls: wall sums -> reverse -> wall state ->
+    forward] -> V = m / rho, p / rho^2 -> correction (and δ-SPH gradient) sums -> reverse
+    -> L = A^-1 -> forward -> pressure, viscosity, body forces (and δ-SPH diffusion) ->
+    reverse(F); symplectic Euler with the adaptive time step. Walls (``fixed``,
+    species 1) do not move."""
 
     name = "sph"
     title = "SPH"
