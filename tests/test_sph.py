@@ -118,23 +118,29 @@ def test_dam_break_front_follows_martin_and_moyce(tmp_path):
     assert "Surge front against Martin & Moyce" in r.stdout
 
 
-def test_sph_run_does_not_depend_on_rank_count(tmp_path):
-    raw = {"sph": {"k": 400.0, "mu": 0.001},
-           "fluid": {"dx": 0.0028575, "blocks": [{"lo": [0, 0, 0], "hi": [0.05715, 0.1143, 0.0142875]}]},
-           "box": {"edges": [0.28575, 0.142875, 0.0142875], "periodic": [False, False, True]}}
+def same_run_on_1_2_and_3_ranks(tmp_path, raw, steps):
+    """The job ``raw`` run ``steps`` steps on 1, 2 and 3 ranks: the same ids, and x and v
+    within 1e-9 by id; returns the 1-rank run's arrays."""
     job = tmp_path / "job.json"
     job.write_text(json.dumps(raw))
     got = {}
     for n in (1, 2, 3):
         out = tmp_path / f"out{n}.npz"
-        r = run_parallel("run_and_dump.py", [job, out, 50], n)
+        r = run_parallel("run_and_dump.py", [job, out, steps], n)
         assert r.returncode == 0, r.stderr[-3000:]
         got[n] = dict(np.load(out))
     for n in (2, 3):
         assert np.array_equal(got[1]["id"], got[n]["id"])
         assert np.abs(got[1]["x"] - got[n]["x"]).max() < 1e-9
         assert np.abs(got[1]["v"] - got[n]["v"]).max() < 1e-9
-    moved = np.abs(got[1]["v"]).max()
+    return got[1]
+
+
+def test_sph_run_does_not_depend_on_rank_count(tmp_path):
+    raw = {"sph": {"k": 400.0, "mu": 0.001},
+           "fluid": {"dx": 0.0028575, "blocks": [{"lo": [0, 0, 0], "hi": [0.05715, 0.1143, 0.0142875]}]},
+           "box": {"edges": [0.28575, 0.142875, 0.0142875], "periodic": [False, False, True]}}
+    moved = np.abs(same_run_on_1_2_and_3_ranks(tmp_path, raw, 50)["v"]).max()
     assert moved > 1e-3  # the column has started to fall
 
 

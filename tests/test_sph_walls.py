@@ -1,7 +1,6 @@
 """Adami walls (no-slip, free-slip, moving), Morris viscosity, Wendland C2 and the
 continuity equation with δ-SPH: the wall state against its equations, channel flows
 against their series solutions, rank-count independence and restarts."""
-import json
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +10,9 @@ from dd_sph import config
 from dd_sph.channel import couette, poiseuille
 from dd_sph.errors import ConfigError
 from dd_sph.models.sph_walls import SUMS, sph_wall_state, sph_wall_sums
-from mpirun import run_parallel, run_python
+from mpirun import run_python
 from test_neighbour_lists import build
+from test_sph import same_run_on_1_2_and_3_ranks
 from test_sph_kernels import density
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
@@ -159,19 +159,8 @@ def small_tank(**sph):
 
 @pytest.mark.parametrize("density", ["summation", "continuity"])
 def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path, density):
-    job = tmp_path / "job.json"
-    job.write_text(json.dumps(small_tank(density=density)))
-    got = {}
-    for n in (1, 2, 3):
-        out = tmp_path / f"out{n}.npz"
-        r = run_parallel("run_and_dump.py", [job, out, 80], n)
-        assert r.returncode == 0, r.stderr[-3000:]
-        got[n] = dict(np.load(out))
-    for n in (2, 3):
-        assert np.array_equal(got[1]["id"], got[n]["id"])
-        assert np.abs(got[1]["x"] - got[n]["x"]).max() < 1e-9
-        assert np.abs(got[1]["v"] - got[n]["v"]).max() < 1e-9
-    assert np.abs(got[1]["v"]).max() > 1e-2  # the fluid has started to move
+    one = same_run_on_1_2_and_3_ranks(tmp_path, small_tank(density=density), 80)
+    assert np.abs(one["v"]).max() > 1e-2  # the fluid has started to move
 
 
 @pytest.mark.parametrize("density", ["summation", "continuity"])
