@@ -138,7 +138,7 @@ class LJConfig:
 
 @dataclass(frozen=True)
 class SPHConfig:
-    """Weakly compressible SPH (Müller et al. 2003): poly6 density, spiky pressure, viscosity Laplacian."""
+    """Weakly compressible SPH (Müller et al. 2003): poly6 density, spiky pressure; viscosity after Morris et al. (1997)."""
 
     rho0: float = _f(1000.0, "rest density (kg/m^3)")
     k: float = _f(400.0, "stiffness of p = k (rho - rho0) (m^2/s^2); sound speed c = sqrt(k)")
@@ -146,7 +146,7 @@ class SPHConfig:
     h_over_dx: float = _f(2.0, "support radius h of the smoothing functions over the particle spacing")
     kernel: str = _f("poly6_spiky", "`poly6_spiky` (Müller et al. 2003: poly6 density, spiky gradient) or "
                                     "`wendland_c2` (Wendland 1995; h_over_dx 2.4 to 2.6, 60 to 80 neighbours)")
-    viscosity: str = _f("muller", "`morris` (Morris, Fox & Zhu 1997: laminar, exact on a linear shear) or "
+    viscosity: str = _f("morris", "`morris` (Morris, Fox & Zhu 1997: laminar, exact on a linear shear) or "
                                   "`muller` (the viscosity Laplacian of Müller et al. 2003; poly6_spiky only)")
     eos: str = _f("linear", "`linear` p = k (rho - rho0), or `tait` p = rho0 k / 7 ((rho/rho0)^7 - 1)")
     pressure: str = _f("monaghan", "pair pressure force: `monaghan` (p_i/rho_i^2 + p_j/rho_j^2, consistent) "
@@ -155,6 +155,7 @@ class SPHConfig:
     density: str = _f("summation", "`summation` (rho_i = sum_j m_j W_ij) or `continuity` (d rho/dt = sum_j m_j v_ij . grad W_ij, with δ-SPH)")
     delta: float = _f(0.1, "δ-SPH density diffusion (Molteni & Colagrossi 2009; Antuono et al. 2010) with `continuity`; 0: none")
     gradient_correction: bool = _f(True, "correct the pressure gradient per particle (Bonet & Lok 1999)")
+    background_pressure: float = _f(0.0, "pressure pb added to the equation of state (Pa): keeps p > 0 in a flow without a free surface (a Taylor–Green vortex), where negative pressure clumps particles")
     clamp_negative: bool = _f(True, "clamp negative pressure to 0 (no tensile instability at the free surface)")
     gravity: Vec3 = _f((0.0, -9.81, 0.0), "body force per unit mass (m/s^2)")
     gravity_ramp: float = _f(0.0, "seconds over which gravity is switched on smoothly (0: at once)")
@@ -169,9 +170,11 @@ class SPHConfig:
         _positive("sph.k", self.k)
         _nonnegative("sph.mu", self.mu)
         _nonnegative("sph.alpha", self.alpha)
+        _nonnegative("sph.background_pressure", self.background_pressure)
         _nonnegative("sph.gravity_ramp", self.gravity_ramp)
-        if not self.h_over_dx >= 1.0:
-            raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be >= 1 (a particle needs neighbours)")
+        if not self.h_over_dx > 1.0:
+            raise ConfigError(f"sph.h_over_dx = {self.h_over_dx!r}: must be > 1 (a particle needs neighbours: "
+                              "at 1 the nearest lattice site is on the edge of the support, where W = 0)")
         _choice("sph.eos", self.eos, ("linear", "tait"))
         _choice("sph.pressure", self.pressure, ("monaghan", "muller"))
         _choice("sph.kernel", self.kernel, ("poly6_spiky", "wendland_c2"))
@@ -221,6 +224,7 @@ class FluidConfig:
 
     dx: float = _f(0.01, "particle spacing (m); the mass makes the lattice's summation density rho0")
     blocks: tuple[Block, ...] = _f((), "`[[fluid.blocks]]` tables: lo, hi")
+    hydrostatic: bool = _f(False, "start each block in hydrostatic equilibrium: p = rho0 g d at the depth d below its top (g the magnitude of sph.gravity), rho from the equation of state (with sph.density = `continuity`)")
 
     def validate(self):
         _positive("fluid.dx", self.dx)
@@ -304,6 +308,16 @@ class ChannelConfig:
 
     def validate(self):
         _choice("channel.flow", self.flow, ("none", "poiseuille", "couette"))
+
+
+@dataclass(frozen=True)
+class TaylorGreenConfig:
+    """SPH Taylor–Green vortex in a box periodic in x and y, square in x–y and filled with fluid: u = U sin(kx) cos(ky), v = −U cos(kx) sin(ky), p = ρ0 U²/4 (cos 2kx + cos 2ky) at t = 0 (k = 2π / L from box.origin); the kinetic energy's decay rate against 2ν|k|² = 4νk² (Taylor & Green 1937), printed at the end of a run and, with `output.dir`, in `decay.csv`."""
+
+    velocity: float = _f(0.0, "amplitude U of the vortex (0: the fluid starts at rest)")
+
+    def validate(self):
+        _nonnegative("taylor_green.velocity", self.velocity)
 
 
 @dataclass(frozen=True)

@@ -89,8 +89,9 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
         wet[rows] = (r2[:, fixed == 0] < law.h ** 2).any(1)
         assert np.allclose(L[rows], brute_force_correction(x, mass / rho, fixed, law.h, rows),
                            rtol=1e-9, atol=1e-9)
-        f = brute_force_forces(x, p.v[:nt], mass, rho, p.p[:nt], fixed, law.h, law.mu,
-                               law.gravity_at(sim.time), law.alpha, law.c, False, rows, L)
+        f = brute_force_forces(x, p.v[:nt], mass, rho, p.p[:nt], fixed, law.h, law.mu_pairs,
+                               law.gravity_at(sim.time), law.alpha, law.c, False, rows, L,
+                               morris=law.morris)
         assert np.allclose(p.f[rows], f, rtol=1e-9, atol=1e-9 * np.abs(f).max())
     wall = p.fixed[:n] == 1
     assert 0 < (wall & wet).sum() < wall[::7].sum()  # walls with fluid near and without

@@ -29,7 +29,7 @@ def wall_state(x, v, mass, fixed, rho, p, h, g, rho0=1000.0, k=400.0, tait=False
     S = np.empty((len(x), SUMS))
     sph_wall_sums(x, v, rho, p, fixed, len(x), mixed, mixed_first, h, wendland, S)
     p, rho, vw = p.copy(), rho.copy(), np.empty_like(v)
-    sph_wall_state(S, fixed, v, len(x), np.asarray(g, float), rho0, k, tait, False, p, rho, vw)
+    sph_wall_state(S, fixed, v, len(x), np.asarray(g, float), rho0, k, tait, False, 0.0, p, rho, vw)
     return p, rho, vw, S
 
 
@@ -146,20 +146,24 @@ def test_a_free_slip_wall_lets_the_fluid_slide():
     assert np.abs(u - steady).max() < 0.02 * steady.max(), np.abs(u - steady).max() / steady.max()
 
 
-def small_tank(**sph):
+def small_tank(hydrostatic=False, **sph):
     """A lid-driven cavity with gravity, a free-slip side and an obstacle: every wall
     term at once (4 x 3.2 x 1.4 cm, 7 periodic layers in z)."""
     return {"sph": {"k": 400.0, "mu": 0.05, "kernel": "wendland_c2", "h_over_dx": 2.6,
                     "viscosity": "morris", **sph},
-            "fluid": {"dx": 0.002, "blocks": [{"lo": [0, 0, 0], "hi": [0.04, 0.03, 0.014]}]},
+            "fluid": {"dx": 0.002, "blocks": [{"lo": [0, 0, 0], "hi": [0.04, 0.03, 0.014]}],
+                      "hydrostatic": hydrostatic},
             "walls": {"model": "adami", "free_slip": ["x+"],
                       "moving": [{"face": "y+", "velocity": [0.5, 0.0, 0.0]}]},
             "box": {"edges": [0.04, 0.032, 0.014], "periodic": [False, False, True]}}
 
 
+TANKS = {"summation": {}, "continuity": {"hydrostatic": True, "background_pressure": 50.0}}
+
+
 @pytest.mark.parametrize("density", ["summation", "continuity"])
 def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path, density):
-    one = same_run_on_1_2_and_3_ranks(tmp_path, small_tank(density=density), 80)
+    one = same_run_on_1_2_and_3_ranks(tmp_path, small_tank(density=density, **TANKS[density]), 80)
     assert np.abs(one["v"]).max() > 1e-2  # the fluid has started to move
 
 
@@ -167,7 +171,7 @@ def test_every_wall_term_gives_the_same_run_on_1_2_and_3_ranks(tmp_path, density
 def test_a_restart_of_the_wall_terms_is_bit_for_bit(tmp_path, capsys, density):
     from dd_sph.cli import main
     job = tmp_path / "job.toml"
-    job.write_text(config.to_toml(config.from_dict(small_tank(density=density))))
+    job.write_text(config.to_toml(config.from_dict(small_tank(density=density, **TANKS[density]))))
     common = ["--set", "output.every=20", "--set", "run.thermo_every=20", "--set", "checkpoint.every=40"]
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(job), "--set", f"output.dir=\"{straight}\"", "--set", "run.steps=80",

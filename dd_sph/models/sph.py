@@ -9,12 +9,17 @@ Smoothing functions with support h (zero for r >= h):
 Density by summation including the particle itself, rho_i = sum_j m_j W(r_ij);
 pressure from the equation of state p = k (rho - rho0) (``eos = "linear"``, c = sqrt(k))
 or Tait's p = rho0 c^2 / 7 ((rho / rho0)^7 - 1) (``eos = "tait"``), negative pressure
-optionally clamped to zero. Force densities (Müller eqs. 10 and 14)
+optionally clamped to zero. Force densities (Müller eqs. 10 and 14; the viscous one
+with ``viscosity = "muller"``)
 
     f_i^p = -sum_j m_j (p_i + p_j) / (2 rho_j) grad W(x_i - x_j)
     f_i^v =  mu sum_j m_j (v_j - v_i) / rho_j lap W(r_ij)
 
-give the acceleration a_i = f_i / rho_i + g. The kernels return the force
+give the acceleration a_i = f_i / rho_i + g. The default viscosity is the laminar
+operator of Morris, Fox & Zhu (1997), F_i^v = sum_j m_i m_j (mu_i + mu_j) r_ij . grad
+W_ij / (rho_i rho_j (r_ij^2 + 0.01 h_s^2)) v_ij, divided by its lattice factor
+(:func:`morris_lattice_factor`): the viscosity Laplacian is inaccurate on a lattice
+(a Poiseuille channel runs 7.7 % fast). The kernels return the force
 F_i = m_i a_i, whose pair terms m_i m_j (...) / (rho_i rho_j) are antisymmetric,
 so each local pair is visited once (Newton's third law) and momentum is conserved.
 
@@ -37,14 +42,14 @@ removes it.
 Fixed (wall) particles take part in density and pressure; they feel no gravity and
 the integrator does not move them.
 
-Options for viscous flow: ``viscosity = "morris"``, the laminar operator of Morris, Fox
-& Zhu (1997), F_i^v = sum_j m_i m_j (mu_i + mu_j) r_ij . grad W_ij / (rho_i rho_j
-(r_ij^2 + 0.01 h_s^2)) v_ij, divided by its lattice factor (:func:`morris_lattice_factor`);
-``walls.model = "adami"``, the wall boundary condition of Adami, Hu & Adams (2012)
-(:mod:`dd_sph.models.sph_walls`: pressure extrapolated from the fluid, no-slip or
-free-slip, moving walls); ``kernel = "wendland_c2"`` (:mod:`dd_sph.kernels.smoothing`);
-``density = "continuity"``, the density integrated with the continuity equation and
-diffused by δ-SPH (Molteni & Colagrossi 2009; Antuono et al. 2010), ``delta``.
+Options for viscous flow: ``walls.model = "adami"``, the wall boundary condition of
+Adami, Hu & Adams (2012) (:mod:`dd_sph.models.sph_walls`: pressure extrapolated from the
+fluid, no-slip or free-slip, moving walls); ``kernel = "wendland_c2"``
+(:mod:`dd_sph.kernels.smoothing`); ``density = "continuity"``, the density integrated
+with the continuity equation and diffused by δ-SPH (Molteni & Colagrossi 2009; Antuono
+et al. 2010), ``delta``;
+``background_pressure``, a constant added to the equation of state for flows without a
+free surface; ``fluid.hydrostatic``, a start in hydrostatic equilibrium.
 """
 import math
 
@@ -52,13 +57,14 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig, WallsConfig,
-                      check_blocks)
+from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig,
+                      TaylorGreenConfig, WallsConfig, check_blocks)
 from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
+from ..taylor_green import initial_field
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 from .sph_walls import SUMS, set_wall_motion, sph_wall_state, sph_wall_sums
 
@@ -204,13 +210,14 @@ def sph_density_step(rho, drho, ddelta, fixed, n, dt, delta):
             rho[i] += dt * (drho[i] + ddelta[i]) if delta else dt * drho[i]
 
 @njit(cache=True, error_model="numpy")
-def sph_pressure(rho, n, rho0, k, tait, clamp, p):
-    """Equation of state for the first ``n`` particles: linear k (rho - rho0) or Tait."""
+def sph_pressure(rho, n, rho0, k, tait, clamp, pb, p):
+    """Equation of state for the first ``n`` particles: linear k (rho - rho0) or Tait,
+    plus the background pressure ``pb``."""
     for i in range(n):
         if tait:
-            val = rho0 * k / 7.0 * ((rho[i] / rho0) ** 7 - 1.0)
+            val = rho0 * k / 7.0 * ((rho[i] / rho0) ** 7 - 1.0) + pb
         else:
-            val = k * (rho[i] - rho0)
+            val = k * (rho[i] - rho0) + pb
         p[i] = max(val, 0.0) if clamp else val
 
 
@@ -510,6 +517,25 @@ def morris_lattice_factor(h_over_dx, kernel):
     return float(np.sum(lap * grid[:, 1] ** 2) / np.sum(w)) / 2.0
 
 
+def equation_of_state_density(p, rho0, k, tait):
+    """The density of pressure ``p`` under the linear or Tait equation of state (Tait's
+    floored at 1e-6 rho0 below its lowest pressure, -rho0 k / 7)."""
+    if tait:
+        return rho0 * np.maximum(1.0 + 7.0 * p / (rho0 * k), 1e-6) ** (1.0 / 7.0)
+    return rho0 + p / k
+
+
+def hydrostatic_pressure(sites, blocks, gravity, rho0):
+    """rho0 |g| d for the sites of each block, d their depth below the block's top
+    against the gravity ``g``."""
+    g = float(np.linalg.norm(gravity))
+    if g == 0.0:
+        return np.zeros(sum(len(x) for x in sites))
+    up = -np.asarray(gravity) / g
+    tops = [sum(max(lo * u, hi * u) for lo, hi, u in zip(blk.lo, blk.hi, up)) for blk in blocks]
+    return np.concatenate([rho0 * g * (top - x @ up) for x, top in zip(sites, tops)])
+
+
 def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
     """dt = min(cfl h / (c + vmax), visc h_s^2 rho0 / mu, force sqrt(h / amax))
     (Monaghan 1992 and Morris et al. 1997), h the support radius and h_s = h / 2 the
@@ -556,7 +582,8 @@ class SPH(Model):
                    Observable("density_max", "rho_max"), Observable("pressure_max", "p_max", "Pa"))
     default_dt = 0.0  # adaptive: the first force computation sets dt
     tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig,
-              "dam_break": DamBreakConfig, "channel": ChannelConfig}
+              "dam_break": DamBreakConfig, "channel": ChannelConfig,
+              "taylor_green": TaylorGreenConfig}
     needs = {"fluid": "[sph] needs [fluid] with dx and [[fluid.blocks]]"}
     job = "SPH"
     box_need = "an SPH job needs the tank's inner size"
@@ -609,6 +636,7 @@ class SPH(Model):
                     raise ConfigError(f"{key} names {face!r}, but box.periodic makes {face[0]} "
                                       "periodic: there is no wall at that face")
         cls._validate_channel(cfg)
+        cls._validate_taylor_green(cfg)
 
     @staticmethod
     def _validate_channel(cfg):
@@ -634,7 +662,27 @@ class SPH(Model):
                               "[U, 0, 0], U != 0, and sph.gravity = [0, 0, 0]")
 
     @classmethod
+    def _validate_taylor_green(cls, cfg):
+        """The vortex fills a square periodic in x and y."""
+        b = cfg.box
+        if cfg.taylor_green.velocity == 0.0:
+            return
+        need = f"taylor_green.velocity = {cfg.taylor_green.velocity:g} needs"
+        if not (b.periodic[0] and b.periodic[1]):
+            raise ConfigError(f"{need} box.periodic = [true, true, ...]: the vortex is "
+                              "periodic in x and y")
+        if abs(b.edges[0] - b.edges[1]) > 1e-9 * b.edges[0]:
+            raise ConfigError(f"{need} a square in x-y: box.edges = {list(b.edges)}")
+        cells = math.prod(round(e / cfg.fluid.dx) for e in b.edges)
+        if cls._fluid_count(cfg) != cells:
+            raise ConfigError(f"{need} [[fluid.blocks]] that fill the box ({cells} particles "
+                              f"at fluid.dx = {cfg.fluid.dx:g}, not {cls._fluid_count(cfg)})")
+
+    @classmethod
     def idle(cls, cfg, add):
+        if cfg.fluid.hydrostatic and cfg.sph.density == "summation":
+            add("fluid", ("hydrostatic",), "has no effect: sph.density = \"summation\" sums "
+                "the density from the positions (use sph.density = \"continuity\")")
         if cfg.integrator.dt is not None:
             add("sph", ("cfl", "viscous", "force"),
                 f"has no effect: integrator.dt = {cfg.integrator.dt:g} fixes the time step "
@@ -678,6 +726,7 @@ class SPH(Model):
         self.c = math.sqrt(s.k)  # dp/drho at rho0 for both equations of state
         self.tait = s.eos == "tait"
         self.clamp = s.clamp_negative
+        self.pb = s.background_pressure
         self.muller = s.pressure == "muller"
         self.wendland = s.kernel == "wendland_c2"
         self.morris = s.viscosity == "morris"
@@ -695,6 +744,8 @@ class SPH(Model):
         self.dt_factors = (s.cfl, s.viscous, s.force)
         self.column_width = cfg.dam_break.column_width
         self.channel = cfg.channel.flow
+        self.vortex = cfg.taylor_green.velocity
+        self.box_edge = cfg.box.edges[0]
         self.interior_y0, self.interior_height = cfg.box.origin[1], cfg.box.edges[1]
         self.dx = cfg.fluid.dx
         self.walls = cfg.walls
@@ -778,7 +829,7 @@ class SPH(Model):
             self._advance_density(p, ghosts, rho_sum, t, dt)
         else:
             ghosts.reverse((rho_sum,))
-        sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, p.p)
+        sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, self.pb, p.p)
         ghosts.forward(("rho", "p"))
         gravity = self.gravity_at(t)
         if self.adami:  # the walls' pressure, density and velocity from the fluid near them
@@ -787,7 +838,7 @@ class SPH(Model):
                           self.h, self.wendland, S)
             ghosts.reverse((S,))
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
-                           self.clamp, p.p, p.rho, p.vw)
+                           self.clamp, self.pb, p.p, p.rho, p.vw)
             ghosts.forward(("rho", "p", "vw"))
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct or self.delta > 0.0:
@@ -842,7 +893,8 @@ class SPH(Model):
         """Fluid blocks and wall layers; ids: fluid first (block order), then walls."""
         f, w, b = cfg.fluid, cfg.walls, cfg.box
         tank = Box.from_edges(b.edges, b.origin, b.periodic)
-        fluid = np.vstack([setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks])
+        blocks = [setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks]
+        fluid = np.vstack(blocks)
         setups.check_inside(fluid, tank.lo, tank.hi)
         setups.check_outside_blocks(fluid, w.obstacles, "fluid")
         walls, lo, hi = setups.wall_layers(tank.lo, tank.hi, tank.periodic, w.open, w.layers, f.dx)
@@ -855,9 +907,16 @@ class SPH(Model):
         fixed = np.r_[np.zeros(len(fluid), np.int8), np.ones(len(walls), np.int8)]
         mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.h, cfg.sph.kernel))
         self.n_fluid = len(fluid)
-        return Initial(Box(lo, hi, tank.periodic), tank, x, np.zeros_like(x), mass,
+        v, p = np.zeros_like(x), np.zeros(len(x))
+        if self.vortex > 0.0:  # the density that carries the vortex's pressure
+            v, p = initial_field(x, b.origin, b.edges[0], self.vortex, self.rho0)
+        if f.hydrostatic:
+            p[:len(fluid)] = hydrostatic_pressure(blocks, f.blocks, self.gravity, self.rho0)
+        rho = equation_of_state_density(p, self.rho0, self.k, self.tait)
+        rho[len(fluid):] = self.rho0
+        return Initial(Box(lo, hi, tank.periodic), tank, x, v, mass,
                        fixed.astype(np.int32),  # species: 0 fluid, 1 wall
-                       {"fixed": fixed, "rho": np.full(len(x), cfg.sph.rho0)})
+                       {"fixed": fixed, "rho": rho})
 
     def start(self, sim, restarted):
         """The walls' prescribed velocities and free-slip flags, from the job file."""
@@ -897,6 +956,10 @@ class SPH(Model):
             drive = self.gravity[0] if self.channel == "poiseuille" else self.walls.moving[0].velocity[0]
             report_channel(out, folder, self.channel, drive, self.mu / self.rho0,
                            self.interior_height, self.interior_y0, self.dx)
+        if self.vortex > 0.0:
+            from ..taylor_green import report_decay
+            t, ke = rows("time", "ke")
+            report_decay(out, folder, t, ke, self.mu / self.rho0, self.box_edge)
         if self.column_width > 0:
             from ..dam_break import report_front
             t, x = rows("time", "front")

@@ -66,9 +66,9 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
 
 
 @njit(cache=True, error_model="numpy")
-def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, p, rho, vw):
+def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, pb, p, rho, vw):
     """The wall locals' pressure, density (the equation of state inverted: linear
-    rho0 + p / k, or Tait) and viscous velocity ``vw`` from their sums ``S``
+    rho0 + (p - pb) / k, or Tait; ``pb`` the background pressure) and viscous velocity ``vw`` from their sums ``S``
     (:func:`sph_wall_sums`, the ghosts' shares added); a fluid local's ``vw`` is its
     velocity."""
     for i in range(nlocal):
@@ -76,7 +76,7 @@ def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, p, rho, v
             for d in range(3):
                 vw[i, d] = v[i, d]
             if fixed[i] != 0:
-                p[i] = 0.0
+                p[i] = max(pb, 0.0) if clamp else pb
                 rho[i] = rho0
             continue
         sw = S[i, 0]
@@ -84,10 +84,10 @@ def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, p, rho, v
         if clamp:
             pw = max(pw, 0.0)
         p[i] = pw
-        if tait:  # p = rho0 k / 7 ((rho / rho0)^7 - 1)
-            rho[i] = rho0 * max(1.0 + 7.0 * pw / (rho0 * k), 1e-6) ** (1.0 / 7.0)
+        if tait:  # p = rho0 k / 7 ((rho / rho0)^7 - 1) + pb
+            rho[i] = rho0 * max(1.0 + 7.0 * (pw - pb) / (rho0 * k), 1e-6) ** (1.0 / 7.0)
         else:
-            rho[i] = rho0 + pw / k
+            rho[i] = rho0 + (pw - pb) / k
         for d in range(3):
             vw[i, d] = 2.0 * v[i, d] - S[i, 5 + d] / sw
 
