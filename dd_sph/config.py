@@ -311,6 +311,16 @@ class ChannelConfig:
 
 
 @dataclass(frozen=True)
+class TankConfig:
+    """SPH fluid at rest in a tank: every trajectory frame's rms and largest speed over sqrt(g H), lowest particle and bottom pressure over rho0 g d, printed at the end of a run and written to `tank.csv` (needs `output.dir`)."""
+
+    depth: float = _f(0.0, "depth H of the fluid at rest (m; 0: no comparison)")
+
+    def validate(self):
+        _nonnegative("tank.depth", self.depth)
+
+
+@dataclass(frozen=True)
 class TaylorGreenConfig:
     """SPH Taylor–Green vortex in a box periodic in x and y, square in x–y and filled with fluid: u = U sin(kx) cos(ky), v = −U cos(kx) sin(ky), p = ρ0 U²/4 (cos 2kx + cos 2ky) at t = 0 (k = 2π / L from box.origin); the kinetic energy's decay rate against 2ν|k|² = 4νk² (Taylor & Green 1937), printed at the end of a run and, with `output.dir`, in `decay.csv`."""
 

@@ -193,6 +193,7 @@ TANK = str(Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml
     (["sph.pressure=\"mean\""], ["sph.pressure = 'mean'", "'monaghan', 'muller'"]),
     (["sph.k=-1.0"], ["sph.k = -1.0: must be > 0"]),
     (["sph.background_pressure=-1.0"], ["sph.background_pressure = -1.0: must be >= 0"]),
+    (["tank.depth=-0.2"], ["tank.depth = -0.2: must be >= 0"]),
     (["fluid.hydrostatic=true"], ["fluid.hydrostatic", "has no effect: sph.density = \"summation\""]),
     (["sph.cfl=0.0"], ["sph.cfl = 0.0: must be > 0"]),
     (["dam_break.column_width=-0.05"], ["dam_break.column_width = -0.05: must be >= 0"]),

@@ -57,7 +57,7 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig,
+from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig, TankConfig,
                       TaylorGreenConfig, WallsConfig, check_blocks)
 from ..domain import Box
 from ..errors import ConfigError, UserError
@@ -583,7 +583,7 @@ class SPH(Model):
     default_dt = 0.0  # adaptive: the first force computation sets dt
     tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig,
               "dam_break": DamBreakConfig, "channel": ChannelConfig,
-              "taylor_green": TaylorGreenConfig}
+              "taylor_green": TaylorGreenConfig, "tank": TankConfig}
     needs = {"fluid": "[sph] needs [fluid] with dx and [[fluid.blocks]]"}
     job = "SPH"
     box_need = "an SPH job needs the tank's inner size"
@@ -637,6 +637,10 @@ class SPH(Model):
                                       "periodic: there is no wall at that face")
         cls._validate_channel(cfg)
         cls._validate_taylor_green(cfg)
+        g = cfg.sph.gravity
+        if cfg.tank.depth > 0 and (sum(c != 0.0 for c in g) != 1 or min(g) >= 0.0):
+            raise ConfigError(f"tank.depth = {cfg.tank.depth:g} needs sph.gravity along minus one "
+                              f"axis (the floor across it), not {list(g)}")
 
     @staticmethod
     def _validate_channel(cfg):
@@ -746,6 +750,7 @@ class SPH(Model):
         self.channel = cfg.channel.flow
         self.vortex = cfg.taylor_green.velocity
         self.box_edge = cfg.box.edges[0]
+        self.depth, self.box_origin = cfg.tank.depth, cfg.box.origin
         self.interior_y0, self.interior_height = cfg.box.origin[1], cfg.box.edges[1]
         self.dx = cfg.fluid.dx
         self.walls = cfg.walls
@@ -950,12 +955,19 @@ class SPH(Model):
 
     def end_of_run(self, out, folder, rows):
         """The surge front against Martin & Moyce (1952), with ``dam_break.column_width``;
-        a channel flow's profiles against Morris et al. (1997), with ``channel.flow``."""
+        a channel flow's profiles against Morris et al. (1997), with ``channel.flow``; a
+        tank's frames against hydrostatics, with ``tank.depth``; a Taylor–Green vortex's
+        energy decay, with ``taylor_green.velocity``."""
         if self.channel != "none" and folder is not None:
             from ..channel import report_channel
             drive = self.gravity[0] if self.channel == "poiseuille" else self.walls.moving[0].velocity[0]
             report_channel(out, folder, self.channel, drive, self.mu / self.rho0,
                            self.interior_height, self.interior_y0, self.dx)
+        if self.depth > 0.0 and folder is not None:
+            from ..tank import report_tank
+            axis = int(np.argmax(np.abs(self.gravity)))
+            report_tank(out, folder, self.depth, self.rho0, self.gravity, self.box_origin[axis],
+                        self.dx)
         if self.vortex > 0.0:
             from ..taylor_green import report_decay
             t, ke = rows("time", "ke")
