@@ -105,4 +105,10 @@ MUTATIONS = [
          edits=[("dd_sph/models/sph.py",
                  "s.mu / morris_lattice_factor(s.h_over_dx, s.kernel)", "s.mu")],
          tests=["tests/test_sph_walls.py", "-k", "channel_flow"]),
+    dict(name="vortex-pressure-sign", what="the Taylor–Green vortex starts with its pressure upside down",
+         edits=[("dd_sph/taylor_green.py", "p = 0.25 * rho0 * U * U", "p = -0.25 * rho0 * U * U")],
+         tests=["tests/test_taylor_green.py"]),
+    dict(name="hydrostatic-depth-from-floor", what="the hydrostatic start measures depth up from the floor",
+         edits=[("dd_sph/models/sph.py", "rho0 * g * (top - x @ up)", "rho0 * g * (x @ up)")],
+         tests=["tests/test_tank.py"]),
 ]
