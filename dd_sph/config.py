@@ -513,6 +513,7 @@ class OutputConfig:
 
     dir: str = _f("", "output folder; thermo rows go to `thermo.csv` there")
     every: int = _f(0, "trajectory frame every N steps (and at the last step); 0: no trajectory")
+    author: str = _f("", "the trajectory's author (H5MD `h5md/author/name`; empty: the login name)")
 
     def validate(self):
         _nonnegative("output.every", self.every)

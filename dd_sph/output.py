@@ -64,11 +64,12 @@ class Output:
 
         self.comm.on_rank0(prepare)
         if self.cfg.every > 0:
-            from .io.h5md import BASE_ELEMENTS, TrajectoryWriter, parallel_hdf5
+            from .io.h5md import BASE_ELEMENTS, TrajectoryWriter, login_name, parallel_hdf5
             model = sim.model
             elements = {**BASE_ELEMENTS, **model.elements(), "rank": "rank"}
             self.trajectory = TrajectoryWriter(self.comm, folder, elements, sim.natoms, sim.box,
-                                               sim.config_text, model.units(), segment=segment)
+                                               sim.config_text, model.units(),
+                                               self.cfg.author or login_name(), segment=segment)
             if not parallel_hdf5() and self.comm.size > 1 and self.comm.rank == 0:
                 print("WARNING: h5py has no MPI support: trajectory and checkpoints are gathered "
                       "on rank 0 and written there", file=sys.stderr, flush=True)

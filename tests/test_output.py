@@ -62,6 +62,33 @@ def straight(tmp_path_factory):
     return folder
 
 
+def test_h5md_step_and_time_are_the_positions_and_the_author_is_the_users(straight):
+    """The box's and every particle element's step and time are hard links to the
+    position's (H5MD 1.1: elements of the same frames may share them); the author is the
+    login name; reduced LJ units declare no units module."""
+    import getpass
+    with h5py.File(straight / "trajectory.0000.h5", "r") as f:
+        clock = f["particles/all/position"]
+        for name in ("box/edges", "box/offset", "velocity", "id", "species", "mass", "rank"):
+            for ds in ("step", "time"):
+                assert f[f"particles/all/{name}/{ds}"] == clock[ds], (name, ds)
+        assert list(clock["step"]) == [0, 20, 40, 60, 80, 100]  # (a checkpoint ends the segment)
+        assert f["h5md/author"].attrs["name"] == getpass.getuser()
+        assert "modules" not in f["h5md"]
+
+
+def test_an_si_trajectory_declares_the_units_module_and_its_author(tmp_path):
+    sets = ["run.time=0.0", "run.steps=4", "output.every=2", "checkpoint.every=0",
+            "output.author=\"A. Adami\""]
+    dd_sph(tmp_path, 2, sets, job="hydrostatic_tank.toml")
+    with h5py.File(tmp_path / "trajectory.0000.h5", "r") as f:
+        assert list(f["h5md/modules/units"].attrs["version"]) == [1, 0]
+        assert f["h5md/author"].attrs["name"] == "A. Adami"
+        assert f["particles/all/position/value"].attrs["unit"] == "m"
+        assert f["particles/all/box/edges/time"].attrs["unit"] == "s"
+        assert list(f["particles/all/density/step"]) == [0, 2, 4]
+
+
 def test_h5md_layout(straight):
     with h5py.File(straight / "trajectory.0000.h5", "r") as f:
         assert list(f["h5md"].attrs["version"]) == [1, 1]
@@ -140,8 +167,8 @@ def test_the_file_does_not_depend_on_the_rank_count(straight, tmp_path, nranks):
     dd_sph(tmp_path, nranks)
     for seg in ("trajectory.0000.h5", "trajectory.0001.h5"):
         with h5py.File(straight / seg, "r") as a, h5py.File(tmp_path / seg, "r") as b:
-            names = []
-            a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
+            names = []  # (every link: the hard-linked step and time under each name)
+            a.visit_links(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
             assert len(names) > 30
             for name in names:
                 x, y = a[name][()], b[name][()]

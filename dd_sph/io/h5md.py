@@ -1,11 +1,14 @@
 """Trajectory in the H5MD 1.1 layout, written by all ranks together (h5py ``mpio``).
 
-    /h5md                  version [1, 1]; author/name; creator/name, creator/version
+    /h5md                  version [1, 1]; author/name (``output.author``, else the login
+                           name); creator/name, creator/version; modules/units (version
+                           [1, 0]) when the model writes SI units
     /particles/all/box     dimension, boundary; edges and offset as {step, time, value}
     /particles/all/<name>  {step, time, value[frame, particle, ...]} for position,
                            velocity, id, species, mass, the model's fields (density,
                            pressure, radius) and rank (the owner when written);
-                           rows ordered by particle id
+                           rows ordered by particle id; every particle element's and
+                           the box's step and time are hard links to the position's
     /observables/<name>    {step, time, value[frame]}
     /parameters/config     the job's configuration as TOML text
 
@@ -18,6 +21,7 @@ A trajectory is a sequence of segment files ``trajectory.NNNN.h5``: a segment is
 closed at every checkpoint, so a crash can only ever damage the segment written
 since the last checkpoint, and a restart rewrites exactly that one.
 """
+import getpass
 import os
 
 import h5py
@@ -43,6 +47,14 @@ def segment_name(k):
     return f"trajectory.{k:04d}.h5"
 
 
+def login_name():
+    """The user's login name, for ``h5md/author`` when the job names no author."""
+    try:
+        return getpass.getuser()
+    except (OSError, KeyError):  # (no LOGNAME/USER and no password-database entry)
+        return "unknown"
+
+
 def utf8_text(text):
     """``text`` as a scalar fixed-length UTF-8 string that MPI-IO can write (h5py reads
     it back as bytes, to be decoded as UTF-8)."""
@@ -55,9 +67,10 @@ class TrajectoryWriter:
 
     ``elements`` maps the particle fields to write to their H5MD element names (each
     frame passes those fields); ``units`` maps element and observable names to units
-    (empty: reduced units, none written)."""
+    (empty: reduced units, none written); ``author`` is written as ``h5md/author/name``."""
 
-    def __init__(self, comm, folder, elements, natoms, box, config_text, units, segment=0):
+    def __init__(self, comm, folder, elements, natoms, box, config_text, units, author,
+                 segment=0):
         self.comm = comm
         self.folder = folder
         self.elements = dict(elements)
@@ -65,6 +78,7 @@ class TrajectoryWriter:
         self.box = box
         self.config_text = config_text
         self.units = units
+        self.author = author
         self.segment = segment
         self.file = None
         self._opened = False
@@ -91,27 +105,41 @@ class TrajectoryWriter:
         # strings: variable-length UTF-8 attributes (metadata, which MPI-IO does not write);
         # the configuration, which may exceed an attribute's 64 KiB, as a fixed-length
         # UTF-8 dataset
-        h.create_group("author").attrs["name"] = "dd_sph user"
+        h.create_group("author").attrs["name"] = self.author
         c = h.create_group("creator")
         c.attrs["name"] = "dd_sph"
         c.attrs["version"] = VERSION
-        box = f.create_group("particles/all/box")
+        if self.units:  # the unit attributes follow H5MD's units module
+            h.create_group("modules/units").attrs["version"] = np.array([1, 0], dtype=np.int32)
+        group = f.create_group("particles/all")
+        # the position's step and time are every particle element's and the box's: the
+        # frames of all of them are the same
+        names = sorted(self.elements.items(), key=lambda kv: kv[1] != "position")
+        clock = None
+        for k, name in names:
+            a = local_fields[k]  # (every rank's arrays have the same dtype and row shape)
+            g = self._element(group, name, (self.natoms,) + a.shape[1:], a.dtype, clock)
+            clock = clock or g
+        box = group.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         box.attrs["boundary"] = np.array(["periodic" if p else "none" for p in self.box.periodic],
                                          dtype=h5py.string_dtype())
         for name in ("edges", "offset"):
-            self._element(box, name, (3,), np.float64)
-        group = f["particles/all"]
-        for k, name in self.elements.items():
-            a = local_fields[k]  # (every rank's arrays have the same dtype and row shape)
-            self._element(group, name, (self.natoms,) + a.shape[1:], a.dtype)
+            self._element(box, name, (3,), np.float64, clock)
         f.create_group("observables")
         f.create_dataset("parameters/config", data=utf8_text(self.config_text))
 
-    def _element(self, parent, name, shape, dtype):
+    def _element(self, parent, name, shape, dtype, clock=None):
+        """An H5MD element {step, time, value}; with ``clock`` (an element) its step and
+        time are hard links to the clock's."""
         g = parent.create_group(name)
-        g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
-        t = g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+        if clock is not None:
+            g["step"], g["time"] = clock["step"], clock["time"]
+        else:
+            g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
+            t = g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
+            if self.units:
+                t.attrs["unit"] = self.units["time"]
         # one chunk per frame and field (up to 2^22 rows): few, large MPI-IO writes
         chunk = (1,) + tuple(min(s, 1 << 22) if i == 0 else s for i, s in enumerate(shape))
         # fill_time="never": parallel HDF5 allocates chunks early and would first write
@@ -120,8 +148,6 @@ class TrajectoryWriter:
                              chunks=chunk, fill_time="never")
         if name in self.units:
             v.attrs["unit"] = self.units[name]
-        if self.units:
-            t.attrs["unit"] = self.units["time"]
         return g
 
     @property
