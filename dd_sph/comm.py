@@ -23,6 +23,7 @@ import numpy as np
 from .errors import UserError
 from .kernels.rows import add_rows, gather_rows
 from .kernels.verlet import first_moved_beyond
+from .particles import NOT_GHOSTED
 
 # A process started without a launcher (one rank, `python script.py`) is an Open MPI
 # singleton, which by default first starts a runtime daemon so that it could spawn more
@@ -321,7 +322,7 @@ class HaloPlan:
         s.start = p.n_total
         p.reserve(s.start + s.count)
         for name in p.fields:
-            if name != "f":
+            if name not in NOT_GHOSTED:
                 self._move(p, s, name, keep=False)
         p.n_ghost += s.count
         self.swaps.append(s)

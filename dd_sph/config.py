@@ -514,6 +514,11 @@ class OutputConfig:
     dir: str = _f("", "output folder; thermo rows go to `thermo.csv` there")
     every: int = _f(0, "trajectory frame every N steps (and at the last step); 0: no trajectory")
     author: str = _f("", "the trajectory's author (H5MD `h5md/author/name`; empty: the login name)")
+    gsd: bool = _f(False, "also write each frame in HOOMD-blue's GSD format, `trajectory.NNNN.gsd` "
+                   "(for OVITO, HOOMD-blue; needs the `gsd` package)")
+    h5md_units: bool = _f(True, "write the SI units of SPH and granular trajectories (H5MD units "
+                          "module); false leaves them out, for readers that know no metre "
+                          "(MDAnalysis 2.x)")
 
     def validate(self):
         _nonnegative("output.every", self.every)
@@ -664,6 +669,9 @@ def idle_keys(cfg):
     if cfg.run.time > 0:
         add("run", ("steps",), f"has no effect: run.time = {cfg.run.time:g} sets the length of "
             "the run (set run.time = 0 to run a number of steps)")
+    if not model.si:
+        add("output", ("h5md_units",), f"has no effect: an {model.job} job runs in reduced units "
+            "and writes none: leave it out")
     model.idle(cfg, add)
     return idle
 

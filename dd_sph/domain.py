@@ -28,15 +28,21 @@ class Box:
     def volume(self):
         return float(np.prod(self.edges))
 
-    def wrap(self, x):
-        """Map positions into ``[lo, hi)`` along the periodic axes, in place."""
+    def wrap(self, x, image):
+        """Map positions into ``[lo, hi)`` along the periodic axes, in place, and count the
+        images crossed in ``image`` (so ``x + image * edges`` is unchanged)."""
         for d in range(3):
             if self.periodic[d]:
                 L = self.edges[d]
-                x[:, d] -= np.floor((x[:, d] - self.lo[d]) / L) * L
-                # round-off can leave hi exactly or a hair below lo: fold onto lo
+                k = np.floor((x[:, d] - self.lo[d]) / L)
+                x[:, d] -= k * L
+                # round-off can leave hi exactly (one image on) or a hair below lo: fold
+                # onto lo
                 c = x[:, d]
-                c[(c >= self.hi[d]) | (c < self.lo[d])] = self.lo[d]
+                up = c >= self.hi[d]
+                k[up] += 1.0
+                c[up | (c < self.lo[d])] = self.lo[d]
+                image[:, d] += k.astype(np.int32)
 
     def outside(self, x):
         """Indices of positions outside ``[lo, hi)`` along any non-periodic axis."""

@@ -2,7 +2,8 @@
 
     thermo rows      every ``run.thermo_every`` steps and at the end: printed on rank 0,
                      appended to ``thermo.csv`` and kept in ``Simulation.history``
-    trajectory       every ``output.every`` steps and at the end (H5MD, collective)
+    trajectory       every ``output.every`` steps and at the end (H5MD, collective; with
+                     ``output.gsd`` also GSD, gathered on rank 0)
     checkpoint       every ``checkpoint.every`` steps and at the end; it closes the
                      trajectory segment and indexes the segments in ``trajectory.xmf``
     at the end       ``timing.txt``; what the model makes of the whole run (the dam-break
@@ -47,7 +48,7 @@ class Output:
         self.comm = sim.comm
         self.cfg = sim.cfg.output
         self.folder = folder
-        self.writers, self.trajectory, self.segment = [], None, segment
+        self.writers, self.trajectory, self.gsd, self.segment = [], None, None, segment
         self.last_row = self.last_frame = sim.step if restarted else -1
         if folder is None:
             return
@@ -67,9 +68,14 @@ class Output:
             from .io.h5md import BASE_ELEMENTS, TrajectoryWriter, login_name, parallel_hdf5
             model = sim.model
             elements = {**BASE_ELEMENTS, **model.elements(), "rank": "rank"}
+            units = model.units() if self.cfg.h5md_units else {}
             self.trajectory = TrajectoryWriter(self.comm, folder, elements, sim.natoms, sim.box,
-                                               sim.config_text, model.units(),
+                                               sim.config_text, units,
                                                self.cfg.author or login_name(), segment=segment)
+            if self.cfg.gsd:
+                from .io.gsd_writer import GSDWriter, require_gsd
+                require_gsd()  # (on every rank: the same error everywhere, before any step)
+                self.gsd = self.comm.on_rank0(lambda: GSDWriter(folder, elements, sim.box))
             if not parallel_hdf5() and self.comm.size > 1 and self.comm.rank == 0:
                 print("WARNING: h5py has no MPI support: trajectory and checkpoints are gathered "
                       "on rank 0 and written there", file=sys.stderr, flush=True)
@@ -138,12 +144,19 @@ class Output:
         local = {k: np.full(n, self.comm.rank, dtype=np.int32) if k == "rank" else getattr(p, k)[:n]
                  for k in self.trajectory.elements}
         self.trajectory.write(sim.step, sim.time, local, t.observed())
+        if self.cfg.gsd:
+            from .comm import gather_by_id
+            rows = gather_by_id(self.comm, local)
+            self.comm.on_rank0(lambda: self.gsd.write(self.trajectory.segment, sim.step,
+                                                      sim.time, rows))
 
     def close_segment(self, index=True):
         """End the trajectory segment (collective) and index every segment in the XDMF."""
         if self.trajectory is not None:
             self.trajectory.close_segment()
             self.segment = self.trajectory.segment
+            if self.gsd is not None:
+                self.gsd.close_segment()
             if index:
                 from .io.xdmf import write_xdmf
                 self.comm.on_rank0(lambda: write_xdmf(self.folder, self.segment))
@@ -204,11 +217,13 @@ class Output:
     def _files_note(self):
         """Where everything is: the output folder's files and how to look at them."""
         f = self.folder
-        segments = sorted(p.name for p in f.glob("trajectory.*.h5"))
         lines = [f"Output in {f}/:"]
-        if segments:
-            lines.append(f"  {segments[0] if len(segments) == 1 else segments[0] + ' .. ' + segments[-1]}"
-                         "  H5MD trajectory (h5py, dd-sph info)")
+        for ext, what in (("h5", "H5MD trajectory (h5py, dd-sph info)"),
+                          ("gsd", "GSD trajectory (OVITO, HOOMD-blue)")):
+            segments = sorted(p.name for p in f.glob(f"trajectory.*.{ext}"))
+            if segments:
+                lines.append(f"  {segments[0] if len(segments) == 1 else segments[0] + ' .. ' + segments[-1]}"
+                             f"  {what}")
         for name, what in (("trajectory.xmf", "open in ParaView (Xdmf3 reader)"),
                            ("thermo.csv", "the thermo rows"),
                            ("checkpoint.h5", "continue with --restart"),

@@ -16,7 +16,12 @@ BASE_FIELDS = {
     "v": (np.float64, (3,)),
     "f": (np.float64, (3,)),
     "mass": (np.float64, ()),
+    # periodic images crossed since the start (LAMMPS' image flags): the unwrapped
+    # position is x + image * edges; kept by the locals only
+    "image": (np.int32, (3,)),
 }
+# fields a ghost row does not carry: forces are its owner's, images its owner's count
+NOT_GHOSTED = ("f", "image")
 
 
 class Particles:

@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 
 from .errors import UserError
+from .io.elements import element_data, element_frame
 
 COLORS = ("speed", "density", "pressure", "rank", "species")
 SNAPSHOT_PX = (1000, 600)
@@ -90,8 +91,8 @@ class Trajectory:
         part = f["particles/all"]
         self.fields = [k for k in part if k != "box"]
         self.natoms = part["position/value"].shape[1]
-        self.units = {k: _text(part[k]["value"].attrs["unit"]) for k in self.fields
-                      if "unit" in part[k]["value"].attrs}
+        self.units = {k: _text(element_data(part, k).attrs["unit"]) for k in self.fields
+                      if "unit" in element_data(part, k).attrs}
         self.position_unit = self.units.get("position")
 
     @property
@@ -120,7 +121,7 @@ class Trajectory:
         name, j = self.index[k]
         with h5py.File(name, "r") as f:
             part = f["particles/all"]
-            return {n: part[n]["value"][j] for n in self.fields}
+            return {n: element_frame(part, n, j) for n in self.fields}
 
     def observables(self):
         """name -> (time, value) over all segments (a step seen twice keeps its last row)."""

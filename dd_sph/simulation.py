@@ -109,7 +109,7 @@ class Simulation:
         p.drop_ghosts()
         if nl.x_built is not None:
             checks.check_jumps(self)
-        box.wrap(p.x[:p.n_local])
+        box.wrap(p.x[:p.n_local], p.image[:p.n_local])
         self.builds_total += 1
         hops = 1
         if self.balancer is not None:

@@ -96,7 +96,9 @@ def by_id(data):
         frame = (lambda w, s=steps: f"frame {w[0]} (step {s[w[0]]})" if s is not None
                  else f"index {w.tolist()}")
         if parts[0] == "particles" and parts[-1] == "value" and len(parts) == 4:
-            ids = data[f"particles/{parts[1]}/id/value"]  # trajectory: [frame, particle, ...]
+            ids = data.get(f"particles/{parts[1]}/id/value")  # trajectory: [frame, particle, ...]
+            if ids is None:  # (a time-independent id: the same rows in every frame)
+                ids = np.broadcast_to(data[f"particles/{parts[1]}/id"], a.shape[:2])
         elif parts[0] == "particles" and len(parts) == 2:
             ids, a = data["particles/id"][None], a[None]  # checkpoint: [particle, ...]
             frame = None

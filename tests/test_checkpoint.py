@@ -107,7 +107,7 @@ def test_the_checkpoint_holds_the_state_it_was_written_from_under_checksums(writ
         names = []
         f.visit(names.append)
         datasets = [f[n] for n in names if isinstance(f[n], h5py.Dataset)]
-        assert len(datasets) == 13  # 6 particle fields, 3 texts, the grid and 3 cuts
+        assert len(datasets) == 14  # 7 particle fields, 3 texts, the grid and 3 cuts
         assert all(ds.chunks is not None and ds.fletcher32 for ds in datasets)
 
 

@@ -124,9 +124,10 @@ def check_migration(mpi_comm, grid=None):
     p = local_store(comm, dec, x)
     step = np.random.default_rng(3).uniform(-0.9, 0.9, x.shape) * (EDGES / np.array(dec.grid))
     p.x[:p.n_local] += step[p.id[:p.n_local]]
-    box.wrap(p.x[:p.n_local])
+    box.wrap(p.x[:p.n_local], p.image[:p.n_local])
     moved = x + step
-    box.wrap(moved)
+    images = np.zeros(moved.shape, dtype=np.int32)
+    box.wrap(moved, images)
     v = np.sin(np.arange(len(x)))[:, None] * np.array([1.0, 2.0, 3.0])
     migration = Migration(comm, dec)
     assert migration.exchange(p) is None
@@ -138,6 +139,7 @@ def check_migration(mpi_comm, grid=None):
     # position lies in another region were handed on
     assert np.array_equal(p.x[:n], moved[p.id[:n]])
     assert np.array_equal(p.v[:n], v[p.id[:n]])
+    assert np.array_equal(p.image[:n], images[p.id[:n]])
     # one send per dimension along which a particle changed brick (a diagonal move hops
     # along x, then along y)
     hops = np.count_nonzero(dec.coords(dec.owner(moved)) != dec.coords(dec.owner(x)))
@@ -167,8 +169,15 @@ def test_wrap_keeps_positions_in_the_half_open_box(origin):
     x = box.lo + rng.uniform(-3, 4, (20000, 3)) * EDGES
     x[:4] = [box.lo - 5e-324, box.hi, box.lo - EDGES, np.nextafter(box.lo, -np.inf)]
     x[4:8] = box.lo + np.array([-6.9, 7.0 * 3, -1e-17, 1e-17])[:, None]
-    box.wrap(x)
+    start = x.copy()
+    image = np.full(x.shape, 2, dtype=np.int32)
+    box.wrap(x, image)
     assert np.all((x >= box.lo) & (x < box.hi))
+    # the images crossed: x + (image - 2) L is where the particle was (to the round-off of
+    # the fold onto lo)
+    unwrapped = x + (image - 2) * EDGES
+    assert np.allclose(unwrapped, start, rtol=0, atol=1e-12 * np.abs(start).max())
+    assert np.array_equal(image[1] - 2, [1, 1, 1])  # hi is lo of the next image
 
 
 def test_slab_width_check():

@@ -329,6 +329,8 @@ HOOKE = ["granular.model=\"hooke\"", "granular.young=1.0e7"]
     (None, ["system.types=[]"], "system.types has no effect: system.lattice = 'fcc' places the particles"),
     (GRANULAR, ["grains.blocks=[]", "grains.positions=[[0.005, 0.005, 0.005]]"],
      "grains.jitter has no effect: there are no [[grains.blocks]]"),
+    (None, ["output.h5md_units=false"],
+     "output.h5md_units has no effect: an MD job runs in reduced units and writes none"),
 ])
 def test_a_key_that_would_do_nothing_is_refused(tmp_path, path, override, words):
     """Refused whatever its value, the default one too: whoever wrote it expects it to act."""

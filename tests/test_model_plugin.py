@@ -97,7 +97,7 @@ def _positions(folder):
     last = sorted(folder.glob("trajectory.*.h5"))[-1]
     with h5py.File(last, "r") as f:
         part = f["particles/all"]
-        ids = part["id/value"][-1]
+        ids = part["id"][:]
         x = part["position/value"][-1]
         obs = sorted(f["observables"])
     return x[np.argsort(ids)], obs

@@ -69,7 +69,7 @@ def test_h5md_step_and_time_are_the_positions_and_the_author_is_the_users(straig
     import getpass
     with h5py.File(straight / "trajectory.0000.h5", "r") as f:
         clock = f["particles/all/position"]
-        for name in ("box/edges", "box/offset", "velocity", "id", "species", "mass", "rank"):
+        for name in ("box/edges", "box/offset", "velocity", "image", "rank"):
             for ds in ("step", "time"):
                 assert f[f"particles/all/{name}/{ds}"] == clock[ds], (name, ds)
         assert list(clock["step"]) == [0, 20, 40, 60, 80, 100]  # (a checkpoint ends the segment)
@@ -96,12 +96,16 @@ def test_h5md_layout(straight):
         box = f["particles/all/box"]
         assert box.attrs["dimension"] == 3 and list(box.attrs["boundary"]) == ["periodic"] * 3
         assert box["edges/value"].shape[1:] == (3,) and set(box["edges"]) == {"step", "time", "value"}
-        for name in ("position", "velocity", "id", "species", "mass"):
+        for name in ("position", "velocity", "image"):
             g = f[f"particles/all/{name}"]
             assert set(g) == {"step", "time", "value"} and g["value"].shape[1] == 800
             assert g["value"].chunks is not None and g["value"].maxshape[0] is None
             assert "unit" not in g["value"].attrs  # reduced LJ units have none
-        assert np.array_equal(f["particles/all/id/value"][0], np.arange(800))  # rows by id
+        for name in ("id", "species", "mass"):  # time-independent: one dataset, once
+            ds = f[f"particles/all/{name}"]
+            assert isinstance(ds, h5py.Dataset) and ds.shape == (800,) and "unit" not in ds.attrs
+        assert f["particles/all/image/value"].dtype == np.int32
+        assert np.array_equal(f["particles/all/id"][:], np.arange(800))  # rows by id
         for name in ("kinetic_energy", "potential_energy", "total_energy", "temperature", "pressure"):
             assert f[f"observables/{name}/value"].shape == f["particles/all/position/step"].shape
         assert "[system]" in f["parameters/config"][()].decode()
@@ -134,16 +138,20 @@ def test_the_last_frame_holds_the_state_it_was_written_from(tmp_path, case, nran
     with h5py.File(sorted(tmp_path.glob("trajectory.*.h5"))[-1], "r") as f:
         p = f["particles/all"]
         assert p["position/step"][-1] == 30
-        for name, field in (("id", "id"), ("velocity", "v"), ("species", "type"),
-                            ("mass", "mass")):
-            assert np.array_equal(p[f"{name}/value"][-1], state[field]), name
+        for name, field in (("id", "id"), ("species", "type"), ("mass", "mass")):
+            assert np.array_equal(p[name][:], state[field]), name
+        assert np.array_equal(p["velocity/value"][-1], state["v"])
         if case == "sph":  # (summed again by the final checkpoint's rebuild: round-off)
             for name, field in (("density", "rho"), ("pressure", "p")):
                 assert np.allclose(p[f"{name}/value"][-1], state[field], rtol=1e-12,
                                    atol=1e-9), name
-        # (the checkpoint after the last frame wraps the positions into the box)
-        d = min_image(p["position/value"][-1] - state["x"], p["box/edges/value"][-1])
+        # (the checkpoint after the last frame wraps the positions into the box, counting
+        # the images crossed: the unwrapped positions are the same)
+        edges = p["box/edges/value"][-1]
+        d = min_image(p["position/value"][-1] - state["x"], edges)
         assert np.abs(d).max() < 1e-12
+        unwrapped = p["position/value"][-1] + p["image/value"][-1] * edges
+        assert np.abs(unwrapped - (state["x"] + state["image"] * edges)).max() < 1e-9
 
 
 def test_sph_trajectory_has_si_units_and_law_fields(tmp_path):
@@ -155,8 +163,12 @@ def test_sph_trajectory_has_si_units_and_law_fields(tmp_path):
         assert p["position/value"].attrs["unit"] == "m" and p["pressure/value"].attrs["unit"] == "Pa"
         assert p["density/value"].attrs["unit"] == "kg m-3" and p["position/time"].attrs["unit"] == "s"
         assert list(p["box"].attrs["boundary"]) == ["none", "none", "periodic"]
-        assert set(np.unique(p["species/value"][0])) == {0, 1}  # fluid and wall
+        assert set(np.unique(p["species"][:])) == {0, 1}  # fluid and wall
+        assert p["mass"].attrs["unit"] == "kg"
         assert f["observables/surge_front/value"][0] == pytest.approx(0.05715)
+        # the largest density in kg m-3 (the thermo row prints it over rho0)
+        assert f["observables/density_max"]["value"].attrs["unit"] == "kg m-3"
+        assert f["observables/density_max/value"][0] == pytest.approx(1000.0, rel=0.05)
         for name in ("kinetic_energy", "potential_energy", "total_energy", "pressure"):
             assert name in f["observables"]
         assert p["position/time"][-1] == pytest.approx(0.003, rel=1e-12)  # lands on run.time
@@ -197,11 +209,15 @@ def test_xdmf_points_at_every_frame(straight):
     for g, (seg, step) in zip(grids, listed):
         assert float(g.find("Time").get("Value")) == pytest.approx(step * 0.005)
         names = {a.get("Name") for a in g.findall("Attribute")}
-        assert {"velocity", "id", "species", "mass"} <= names
+        assert {"velocity", "image", "id", "species", "mass"} <= names
         k = per_segment.setdefault(seg, 0)
         per_segment[seg] += 1
         slabs = [d for d in g.iter("DataItem") if d.get("ItemType") == "HyperSlab"]
-        assert len(slabs) == 6  # position, velocity, id, species, mass, rank
+        assert len(slabs) == 4  # position, velocity, image, rank
+        for a in g.findall("Attribute"):  # the time-independent ones: the dataset whole
+            if a.get("Name") in ("id", "species", "mass"):
+                data = a.find("DataItem")
+                assert data.get("ItemType") is None and data.text == f"{seg}:/particles/all/{a.get('Name')}"
         for slab in slabs:
             select, data = list(slab)
             assert int(select.text.split()[0]) == k  # the hyperslab picks this grid's frame
@@ -339,7 +355,7 @@ def test_gathered_output_without_parallel_hdf5_writes_the_same_layout(straight, 
     assert r.stderr.count("WARNING: h5py has no MPI support") == 1
     assert frames(tmp_path) == frames(straight)
     with h5py.File(tmp_path / "trajectory.0000.h5", "r") as f:
-        assert np.array_equal(f["particles/all/id/value"][0], np.arange(800))
+        assert np.array_equal(f["particles/all/id"][:], np.arange(800))
 
 
 def test_info_describes_trajectory_and_checkpoint(straight, tmp_path, capsys):

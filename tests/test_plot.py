@@ -106,7 +106,7 @@ def test_a_snapshot_draws_every_fluid_particle_where_it_is_in_its_colour(dam):
     with h5py.File(sorted(dam.glob("trajectory.*.h5"))[-1], "r") as f:
         x = f["particles/all/position/value"][-1]
         p = f["particles/all/pressure/value"][-1]
-        fluid = f["particles/all/species/value"][-1] == 0
+        fluid = f["particles/all/species"][:] == 0
     assert np.array_equal(_walls(traj, data), ~fluid)
     plt = _pyplot()
     fig, ax = _figure(plt, SNAPSHOT_PX)

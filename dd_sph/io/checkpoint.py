@@ -42,8 +42,9 @@ from ..particles import BASE_FIELDS
 from .folder import check_space
 from .h5md import parallel_hdf5
 
-FORMAT = "dd_sph checkpoint 3"
-SLAB_FORMAT = "dd_sph checkpoint 2"  # the cuts of slabs alone, /slabs/bounds; still read
+FORMAT = "dd_sph checkpoint 4"
+BRICK_FORMAT = "dd_sph checkpoint 3"  # without /particles/image (read as no image crossed)
+SLAB_FORMAT = "dd_sph checkpoint 2"  # the cuts of slabs alone, /slabs/bounds, no images
 OLD_FORMATS = ("dd_sph checkpoint 1",)  # written without checksums
 LIBVER = ("v110", "v110")  # checksummed metadata, readable by every HDF5 since 1.10
 CHUNK_ROWS = 1 << 16  # particles per chunk, each under its own checksum
@@ -312,12 +313,12 @@ def read_restart(comm, path, model, natoms, box):
 
 
 def restart_arrays(state, model, path):
-    """``(x, v, type, mass, the model's fields)`` of a restart's particles, which the
-    model first checks it can continue."""
+    """``(x, v, type, mass, the model's fields and the image flags)`` of a restart's
+    particles, which the model first checks it can continue."""
     arrays = state["particles"]
     model.check_restart(arrays, path)
     return (arrays["x"], arrays["v"], arrays["type"], arrays["mass"],
-            {k: arrays[k] for k in model.saved_fields()})
+            {k: arrays[k] for k in [*model.saved_fields(), "image"]})
 
 
 def check_matches(state, path, natoms, box):
@@ -384,9 +385,10 @@ def _read(f, path, fields_of):
     state["law"] = text["law"]
     state["config"] = _toml(path, text["config"])
     state["thermostat"] = _rng_state(path, text["thermostat"])
-    state["particles"] = _particles(datasets, path, state["natoms"], extra_fields)
-    state["decomposition"] = (_bricks(datasets, path, state) if state["format"] == FORMAT
-                              else _slabs(datasets, path, state))
+    state["particles"] = _particles(datasets, path, state["natoms"], extra_fields,
+                                    images=state["format"] == FORMAT)
+    state["decomposition"] = (_slabs(datasets, path, state) if state["format"] == SLAB_FORMAT
+                              else _bricks(datasets, path, state))
     return state
 
 
@@ -397,7 +399,7 @@ def _add_dataset(datasets, name, obj):
 
 def _check_format(attrs, path):
     held = _decoded(attrs.get("format"))
-    if held in (FORMAT, SLAB_FORMAT):
+    if held in (FORMAT, BRICK_FORMAT, SLAB_FORMAT):
         return
     if held in OLD_FORMATS:
         raise UserError(f"checkpoint {path} was written by an older dd_sph ({held!r}, without "
@@ -468,10 +470,15 @@ def _rng_state(path, text):
     return state
 
 
-def _particles(datasets, path, natoms, extra_fields):
-    """Every particle field, rows by id: shapes, kinds and values checked."""
+def _particles(datasets, path, natoms, extra_fields, images=True):
+    """Every particle field, rows by id: shapes, kinds and values checked. Without
+    ``images`` (a format before image flags) the image flags are zero: the images are
+    counted from the restart on."""
     arrays = {}
     for k, (dtype, trailing) in {**BASE_FIELDS, **extra_fields}.items():
+        if k == "image" and not images:
+            arrays[k] = np.zeros((natoms,) + tuple(trailing), dtype=dtype)
+            continue
         name = f"particles/{k}"
         if name not in datasets:
             _refuse(path, f"/{name} is missing")

@@ -19,7 +19,7 @@ from ..errors import OutputError, UserError, output_error
 LOCK = ".dd_sph.lock"
 RUN_FILES = ("trajectory.xmf", "thermo.csv", "checkpoint.h5", "checkpoint_error.h5",
              "timing.txt", "front.csv", "front.png")
-SEGMENT = re.compile(r"trajectory\.(\d{4,})\.h5")
+SEGMENT = re.compile(r"trajectory\.(\d{4,})\.(h5|gsd)")
 
 _held = {}  # resolved folder -> open lock file of this process
 
@@ -61,7 +61,7 @@ def hold(folder):
 
 
 def _refuse_foreign_files(folder):
-    found = sorted(p.name for p in segments(folder).values())
+    found = [p.name for _, p in segments(folder)]
     found += [n for n in RUN_FILES if (folder / n).exists()]
     if found:
         raise UserError(f"output.dir {folder} holds {summary(found)}, which no dd_sph run "
@@ -70,21 +70,20 @@ def _refuse_foreign_files(folder):
 
 
 def segments(folder):
-    """{index: path} of the trajectory segments in ``folder``."""
-    found = {}
-    for path in Path(folder).glob("trajectory.*.h5"):
+    """``[(index, path)]`` of the trajectory segments in ``folder`` (H5MD and GSD)."""
+    found = []
+    for path in Path(folder).glob("trajectory.*"):
         m = SEGMENT.fullmatch(path.name)
         if m:
-            found[int(m.group(1))] = path
-    return found
+            found.append((int(m.group(1)), path))
+    return sorted(found)
 
 
 def clear(folder, after_segment=None):
     """Remove an earlier run's files (``after_segment`` None), or for a restart only the
     segments after ``after_segment``. Returns the names removed, sorted."""
     folder = Path(folder)
-    doomed = [p for k, p in segments(folder).items()
-              if after_segment is None or k > after_segment]
+    doomed = [p for k, p in segments(folder) if after_segment is None or k > after_segment]
     if after_segment is None:
         doomed += [folder / n for n in RUN_FILES]
         doomed += [folder / (n + ".tmp") for n in RUN_FILES]
@@ -102,10 +101,12 @@ def clear(folder, after_segment=None):
 
 def summary(names):
     """'trajectory.0000.h5 .. trajectory.0003.h5, thermo.csv' for a list of file names."""
-    segs = [n for n in names if SEGMENT.fullmatch(n)]
-    rest = [n for n in names if not SEGMENT.fullmatch(n)]
-    head = [segs[0] if len(segs) == 1 else f"{segs[0]} .. {segs[-1]}"] if segs else []
-    return ", ".join(head + rest)
+    head = []
+    for ext in ("h5", "gsd"):
+        segs = sorted(n for n in names if (m := SEGMENT.fullmatch(n)) and m.group(2) == ext)
+        if segs:
+            head.append(segs[0] if len(segs) == 1 else f"{segs[0]} .. {segs[-1]}")
+    return ", ".join(head + [n for n in names if not SEGMENT.fullmatch(n)])
 
 
 def write_text(path, text):

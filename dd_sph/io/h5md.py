@@ -5,10 +5,13 @@
                            [1, 0]) when the model writes SI units
     /particles/all/box     dimension, boundary; edges and offset as {step, time, value}
     /particles/all/<name>  {step, time, value[frame, particle, ...]} for position,
-                           velocity, id, species, mass, the model's fields (density,
-                           pressure, radius) and rank (the owner when written);
-                           rows ordered by particle id; every particle element's and
-                           the box's step and time are hard links to the position's
+                           velocity, image (periodic images crossed since the start,
+                           LAMMPS' image flags), the model's fields (density, pressure)
+                           and rank (the owner when written); every particle element's
+                           and the box's step and time are hard links to the position's
+    /particles/all/<name>  value[particle] for id, species and mass, which never change:
+                           time-independent elements (a dataset, H5MD 1.1 sec. "time-
+                           independent data"); rows ordered by particle id throughout
     /observables/<name>    {step, time, value[frame]}
     /parameters/config     the job's configuration as TOML text
 
@@ -32,7 +35,10 @@ from ..errors import output_error
 from .folder import check_space
 
 # base particle field -> H5MD element name (a model names its own fields)
-BASE_ELEMENTS = {"id": "id", "type": "species", "x": "position", "v": "velocity", "mass": "mass"}
+BASE_ELEMENTS = {"id": "id", "type": "species", "x": "position", "v": "velocity", "mass": "mass",
+                 "image": "image"}
+# elements that never change: written once per segment, as time-independent datasets
+FIXED_ELEMENTS = ("id", "species", "mass")
 VERSION = "0.1.0"
 abandoned = []  # files whose writes failed, kept open until the process ends
 
@@ -118,7 +124,13 @@ class TrajectoryWriter:
         clock = None
         for k, name in names:
             a = local_fields[k]  # (every rank's arrays have the same dtype and row shape)
-            g = self._element(group, name, (self.natoms,) + a.shape[1:], a.dtype, clock)
+            shape = (self.natoms,) + a.shape[1:]
+            if name in FIXED_ELEMENTS:
+                ds = group.create_dataset(name, shape, dtype=a.dtype, fill_time="never")
+                if name in self.units:
+                    ds.attrs["unit"] = self.units[name]
+                continue
+            g = self._element(group, name, shape, a.dtype, clock)
             clock = clock or g
         box = group.create_group("box")
         box.attrs["dimension"] = np.int32(3)
@@ -201,7 +213,8 @@ class TrajectoryWriter:
         self.comm.on_rank0(lambda: check_space(self.path, self.natoms * row + layout))
 
     def _write(self, step, time, local_fields, observables):
-        if not self._opened:
+        opening = not self._opened
+        if opening:
             self._open(local_fields)
             self._opened = True
         if self.parallel:
@@ -211,14 +224,19 @@ class TrajectoryWriter:
         if self.file is None:
             return
         f = self.file
+        if opening:  # the time-independent elements, once per segment
+            for k, name in self.elements.items():
+                if name in FIXED_ELEMENTS:
+                    self._put(f["particles/all"][name], (), block[k], first)
         frame = f["particles/all/box/edges/step"].shape[0]
         root = self.comm.rank == 0 or not self.parallel
         box = f["particles/all/box"]
         for name, value in (("edges", self.box.edges), ("offset", self.box.lo)):
             self._append(box[name], frame, step, time, root, whole=np.asarray(value))
         for k, name in self.elements.items():
-            self._append(f["particles/all"][name], frame, step, time, root,
-                         part=(block[k], first))
+            if name not in FIXED_ELEMENTS:
+                self._append(f["particles/all"][name], frame, step, time, root,
+                             part=(block[k], first))
         obs = f["observables"]
         for name, value in observables.items():
             if name not in obs:  # collective: every rank creates the same element
@@ -237,13 +255,18 @@ class TrajectoryWriter:
             if root:
                 value[frame] = whole
         else:
-            data, first = part
-            if self.parallel and self.collective:
-                with value.collective:
-                    value[frame, first:first + len(data)] = data
-            elif self.parallel:
-                if len(data):
-                    value[frame, first:first + len(data)] = data
-            else:
-                value[frame] = data
+            self._put(value, (frame,), *part)
+
+    def _put(self, ds, index, data, first):
+        """This rank's id block ``data`` (rows ``first ..``) into ``ds[index]``: one
+        collective write, or independent ones when some block is empty, or rank 0's
+        whole gathered rows."""
+        if self.parallel and self.collective:
+            with ds.collective:
+                ds[index + (slice(first, first + len(data)),)] = data
+        elif self.parallel:
+            if len(data):
+                ds[index + (slice(first, first + len(data)),)] = data
+        else:
+            ds[index] = data
 

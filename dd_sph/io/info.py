@@ -8,6 +8,7 @@ import h5py
 
 from ..errors import UserError
 from .checkpoint import H5_ERRORS, load_checkpoint, one_line
+from .elements import element_data
 
 
 def describe(path):
@@ -60,7 +61,7 @@ def _describe_trajectory(f, path):
              + (f", steps {steps[0]}..{steps[-1]}, time {times[0]:.6g}..{times[-1]:.6g}"
                 if len(steps) else ""),
              "  particle fields: " + ", ".join(
-                 f"{k}{_unit(part[k]['value'])}" for k in part if k != "box"),
+                 f"{k}{_unit(element_data(part, k))}" for k in part if k != "box"),
              "  observables: " + ", ".join(f["observables"]),
              "  configuration:",
              _indent(_text(f["parameters/config"][()]))]

@@ -1,7 +1,8 @@
 """XDMF 3 sidecar that lets ParaView open the H5MD segments as one time series.
 
 Each frame is a Polyvertex grid whose geometry and attributes are hyperslabs
-(frame k) of the segments' ``/particles/all/<name>/value`` datasets.
+(frame k) of the segments' ``/particles/all/<name>/value`` datasets; a time-independent
+element (id, species, mass) is its dataset ``/particles/all/<name>`` whole.
 """
 from pathlib import Path
 
@@ -46,15 +47,24 @@ def _grids(f, fname):
         for name in part:
             if name in ("box", "position"):
                 continue
-            ds = part[name]["value"]
-            width = ds.shape[2] if ds.ndim == 3 else 1
+            fixed = isinstance(part[name], h5py.Dataset)
+            ds = part[name] if fixed else part[name]["value"]
+            width = ds.shape[-1] if ds.ndim == (2 if fixed else 3) else 1
             kind = "Vector" if width == 3 else "Scalar"
             num = "Int" if ds.dtype.kind == "i" else "Float"
+            item = (_whole(fname, name, n, width, ds.dtype.itemsize, num) if fixed
+                    else _slab(fname, name, k, nframes, n, width, ds.dtype.itemsize, num))
             items += [f'<Attribute Name="{name}" AttributeType="{kind}" Center="Node">',
-                      _slab(fname, name, k, nframes, n, width, ds.dtype.itemsize, num), "</Attribute>"]
+                      item, "</Attribute>"]
         items.append("</Grid>")
         out.append("\n".join(items))
     return out
+
+
+def _whole(fname, name, n, width, size, num):
+    dims = f"{n} {width}" if width > 1 else f"{n}"
+    return (f'<DataItem Dimensions="{dims}" NumberType="{num}" Precision="{size}" Format="HDF">'
+            f"{fname}:/particles/all/{name}</DataItem>")
 
 
 def _slab(fname, name, k, nframes, n, width, size, num="Float"):

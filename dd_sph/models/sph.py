@@ -579,7 +579,7 @@ class SPH(Model):
                    Observable("potential_energy", "pe", "J"),
                    Observable("total_energy", "etotal", "J"),
                    Observable("pressure", "p_mean", "Pa"), Observable("surge_front", "front", "m"),
-                   Observable("density_max", "rho_max"), Observable("pressure_max", "p_max", "Pa"))
+                   Observable("density_max", "density_max", "kg m-3"), Observable("pressure_max", "p_max", "Pa"))
     default_dt = 0.0  # adaptive: the first force computation sets dt
     tables = {"sph": SPHConfig, "fluid": FluidConfig, "walls": WallsConfig,
               "dam_break": DamBreakConfig, "channel": ChannelConfig,
@@ -933,9 +933,9 @@ class SPH(Model):
     # ---------------------------------------------------------------- observables
     def observe(self, sim):
         """Total kinetic and gravitational energy (J, from the tank's lower corner), mean
-        and largest pressure (Pa) and largest density over rho0 of the fluid, the surge
-        front (m: the farthest fluid particle's edge from the tank's x- wall), the time
-        step. A fluid has no temperature: it is left out."""
+        and largest pressure (Pa) and largest density (kg m-3, and over rho0) of the
+        fluid, the surge front (m: the farthest fluid particle's edge from the tank's x-
+        wall), the time step. A fluid has no temperature: it is left out."""
         p, n = sim.p, sim.p.n_local
         mobile = p.fixed[:n] == 0
         xmax = p.x[:n, 0][mobile].max(initial=-np.inf)
@@ -951,7 +951,7 @@ class SPH(Model):
         return {"dt": sim.dt, "ke": ke, "pe": pe, "etotal": ke + pe,
                 "p_mean": psum / max(self.n_fluid, 1),
                 "front": xmax + 0.5 * self.dx - sim.interior.lo[0],
-                "rho_max": rho_max / self.rho0, "p_max": p_max}
+                "rho_max": rho_max / self.rho0, "density_max": rho_max, "p_max": p_max}
 
     def end_of_run(self, out, folder, rows):
         """The surge front against Martin & Moyce (1952), with ``dam_break.column_width``;

@@ -62,7 +62,8 @@ def synthetic(natoms, out):
     ids = np.arange(comm.rank, natoms, comm.size, dtype=np.int64)
     n = len(ids)
     fields = {"id": ids, "type": np.zeros(n, np.int32), "x": ids[:, None] * np.ones(3) * 0.25,
-              "v": np.ones((n, 3)), "f": np.zeros((n, 3)), "mass": np.ones(n)}
+              "v": np.ones((n, 3)), "f": np.zeros((n, 3)), "mass": np.ones(n),
+              "image": np.zeros((n, 3), np.int32)}
     attrs = {"step": 3, "time": 0.5, "dt": 0.1, "natoms": natoms, "law": "lj",
              "nranks": comm.size, "config": "[system]\n", "thermostat": "", "builds": 1,
              "segment": 0, "box_lo": np.zeros(3), "box_hi": np.ones(3),
