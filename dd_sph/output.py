@@ -4,10 +4,15 @@
                      appended to ``thermo.csv`` and kept in ``Simulation.history``
     trajectory       every ``output.every`` steps and at the end (H5MD, collective; with
                      ``output.gsd`` also GSD, gathered on rank 0)
-    checkpoint       every ``checkpoint.every`` steps and at the end; it closes the
-                     trajectory segment and indexes the segments in ``trajectory.xmf``
-    at the end       ``timing.txt``; what the model makes of the whole run (the dam-break
-                     front against Martin & Moyce, ``dam_break.column_width``)
+    checkpoint       every ``checkpoint.every`` steps and at the end of the job; it closes
+                     the trajectory segment and indexes the segments in ``trajectory.xmf``
+    each run         a thermo row at its first and last step; ``timing.txt``
+    end of the job   (``Simulation.close``) the last frame and a checkpoint; what the
+                     model makes of the whole job (the dam-break front against Martin &
+                     Moyce, ``dam_break.column_width``)
+
+Calling ``Simulation.run`` again continues the same trajectory segment: frames and
+checkpoints fall on their periods, so five runs of 100 steps write what one of 500 does.
 
 File work that rank 0 does alone shares its outcome with every rank (``Comm.on_rank0``),
 so a fault there (no space, no permission, a folder in use) stops them all with its
@@ -50,6 +55,8 @@ class Output:
         self.folder = folder
         self.writers, self.trajectory, self.gsd, self.segment = [], None, None, segment
         self.last_row = self.last_frame = sim.step if restarted else -1
+        self.started = False  # a run has begun
+        self.last_checkpoint = sim.step if restarted else -1
         if folder is None:
             return
 
@@ -82,12 +89,15 @@ class Output:
 
     # ---------------------------------------------------------------- triggers
     def start_run(self, steps, until):
-        """The progress bar, the header, the first row and frame of a run."""
+        """The progress bar, the header and the first row of a run; the first frame of the
+        first (a run that goes on from an earlier one writes frames on their period)."""
         sim = self.sim
         self.progress = Progress(sim.out, steps, until, sim.step, sim.time)
-        self.progress.print(thermo.header(sim.model.all_columns()))
+        self.progress.print(thermo.header(sim.columns))
         self.thermo_row(None)
-        self.frame()
+        if not self.started or sim.step % self.cfg.every == 0:
+            self.frame()
+        self.started = True
         self._rate_from = (time.perf_counter(), sim.step)
 
     def row_due(self, step, last):
@@ -96,11 +106,13 @@ class Output:
         return bool(every and step % every == 0) or last
 
     def thermo_row(self, rate):
-        """A thermo row (collective): kept in ``history``, printed with the steps/s
-        ``rate`` since the last one, and appended to thermo.csv (once per step)."""
+        """A thermo row (collective): kept in ``history`` and appended to thermo.csv once
+        per step, printed with the steps/s ``rate`` since the last one (at the start of
+        every run, as LAMMPS prints it)."""
         sim = self.sim
         t = sim.observe()
-        sim.history.append(t)
+        if not sim.history or sim.history[-1].step != sim.step:
+            sim.history.append(t)
         eta = self.progress.eta(sim.step, sim.time) if rate is not None else None
         self.progress.print(thermo.row(t, rate, clock(eta) if rate is not None else "-"))
         if sim.step != self.last_row:
@@ -124,14 +136,22 @@ class Output:
             return
         with sim.timers.section("output"):
             fe, ce = self.cfg.every, sim.cfg.checkpoint.every
-            if self.trajectory is not None and (step % fe == 0 or last):
+            if self.trajectory is not None and step % fe == 0:
                 self.frame()
-            if (ce and step % ce == 0) or last:
-                # rebuild and recompute the forces, as a restart from this checkpoint will:
-                # the continued run is then bit for bit the uninterrupted one
-                sim.rebuild_and_forces()
-                self.close_segment()
-                self.checkpoint(self.folder / "checkpoint.h5")
+            if ce and step % ce == 0:
+                self.checkpoint_and_segment()
+
+    def checkpoint_and_segment(self):
+        """``checkpoint.h5`` of the current state, after the lists and forces are rebuilt
+        as a restart from it will rebuild them (the continued run is then bit for bit the
+        uninterrupted one); it ends the trajectory segment (collective). Once per step:
+        the end of a job on a checkpoint's step leaves it as it is."""
+        if self.sim.step == self.last_checkpoint:
+            return
+        self.last_checkpoint = self.sim.step
+        self.sim.rebuild_and_forces()
+        self.close_segment()
+        self.checkpoint(self.folder / "checkpoint.h5")
 
     def frame(self):
         sim = self.sim
@@ -193,8 +213,7 @@ class Output:
 
     # ---------------------------------------------------------------- at the end
     def end_run(self, loop, steps):
-        """The run's summary, printed and in ``timing.txt``; the files made from the whole
-        run (rank 0): the dam-break front against the experiment; where everything is."""
+        """The run's summary, printed and in ``timing.txt``."""
         sim = self.sim
         self.progress.close(sim.step, sim.time)
         sim.timers.loop = loop
@@ -203,6 +222,16 @@ class Output:
             print(report, file=sim.out, flush=True)
         if self.folder is not None:
             self.comm.on_rank0(lambda: write_text(self.folder / "timing.txt", report + "\n"))
+
+    def finish(self):
+        """The end of the job (collective): the last frame and a checkpoint, which ends
+        the trajectory; the files made from the whole job (rank 0: the dam-break front
+        against the experiment, ...); where everything is."""
+        sim = self.sim
+        if self.folder is not None:
+            with sim.timers.section("output"):
+                self.frame()
+                self.checkpoint_and_segment()
         self.comm.on_rank0(lambda: sim.model.end_of_run(sim.out, self.folder, self._rows))
         if self.folder is not None and sim.out and self.comm.rank == 0:
             print(self._files_note(), file=sim.out, flush=True)

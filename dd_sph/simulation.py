@@ -25,6 +25,7 @@ from .comm import (Comm, HaloPlan, Migration, gather_by_id, install_abort_hook, 
 from .decomposition import choose_grid
 from .errors import UserError
 from .models import make_model
+from .models.base import Column
 from .neighbor import NeighborList
 from .output import Output, output_folder
 from .particles import Particles
@@ -96,7 +97,10 @@ class Simulation:
         self._ready, self._thermo_due, self.result = False, True, None
         self.bad_force, self.force_step = -1.0, 0  # a non-finite force's particle (checks.py)
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
+        self.callbacks = []  # (every, fn, particles): add_callback
+        self.thermo_extra = []  # (Column, fn, reduce): add_thermo
         self.history = []  # Thermo rows, the same on every rank, for scripts and tests
+        self._closed = False
         if state is not None:
             self.step, self.time = int(state["step"]), float(state["time"])
             segment = int(state["segment"])
@@ -189,13 +193,21 @@ class Simulation:
 
     def run_job(self):
         """Run as the job file says, to ``run.time`` of simulated time or to step ``run.steps``
-        (a restarted job continues to the same end)."""
+        (a restarted job continues to the same end), then :meth:`close`."""
         if self.cfg.run.time > 0:
-            return self.run(None, until=self.cfg.run.time)
-        return self.run(max(self.cfg.run.steps - self.step, 0))
+            self.run(None, until=self.cfg.run.time)
+        else:
+            self.run(max(self.cfg.run.steps - self.step, 0))
+        return self.close()
 
     def run(self, steps, until=None):
-        """Advance ``steps`` time steps (or until the time ``until``), thermo rows on rank 0."""
+        """Advance ``steps`` time steps (or until the time ``until``; collective): thermo
+        rows on rank 0 at the first and the last step and every ``run.thermo_every``,
+        trajectory frames and checkpoints on their periods, the callbacks on theirs.
+        Called again, it continues the same trajectory; :meth:`close` ends the job."""
+        if self._closed:
+            raise UserError("this Simulation is closed: its trajectory and last checkpoint "
+                            "are written; make a new one (restart=checkpoint.h5) to go on")
         if not self._ready:
             self.setup()
         first, self.until = self.step, until
@@ -217,6 +229,9 @@ class Simulation:
                     self.step + 1, until is None and self.step + 1 - first >= steps)
                 self._advance()
                 self.output.after_step(finished())
+                for every, fn, particles in self.callbacks:
+                    if self.step % every == 0:
+                        self._call(fn, particles)
                 if self.watch_launcher():
                     orphaned_exit(self.comm.rank, self.step)
         except UserError as e:
@@ -227,6 +242,80 @@ class Simulation:
             raise
         self.output.end_run(time.perf_counter() - t_loop, self.step - first)
         return self
+
+    def close(self):
+        """End the job (collective, once): the last frame, a checkpoint (with
+        ``output.dir``), and what the model makes of the whole job (the dam-break front,
+        ...). A ``with Simulation(...) as sim:`` block calls it at its end."""
+        if not self._closed:
+            self._closed = True
+            if self._ready:
+                self.output.finish()
+        return self
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, trace):
+        if kind is None:  # (after a UserError the run has written checkpoint_error.h5)
+            self.close()
+        return False
+
+    # ------------------------------------------------------------------ the user's hooks
+    def add_callback(self, fn, every, particles="local"):
+        """Call ``fn(sim, particles, row)`` after every ``every``-th step (collective: on
+        every rank). ``particles`` chooses what it sees: ``"local"``, this rank's particles
+        (a dict of read-only arrays: id, type, x, v, f, mass, image and the model's fields);
+        ``"gathered"``, every particle by id on rank 0 (None on the others; a collective
+        gather); or None. ``row`` is the thermo row of this step (:class:`Thermo`; computed
+        if the step has none). An exception in ``fn`` ends the run; a
+        :class:`dd_sph.errors.UserError` as the run's other errors do."""
+        if not (callable(fn) and isinstance(every, int) and every >= 1):
+            raise UserError(f"add_callback({fn!r}, every={every!r}): give a callable and a "
+                            "whole number of steps >= 1")
+        if particles not in ("local", "gathered", None):
+            raise UserError(f"add_callback(particles={particles!r}): choose \"local\", "
+                            "\"gathered\" or None")
+        self.callbacks.append((every, fn, particles))
+
+    def add_thermo(self, key, fn, header=None, fmt=".8g", reduce="sum"):
+        """A thermo column ``key``: ``fn(sim, particles)`` of this rank's particles (read-
+        only arrays, as :meth:`add_callback` gives), reduced over ranks by ``reduce``
+        (``"sum"``, ``"max"``, ``"min"``, or None when ``fn`` returns the global value
+        itself, the same on every rank). Printed as ``header`` (default: ``key``), written
+        to thermo.csv and kept in ``history``; add it before the first run."""
+        taken = {c.key for c in self.columns}
+        if self.history:
+            raise UserError(f"add_thermo({key!r}): thermo columns are added before the first "
+                            "run (thermo.csv has its header)")
+        if not (isinstance(key, str) and key.isidentifier()) or key in taken:
+            raise UserError(f"add_thermo({key!r}): the key must be a new name (an identifier "
+                            f"not among {sorted(taken)})")
+        if reduce not in ("sum", "max", "min", None) or not callable(fn):
+            raise UserError(f"add_thermo({key!r}, reduce={reduce!r}): give a callable and "
+                            "reduce = \"sum\", \"max\", \"min\" or None")
+        try:
+            format(0.0, fmt)
+        except (TypeError, ValueError):
+            raise UserError(f"add_thermo({key!r}, fmt={fmt!r}): not a format of a number "
+                            "(such as \".6g\")") from None
+        self.thermo_extra.append((Column(key, header or key, fmt), fn, reduce))
+
+    def local(self):
+        """This rank's particles as read-only views: ``{field: array[:n_local]}``."""
+        out = {}
+        for k in self.p.fields:
+            a = getattr(self.p, k)[:self.p.n_local]
+            a.flags.writeable = False
+            out[k] = a
+        return out
+
+    def _call(self, fn, particles):
+        row = (self.history[-1] if self.history and self.history[-1].step == self.step
+               else self.observe())
+        seen = (self.local() if particles == "local"
+                else self.gather() if particles == "gathered" else None)
+        fn(self, seen, row)
 
     # ------------------------------------------------------------------ observables
     def observe(self):
@@ -241,7 +330,19 @@ class Simulation:
                   **self.model.observe(self)}
         most = self.comm.max(self.p.n_local)
         values["imbalance"] = most * self.comm.size / max(self.natoms, 1)
-        return thermo.Thermo(self.model.all_columns(), self.model.observables, values)
+        if self.thermo_extra:
+            local = self.local()
+            for column, fn, reduce in self.thermo_extra:
+                v = float(fn(self, local))
+                values[column.key] = (v if reduce is None else self.comm.sum(v) if reduce == "sum"
+                                      else self.comm.max(v) if reduce == "max"
+                                      else -self.comm.max(-v))
+        return thermo.Thermo(self.columns, self.model.observables, values)
+
+    @property
+    def columns(self):
+        """The thermo row's columns: the model's, then those of :meth:`add_thermo`."""
+        return self.model.all_columns() + tuple(c for c, _, _ in self.thermo_extra)
 
     def gather(self):
         """All particles sorted by id on rank 0 (dict of arrays), None on the other ranks."""

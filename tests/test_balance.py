@@ -305,7 +305,7 @@ raw = json.loads(sys.argv[1])
 out = sys.argv[2]
 raw["output"] = {"dir": out, "every": 0}
 sim = Simulation(config.from_dict(raw), out=None)
-sim.run(2)  # balanced at set-up, checkpoint at the end
+sim.run(2).close()  # balanced at set-up, checkpoint at the end
 raw["neighbor"] = {"skin": 0.005}  # the restart's ghost width (7 mm) exceeds the cut slabs
 again = Simulation(config.from_dict(raw), out=None, restart=out + "/checkpoint.h5")
 if again.comm.rank == 0:

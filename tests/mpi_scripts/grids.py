@@ -85,6 +85,7 @@ def run_one(comm, grid, folder, restart, steps, out, case):
     first = sim.gather()
     sim.run(steps)
     last = sim.gather()
+    sim.close()  # (the checkpoint at the end, which a restart case reads)
     sent = sim.comm.sum(sim.migration.sent)
     if sim.comm.rank == 0:
         np.savez(out, id=first["id"], f0=first["f"], x=last["x"], v=last["v"], f=last["f"],
