@@ -37,7 +37,7 @@ def _required(doc):
 
 @dataclass(frozen=True)
 class SystemConfig:
-    """Initial particles: a lattice (``fcc``, ``bcc``, ``sc``) or explicit ``positions``."""
+    """Initial particles: a lattice (``fcc``, ``bcc``, ``sc``), explicit ``positions``, or a file (``read``)."""
 
     lattice: str = _f("fcc", "`fcc`, `bcc`, `sc`, or `none` for explicit `positions`")
     density: float = _f(0.8442, "reduced number density of the lattice")
@@ -45,13 +45,22 @@ class SystemConfig:
     positions: tuple[Vec3, ...] = _f((), "explicit particles `[[x, y, z], ...]` (lattice = `none`)")
     velocities: tuple[Vec3, ...] = _f((), "explicit velocities, one per position (default: seeded Gaussian)")
     types: tuple[int, ...] = _f((), "explicit types, one per position (default: 0)")
-    mass: float = _f(1.0, "mass of every particle")
+    read: str = _f("", "particles, box and (where the file has them) velocities, types and masses from this file, relative to the working directory (see Starting from a file)")
+    format: str = _f("auto", "format of `read`: `lammps-data`, `extxyz`, `h5md` (a trajectory segment or checkpoint), or `auto` from the suffix (.data/.lmp/data.NAME, .xyz/.extxyz, .h5/.h5md)")
+    frame: int = _f(-1, "frame of a `read` file of several (extxyz, H5MD trajectory); negative: from the end")
+    mass: float | tuple[float, ...] | None = _f(None, "mass of every particle, or a list of one per type; default 1 (or the masses `read` gives)")
     temperature: float = _f(1.0, "initial temperature; velocities are scaled to it exactly")
     seed: int = _f(12345, "seed of the initial velocities (hash of seed and particle id)")
 
     def validate(self):
         _choice("system.lattice", self.lattice, ("fcc", "bcc", "sc", "none"))
-        if self.lattice == "none":
+        if self.read:
+            from .io.readers import FORMATS, format_of
+            _choice("system.format", self.format, ("auto",) + FORMATS)
+            if format_of(self.read, self.format) is None:
+                raise ConfigError(f"system.read = {self.read!r}: its suffix names no format; "
+                                  "give system.format = " + ", ".join(map(repr, FORMATS)))
+        elif self.lattice == "none":
             if not self.positions:
                 raise ConfigError("system.positions is empty: with system.lattice = \"none\" "
                                   "give the particles as a list of [x, y, z]")
@@ -65,7 +74,13 @@ class SystemConfig:
             _positive("system.density", self.density)
             if any(c < 1 for c in self.cells):
                 raise ConfigError(f"system.cells = {list(self.cells)}: each count must be >= 1")
-        _positive("system.mass", self.mass)
+        if isinstance(self.mass, tuple):
+            if not self.mass:
+                raise ConfigError("system.mass = []: give a mass, or one per type")
+            for t, m in enumerate(self.mass):
+                _positive(f"system.mass[{t}]", m)
+        elif self.mass is not None:
+            _positive("system.mass", self.mass)
         _nonnegative("system.temperature", self.temperature)
         _seed("system.seed", self.seed)
 
@@ -918,6 +933,8 @@ def _build(cls, table, prefix, allowed=None):
 
 
 def _convert(tp, value, where):
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        value = value.tolist()  # (an array as nested lists, a numpy scalar as a Python one)
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if dataclasses.is_dataclass(tp):

@@ -241,6 +241,96 @@ def test_more_bad_input_is_refused_with_a_message(tmp_path, capsys, text, overri
         assert w in err, err
 
 
+# ------------------------------------------------------------------ particle files
+DATA_FILE = """LAMMPS data file
+
+2 atoms
+1 atom types
+
+0 10 xlo xhi
+0 10 ylo yhi
+0 10 zlo zhi
+
+Masses
+
+1 1.0
+
+Atoms # atomic
+
+1 1 1.0 1.0 1.0
+2 1 5.0 5.0 5.0
+"""
+XYZ_FILE = """2
+Lattice="10 0 0 0 10 0 0 0 10" Properties=species:S:1:pos:R:3 pbc="T T T"
+Ar 1.0 1.0 1.0
+Ar 5.0 5.0 5.0
+"""
+
+
+def read_job(tmp_path, name, text, extra=""):
+    """A job reading the particle file ``name`` holding ``text`` (None: no such file)."""
+    if text is not None:
+        (tmp_path / name).write_text(text)
+    return job(tmp_path, f"""
+        [system]
+        read = "{tmp_path / name}"
+        {extra}
+        [lj]
+        [[lj.pairs]]
+        types = [0, 0]
+        [run]
+        steps = 1
+        """)
+
+
+@pytest.mark.parametrize("name, text, extra, words", [
+    ("gone.data", None, "", ["gone.data does not exist"]),
+    ("p.data", DATA_FILE.replace("2 atoms", "3 atoms"), "",
+     ["p.data line 14: the Atoms section ends at the end of the file after 2 lines, but the "
+      "header's atoms make it 3"]),
+    ("p.data", DATA_FILE.replace("2 atoms", "1 atoms"), "",
+     ["p.data line 17: expected a section", "(more atoms than the header's 1?)"]),
+    ("p.data", DATA_FILE.split("Atoms")[0], "", ["p.data: no Atoms section"]),
+    ("p.data", DATA_FILE.replace("0 10 zlo zhi\n", ""), "", ["p.data: the header has no 'zlo zhi' line"]),
+    ("p.data", DATA_FILE.replace("2 1 5.0 5.0 5.0", "2 1 5.0 5.0"), "",
+     ["p.data line 17: an Atoms row (atomic: id type x y z [ix iy iz]) has 5 or 8 columns, this line 4"]),
+    ("p.data", DATA_FILE.replace("2 1 5.0", "2 2 5.0"), "",
+     ["p.data line 17: atom type 2, but the header declares 1 atom types"]),
+    ("p.data", DATA_FILE.replace("2 1 5.0", "1 1 5.0"), "", ["p.data line 17: atom id 1 is given twice (also on line 16)"]),
+    ("p.data", DATA_FILE.replace("0 10 zlo zhi", "0 10 zlo zhi\n1.0 0.0 0.0 xy xz yz"), "",
+     ["p.data line 9: a triclinic box (xy xz yz): only orthogonal boxes are read"]),
+    ("p.data", DATA_FILE.replace("# atomic", "# full"), "", ["p.data line 14: atom style 'full'"]),
+    ("p.data", DATA_FILE.replace("1 1 1.0 1.0 1.0", "1 1 11.0 1.0 1.0"),
+     "[box]\nperiodic = [false, false, false]",
+     ["p.data line 16: the particle at [11.0, 1.0, 1.0] is outside the box"]),
+    ("p.data", DATA_FILE + "\nVelocities\n\n1 0 0 0\n3 0 0 0\n", "",
+     ["p.data line 22: atom id 3 is not in the Atoms section"]),
+    ("p.txt", DATA_FILE, "", ["system.read = ", "p.txt", "its suffix names no format"]),
+    ("p.data", DATA_FILE, 'format = "pdb"', ["system.format = 'pdb'", "'lammps-data', 'extxyz', 'h5md'"]),
+    ("p.data", DATA_FILE, "frame = 0", ["system.frame has no effect: a LAMMPS data file holds one"]),
+    ("p.xyz", XYZ_FILE, "frame = 1",
+     ["p.xyz holds 1 frame (0 .. 0, or -1 .. -1 from the end): there is no system.frame = 1"]),
+    ("p.xyz", XYZ_FILE.replace('Lattice="10 0 0 0 10 0', 'Lattice="10 0 0 2 10 0'), "",
+     ["p.xyz line 2: Lattice=", "is not orthorhombic"]),
+    ("p.xyz", XYZ_FILE.replace("Ar 5.0 5.0 5.0", "Ar 5.0 5.0"), "",
+     ["p.xyz line 4: Properties gives 4 columns, this line 3"]),
+    ("p.xyz", XYZ_FILE.replace("2\n", "3\n", 1), "",
+     ["p.xyz line 1: the frame declares 3 particles but the file ends after 2 more lines"]),
+    ("p.xyz", XYZ_FILE.replace('pbc="T T T"', 'pbc="T F F"').replace("1.0 1.0 1.0", "1.0 -1.0 1.0"), "",
+     ["p.xyz line 3: the particle at [1.0, -1.0, 1.0] is outside the box"]),
+    ("p.xyz", XYZ_FILE, "[box]\nperiodic = [true, true, true]",
+     ["box.periodic has no effect: a extxyz file says which axes are periodic"]),
+    ("p.h5", "not HDF5\n", "", ["p.h5 is not a readable HDF5 file"]),
+])
+def test_a_bad_particle_file_is_refused_naming_the_file_and_line(tmp_path, capsys, name, text,
+                                                                 extra, words):
+    code, out, err = run_cli(capsys, ["run", read_job(tmp_path, name, text, extra)])
+    assert code == 2
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err
+
+
 @pytest.mark.parametrize("tables, words", [
     ({"sph": {}}, "[sph] needs [fluid]"),
     ({"sph": {}, "fluid": {"blocks": [{"lo": [0, 0, 0], "hi": [0.1, 0.1, 0.1]}]}},

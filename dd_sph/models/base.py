@@ -77,7 +77,8 @@ class ForceResult:
 @dataclass
 class Initial:
     """A model's particles before they are distributed: ``box`` is the simulation box
-    (SPH: the tank with its walls), ``interior`` the region mobile particles stay in."""
+    (SPH: the tank with its walls), ``interior`` the region mobile particles stay in;
+    ``step`` and ``time`` those the particles are at (a frame read from a trajectory)."""
 
     box: object
     interior: object
@@ -86,6 +87,8 @@ class Initial:
     mass: np.ndarray
     types: np.ndarray
     extra: dict
+    step: int = 0
+    time: float = 0.0
 
 
 STEP_COLUMNS = (Column("step", "Step", "d"), Column("time", "Time", ".6g"))

@@ -1,6 +1,7 @@
 """Point particles of molecular dynamics, the base of the pair-potential models.
 
-The ``[system]`` table places them (a lattice or given positions, Gaussian velocities
+The ``[system]`` table places them (a lattice, given positions, or a file read by
+``io/readers.py``; a mass for all or one per type; unless given, Gaussian velocities
 made exactly the temperature, as LAMMPS' ``velocity create``); velocity Verlet with
 an optional Bussi thermostat moves them; the thermo row is LAMMPS' (energies per
 particle, ``thermo_modify norm yes``). A subclass adds its own table, its pair force
@@ -17,6 +18,7 @@ from ..domain import Box
 from ..errors import UserError
 from ..integrate import BussiThermostat, kinetic_energy, momentum
 from ..integrators import VelocityVerlet
+from ..io import readers
 from .base import Column, Initial, Model, Observable
 
 
@@ -54,8 +56,22 @@ class PointParticles(Model):
     # ---------------------------------------------------------------- the job's tables
     @classmethod
     def idle(cls, cfg, add):
-        """[system] keys that a lattice or explicit particles leave unused."""
+        """[system] keys that a lattice, explicit particles or a file leave unused."""
         s = cfg.system
+        if s.read:
+            add("system", ("lattice", "density", "cells", "positions", "velocities", "types"),
+                f"has no effect: system.read = {s.read!r} places the particles; leave it out")
+            add("box", ("edges", "origin"),
+                f"has no effect: the box comes from system.read = {s.read!r}; leave it out")
+            fmt = readers.format_of(s.read, s.format)
+            if fmt in readers.MULTI_FRAME:
+                add("box", ("periodic",), f"has no effect: a {fmt} file says which axes are "
+                    "periodic (extxyz: pbc, H5MD: the box's boundary); leave it out")
+            else:
+                add("system", ("frame",), "has no effect: a LAMMPS data file holds one "
+                    "configuration; leave it out")
+            return
+        add("system", ("format", "frame"), "has no effect without system.read; leave it out")
         if s.lattice != "none":
             add("system", ("positions", "velocities", "types"),
                 f'has no effect: system.lattice = {s.lattice!r} places the particles; set '
@@ -71,6 +87,8 @@ class PointParticles(Model):
     @classmethod
     def parts(cls, cfg):
         s = cfg.system
+        if s.read:
+            return [("read", f"system.read = {s.read!r}", len(_snapshot(s).x))]
         if s.lattice == "none":
             return [("explicit", "system.positions", len(s.positions))]
         return [(f"{s.lattice} lattice", f"system.cells = {list(s.cells)}",
@@ -78,12 +96,21 @@ class PointParticles(Model):
 
     @classmethod
     def packing_density(cls, cfg):
-        return cfg.system.density if cfg.system.lattice != "none" else None
+        s = cfg.system
+        if s.read:
+            snap = _snapshot(s)
+            return len(snap.x) / float(np.prod(snap.hi - snap.lo))
+        return s.density if s.lattice != "none" else None
 
     # ---------------------------------------------------------------- set-up
     def initial(self, cfg):
         s, b = cfg.system, cfg.box
-        if s.lattice == "none":
+        v = mass = None
+        step, time = 0, 0.0
+        if s.read:
+            box, x, v, mass, types, step, time = _from_file(s, b)
+            source = f"{s.read}"
+        elif s.lattice == "none":
             if b.edges is None:
                 raise UserError("box.edges is missing: with explicit system.positions the box "
                                 "must be given as box.edges = [Lx, Ly, Lz]")
@@ -92,6 +119,9 @@ class PointParticles(Model):
             setups.check_inside(x, box.lo, box.hi)
             n = len(x)
             types = np.array(s.types if s.types else [0] * n, dtype=np.int32)
+            if s.velocities:
+                v = np.array(s.velocities, dtype=np.float64).reshape(-1, 3)
+            source = "system.types"
         else:
             x, a = setups.lattice(s.lattice, s.density, s.cells, b.origin)
             need = np.array(s.cells) * a
@@ -102,16 +132,18 @@ class PointParticles(Model):
                     f"{s.density:g} needs a box of {need.round(6).tolist()}, more than fits in "
                     f"box.edges = {list(b.edges)}")
             box = Box.from_edges(edges, b.origin, b.periodic)
-            n = len(x)
-            types = np.zeros(n, dtype=np.int32)
+            types = np.zeros(len(x), dtype=np.int32)
+            source = "the lattice"
+        n = len(x)
         if types.max(initial=0) >= self.ntypes:
-            raise UserError(f"system.types uses type {types.max()} but {self.types_key} only "
+            raise UserError(f"{source} uses type {types.max()} but {self.types_key} only "
                             f"covers types 0..{self.ntypes - 1}")
-        if s.velocities:
-            v = np.array(s.velocities, dtype=np.float64).reshape(-1, 3)
-        else:
-            v = setups.gaussian_velocities(s.seed, np.arange(n), np.full(n, s.mass), s.temperature)
-        return Initial(box, box, x, v, np.full(n, s.mass), types, {})
+        if mass is None:
+            mass = type_masses(s, types)
+        self.generated_velocities = v is None
+        if v is None:
+            v = setups.gaussian_velocities(s.seed, np.arange(n), mass, s.temperature)
+        return Initial(box, box, x, v, mass, types, {}, step, time)
 
     def check_restart(self, arrays, path):
         types = arrays["type"]
@@ -132,7 +164,7 @@ class PointParticles(Model):
         self.natoms = sim.natoms
         self.type_counts = sim.comm.sum_array(
             np.bincount(p.type[:n], minlength=self.ntypes).astype(np.float64))
-        if not restarted and not self.cfg.system.velocities:
+        if not restarted and self.generated_velocities:
             thermalise(sim.comm, p, self.ndof, self.cfg.system.temperature)
 
     @property
@@ -163,6 +195,47 @@ class PointParticles(Model):
         return {"temp": temp, "epair": epot / natoms, "ke": ke / natoms,
                 "etotal": (epot + ke) / natoms, "press": (ndof * temp + virial) / (3.0 * volume),
                 "momentum": tuple(s[3:])}
+
+
+def _snapshot(s):
+    """The particles of ``[system] read`` (read once: ``readers.read`` keeps the last)."""
+    return readers.read(s.read, s.format, s.frame)
+
+
+def _from_file(s, b):
+    """``(box, x, v or None, mass or None, types, step, time)`` of ``[system] read``: the
+    positions wrapped into the file's box along its periodic axes (the job's
+    ``box.periodic`` where the file does not say), a particle outside it along another
+    refused; the masses the file gives, where ``system.mass`` gives none."""
+    snap = _snapshot(s)
+    box = Box(snap.lo.copy(), snap.hi.copy(),
+              tuple(snap.periodic) if snap.periodic is not None else tuple(b.periodic))
+    x = snap.x.copy()
+    box.wrap(x)
+    out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+    if len(out):
+        k = out[0]
+        raise UserError(f"{snap.where(k)}: the particle at {snap.x[k].tolist()} is outside the "
+                        f"box [{box.lo.tolist()}, {box.hi.tolist()}) along a non-periodic axis "
+                        f"(box.periodic = {[bool(p) for p in box.periodic]}; {len(out)} "
+                        "particles outside in all)")
+    if snap.mass is not None and s.mass is not None:
+        raise UserError(f"system.mass is given, but {snap.path} gives the masses too: leave "
+                        "system.mass out")
+    return box, x, snap.v, snap.mass, snap.types, snap.step, snap.time
+
+
+def type_masses(s, types):
+    """The mass of each particle of ``types`` from ``system.mass``: one for all, or one
+    per type (default 1)."""
+    if not isinstance(s.mass, tuple):
+        return np.full(len(types), 1.0 if s.mass is None else s.mass)
+    top = int(types.max(initial=0))
+    if top >= len(s.mass):
+        raise UserError(f"system.mass = {list(s.mass)} gives {len(s.mass)} "
+                        f"mass{'es' * (len(s.mass) != 1)} but the particles have types 0..{top}: "
+                        "give one per type")
+    return np.asarray(s.mass, dtype=np.float64)[types]
 
 
 def thermalise(comm, p, ndof, temperature):
