@@ -154,3 +154,153 @@ def test_numpy_arrays_and_scalars_are_taken_where_lists_and_numbers_are():
          "lj": TWO_TYPES, "box": {"edges": [8.0] * 3}, "run": {"steps": 3}}) == cfg
     with pytest.raises(ConfigError, match="run.steps = 2.5: expected an integer"):
         config.from_dict({"system": {}, "run": {"steps": np.float64(2.5)}})
+
+
+# ------------------------------------------------------------------ extended XYZ
+def write_extxyz(path, frames):
+    """``frames``: (species names, x, v, masses, lattice edges, pbc) each, as ASE writes them."""
+    with open(path, "w") as f:
+        for names, x, v, m, edges, pbc in frames:
+            lattice = " ".join(repr(float(a)) for a in np.diag(edges).ravel())
+            flags = " ".join("T" if p else "F" for p in pbc)
+            f.write(f"{len(x)}\nLattice=\"{lattice}\" Properties=species:S:1:pos:R:3:velo:R:3:"
+                    f"masses:R:1 pbc=\"{flags}\" energy=-1.5\n")
+            for s, xi, vi, mi in zip(names, x, v, m):
+                f.write(" ".join([s, *map(repr, map(float, xi)), *map(repr, map(float, vi)),
+                                  repr(float(mi))]) + "\n")
+
+
+def test_an_extended_xyz_file_round_trips(tmp_path):
+    rng = np.random.default_rng(5)
+    edges = np.array([8.0, 9.0, 10.0])
+    x, v = rng.random((20, 3)) * edges, rng.normal(size=(20, 3))
+    names = rng.choice(["Kr", "Ar"], 20)
+    m = np.where(names == "Ar", 39.948, 83.798)
+    path = tmp_path / "two.xyz"
+    write_extxyz(path, [(names, x + 1.0, v, m, edges, (True, False, True)),
+                        (names, x, v, m, edges, (True, True, False))])
+    snap = readers.read(path)  # the last frame
+    assert np.array_equal(snap.x, x) and np.array_equal(snap.v, v) and np.array_equal(snap.mass, m)
+    assert np.array_equal(snap.types, np.where(names == "Ar", 0, 1))  # the sorted names
+    assert np.array_equal(snap.hi - snap.lo, edges) and snap.periodic == (True, True, False)
+    first = readers.read(path, frame=-2)
+    assert np.array_equal(first.x, x + 1.0) and first.periodic == (True, False, True)
+    assert np.array_equal(readers.read(path, frame=0).x, first.x)
+    sim = started({"read": str(path)})
+    every = sim.gather()
+    assert np.array_equal(every["x"], x) and np.array_equal(every["v"], v)
+    assert sim.box.periodic == (True, True, False)
+
+
+def test_integer_species_are_the_types_as_given(tmp_path):
+    path = tmp_path / "ints.xyz"
+    path.write_text('3\nLattice="5 0 0 0 5 0 0 0 5" Properties=species:S:1:pos:R:3\n'
+                    "2 1 1 1\n0 2 2 2\n2 3 3 3\n")
+    assert np.array_equal(readers.read(path).types, [2, 0, 2])
+    assert readers.read(path).v is None and readers.read(path).periodic == (True, True, True)
+
+
+# ------------------------------------------------------------------ a frame of a trajectory
+NVE = ["system.cells=[6, 4, 4]", "run.thermo_every=0"]
+
+
+def lj_job(folder, *sets):
+    return config.load(Path(__file__).resolve().parents[1] / "jobs" / "lj_melt.toml",
+                       [*NVE, f'output.dir="{folder}"', *sets])
+
+
+def test_a_run_from_its_own_trajectory_frame_is_the_restart_from_its_checkpoint(tmp_path):
+    """10 steps with a frame and a checkpoint at step 10; then 10 more from the checkpoint
+    and 10 from the frame: the same positions and velocities, bit for bit."""
+    first = tmp_path / "first"
+    Simulation(lj_job(first, "run.steps=10", "output.every=10"), out=None).run_job()
+    a = Simulation(lj_job(tmp_path / "a", "run.steps=20", "output.every=0"), out=None,
+                   restart=first / "checkpoint.h5").run_job()
+    segment = first / "trajectory.0000.h5"
+    snap = readers.read(segment)
+    assert snap.step == 10 and snap.time == pytest.approx(0.05, rel=1e-14)
+    b = Simulation(config.from_dict({"system": {"read": str(segment)}, "lj": {},
+                                     "neighbor": {"skin": 0.3}, "integrator": {"dt": 0.005},
+                                     "run": {"steps": 10, "thermo_every": 0}}),
+                   out=None).run_job()
+    ga, gb = a.gather(), b.gather()
+    for sim, g in ((a, ga), (b, gb)):  # (a's checkpoint at its end wrapped its positions)
+        sim.box.wrap(g["x"])
+    assert a.step == 20 and b.step == 10  # (the step count starts at 0: see the README)
+    for k in ("x", "v", "type", "mass"):
+        assert np.array_equal(ga[k], gb[k]), k
+    assert a.history[-1].values["etotal"] == b.history[-1].values["etotal"]
+
+
+def test_a_frame_is_chosen_and_time_independent_elements_are_read(tmp_path):
+    import h5py
+    Simulation(lj_job(tmp_path, "run.steps=10", "output.every=5"), out=None).run_job()
+    segment = tmp_path / "trajectory.0000.h5"
+    frames = [readers.read(segment, "h5md", k) for k in (0, 1, 2, -1, -3)]
+    assert [s.step for s in frames] == [0, 5, 10, 10, 0]
+    assert np.array_equal(frames[0].x, frames[4].x) and not np.array_equal(frames[0].x, frames[1].x)
+    fixed = tmp_path / "fixed.h5"
+    fixed.write_bytes(segment.read_bytes())
+    with h5py.File(fixed, "r+") as f:  # id, species and mass as H5MD 1.1 time-independent data
+        group = f["particles/all"]
+        for name in ("id", "species", "mass"):
+            value = group[f"{name}/value"][0]
+            del group[name]
+            group[name] = value[::-1] if name == "id" else value
+        group["position/value"][1] = group["position/value"][1][::-1]
+    snap = readers.read(fixed, frame=1)
+    assert np.array_equal(snap.ids, np.arange(384)) and np.array_equal(snap.x, frames[1].x)
+    with pytest.raises(UserError, match=re.escape(f"{segment} holds 3 frames (0 .. 2, or -1 .. -3 "
+                                                  "from the end): there is no system.frame = -4")):
+        readers.read(segment, frame=-4)
+
+
+def test_a_checkpoint_is_one_frame_to_start_from(tmp_path):
+    sim = Simulation(lj_job(tmp_path, "run.steps=10", "output.every=0"), out=None).run_job()
+    snap = readers.read(tmp_path / "checkpoint.h5")
+    every = sim.gather()
+    assert snap.step == 10 and np.array_equal(snap.x, every["x"]) and np.array_equal(snap.v, every["v"])
+    assert snap.periodic == (True, True, True)
+    with pytest.raises(UserError, match="holds 1 frame .* no system.frame = 1"):
+        readers.read(tmp_path / "checkpoint.h5", frame=1)
+
+
+# ------------------------------------------------------------------ ranks
+def write_lammps_data(path, x, v, types, masses, lo, hi, ids):
+    """A LAMMPS data file (atomic) as write_data writes it, atoms in the order given."""
+    x, v, types, lo, hi, ids = (np.asarray(a).tolist() for a in (x, v, types, lo, hi, ids))
+    lines = ["made for a test", "", f"{len(x)} atoms", f"{len(masses)} atom types", ""]
+    lines += [f"{a!r} {b!r} {d}lo {d}hi" for a, b, d in zip(lo, hi, "xyz")]
+    lines += ["", "Masses", ""] + [f"{t + 1} {m!r}" for t, m in enumerate(masses)]
+    lines += ["", "Atoms # atomic", ""]
+    lines += [f"{i} {t + 1} {a!r} {b!r} {c!r} 0 0 0" for i, t, (a, b, c) in zip(ids, types, x)]
+    lines += ["", "Velocities", ""] + [f"{i} {a!r} {b!r} {c!r}" for i, (a, b, c) in zip(ids, v)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_one_two_and_three_ranks_run_a_read_file_alike(tmp_path):
+    import json
+    from dd_sph import setups
+    from mpirun import run_parallel
+    x, a = setups.lattice("fcc", 0.8442, (6, 4, 4))
+    rng = np.random.default_rng(11)
+    x = x + rng.normal(scale=0.02, size=x.shape)
+    n = len(x)
+    ids = rng.permutation(np.arange(1, n + 1) * 3)  # any ids, in any order
+    types = rng.integers(0, 2, n)
+    write_lammps_data(tmp_path / "melt.data", x, rng.normal(size=(n, 3)), types, [1.0, 2.5],
+                      np.zeros(3), np.array([6, 4, 4]) * a, ids)
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps({"system": {"read": str(tmp_path / "melt.data")}, "lj": TWO_TYPES,
+                               "run": {"thermo_every": 0}}))
+    results = []
+    for nranks in (1, 2, 3):
+        out = tmp_path / f"out{nranks}.npz"
+        r = run_parallel("run_and_dump.py", [job, out, 20], nranks)
+        assert r.returncode == 0, r.stderr
+        results.append(np.load(out))
+    assert results[2]["grid"].tolist() == [3, 1, 1]
+    for other in results[1:]:
+        assert np.array_equal(other["id"], results[0]["id"])
+        assert np.allclose(other["x"], results[0]["x"], rtol=0, atol=1e-10)
+        assert np.allclose(other["v"], results[0]["v"], rtol=0, atol=1e-10)
