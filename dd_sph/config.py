@@ -45,7 +45,7 @@ class SystemConfig:
     positions: tuple[Vec3, ...] = _f((), "explicit particles `[[x, y, z], ...]` (lattice = `none`)")
     velocities: tuple[Vec3, ...] = _f((), "explicit velocities, one per position (default: seeded Gaussian)")
     types: tuple[int, ...] = _f((), "explicit types, one per position (default: 0)")
-    read: str = _f("", "particles, box and (where the file has them) velocities, types and masses from this file, relative to the working directory (see Starting from a file)")
+    read: str = _f("", "particles, box and (where the file has them) velocities, types and masses from this file, relative to the working directory (see [Starting from a file](#starting-from-a-file))")
     format: str = _f("auto", "format of `read`: `lammps-data`, `extxyz`, `h5md` (a trajectory segment or checkpoint), or `auto` from the suffix (.data/.lmp/data.NAME, .xyz/.extxyz, .h5/.h5md)")
     frame: int = _f(-1, "frame of a `read` file of several (extxyz, H5MD trajectory); negative: from the end")
     mass: float | tuple[float, ...] | None = _f(None, "mass of every particle, or a list of one per type; default 1 (or the masses `read` gives)")
