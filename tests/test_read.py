@@ -304,3 +304,12 @@ def test_one_two_and_three_ranks_run_a_read_file_alike(tmp_path):
         assert np.array_equal(other["id"], results[0]["id"])
         assert np.allclose(other["x"], results[0]["x"], rtol=0, atol=1e-10)
         assert np.allclose(other["v"], results[0]["v"], rtol=0, atol=1e-10)
+
+
+def test_a_job_that_reads_a_file_writes_back_to_the_same_job():
+    import tomllib
+    for system in ({"read": str(MELT / "melt.data")},
+                   {"read": "a.xyz", "frame": 2, "mass": [1.0, 2.0]},
+                   {"read": "b.h5", "format": "h5md", "frame": 0}):
+        cfg = config.from_dict({"system": system, "lj": TWO_TYPES})
+        assert config.from_dict(tomllib.loads(config.to_toml(cfg))) == cfg
