@@ -136,6 +136,61 @@ class LJConfig:
         return 1 + max(max(p.types) for p in self.pairs)
 
 
+def _check_pair_types(key, pairs, what):
+    """Types >= 0, each pair once, and every pair of the types 0..max listed: a table or a
+    user law has no mixing rule for the unlike pairs (LAMMPS asks a pair_coeff for each)."""
+    if not pairs:
+        raise ConfigError(f"{key} is empty: give at least [[{key}]] types = [0, 0] with its {what}")
+    given = set()
+    for k, p in enumerate(pairs):
+        if min(p.types) < 0:
+            raise ConfigError(f"{key}[{k}].types = {list(p.types)}: types are integers >= 0")
+        pair = tuple(sorted(p.types))
+        if pair in given:
+            raise ConfigError(f"{key}[{k}].types = {list(p.types)}: this pair is already given above")
+        given.add(pair)
+    ntypes = 1 + max(max(p.types) for p in pairs)
+    for a in range(ntypes):
+        for b in range(a, ntypes):
+            if (a, b) not in given:
+                raise ConfigError(f"{key} has no entry for types = [{a}, {b}]: every pair of the "
+                                  f"types 0..{ntypes - 1} needs its {what} (there is no mixing rule)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TablePair:
+    """The tabulated potential of one type pair: a section of a LAMMPS table file."""
+
+    types: tuple[int, int] = _f((0, 0), "the two particle types")
+    file: str = _required("the table file (LAMMPS `pair_style table` format; relative to the current directory)")
+    keyword: str = _required("the keyword of the file's section for this pair")
+    cutoff: float | None = _f(None, "truncation radius r_c (default: the section's last r)")
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """Tabulated pair potential, as LAMMPS' `pair_style table style N`: per type pair a section of a table file, looked up in N points evenly spaced in r^2; energies from the file's energy column, forces from its force column."""
+
+    pairs: tuple[TablePair, ...] = _f((), "`[[table.pairs]]` tables: types, file, keyword, cutoff")
+    style: str = _f("linear", "`linear` or `spline` interpolation in r^2 between the N points")
+    n: int = _f(1000, "points N of the lookup table, from the section's first r to r_c")
+
+    def validate(self):
+        _choice("table.style", self.style, ("linear", "spline"))
+        if self.n < 2:
+            raise ConfigError(f"table.n = {self.n}: the lookup table needs at least 2 points")
+        _check_pair_types("table.pairs", self.pairs, "table")
+        for k, p in enumerate(self.pairs):
+            if p.cutoff is not None:
+                _positive(f"table.pairs[{k}].cutoff", p.cutoff)
+            if not p.file:
+                raise ConfigError(f"table.pairs[{k}].file is empty: give the table file")
+
+    @property
+    def ntypes(self):
+        return 1 + max(max(p.types) for p in self.pairs)
+
+
 @dataclass(frozen=True)
 class SPHConfig:
     """Weakly compressible SPH (Müller et al. 2003): poly6 density, spiky pressure; viscosity after Morris et al. (1997)."""
@@ -709,7 +764,8 @@ def to_toml(cfg):
             lines.append(f"{f.name} = {_toml_value(value)}")
         for key, item in tables:
             lines.append(f"[[{key}]]")
-            lines += [f"{g.name} = {_toml_value(getattr(item, g.name))}" for g in dataclasses.fields(item)]
+            lines += [f"{g.name} = {_toml_value(getattr(item, g.name))}" for g in dataclasses.fields(item)
+                      if getattr(item, g.name) is not None]
         lines.append("")
     return "\n".join(lines)
 

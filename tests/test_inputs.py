@@ -478,3 +478,67 @@ def test_a_feature_of_a_job_file_can_be_switched_off_with_set(job, off):
     jobs = Path(__file__).resolve().parents[1] / "jobs"
     cfg = config.load(jobs / job, [off])
     assert cfg.thermostat.kind == "none" and cfg.balance.mode == "off"
+
+
+# ------------------------------------------------------------------ tabulated potentials
+TABLE_JOB = """
+[system]
+lattice = "fcc"
+density = 0.8442
+cells = [4, 4, 4]
+[table]
+[[table.pairs]]
+types = [0, 0]
+file = "lj.table"
+keyword = "LJ"
+[run]
+steps = 5
+thermo_every = 5
+"""
+
+
+TABLE_PAIR = TABLE_JOB.replace('lattice = "fcc"\ndensity = 0.8442\ncells = [4, 4, 4]',
+                              'lattice = "none"\npositions = [[1.0, 1.0, 1.0], [1.5, 1.0, 1.0]]\n'
+                              '[box]\nedges = [8.0, 8.0, 8.0]')
+
+
+def lj_table(n=6, declared=None, lines=None):
+    """A small Lennard-Jones section LJ in LAMMPS' format; ``lines`` replaces data lines."""
+    r = np.linspace(0.9, 2.5, n)
+    rows = [f"{k + 1} {x:.6f} {4 * (x ** -12 - x ** -6):.6f} {24 * (2 * x ** -13 - x ** -7):.6f}"
+            for k, x in enumerate(r)]
+    for k, text in (lines or {}).items():
+        rows[k] = text
+    return "\n".join(["# Lennard-Jones", "", "LJ", f"N {declared or n}", ""] + rows) + "\n"
+
+
+@pytest.mark.parametrize("text, table, override, words", [
+    (TABLE_JOB, None, [], ["table.pairs[0].file = 'lj.table': no such table file", "current directory"]),
+    (TABLE_JOB, lj_table(lines={1: "2 1.22 abc 3.0"}), [],
+     ["table file lj.table line 7", "expected 'index r energy force'", "2 1.22 abc 3.0"]),
+    (TABLE_JOB, lj_table(lines={2: "3 1.0 0.0 0.0"}), [],
+     ["table file lj.table line 8", "r = 1 does not exceed r = 1.22 of line 7", "increase strictly"]),
+    (TABLE_JOB, lj_table(), ["table.pairs[0].keyword=\"LJ_CUT\""],
+     ["table.pairs[0].keyword = 'LJ_CUT'", "no such section", "its sections: LJ"]),
+    (TABLE_JOB, lj_table(declared=8), [], ["table file lj.table line 4", "declares N 8 but holds 6 data lines"]),
+    (TABLE_JOB, lj_table(declared=4), [], ["declares N 4 but holds more data lines"]),
+    (TABLE_JOB, lj_table().replace("N 6", "N six"), [], ["line 4", "expected 'N n [R rlo rhi"]),
+    (TABLE_JOB, lj_table(), ["table.pairs[0].cutoff=3.0"],
+     ["table.pairs[0].cutoff = 3 is beyond the last r = 2.5", "section LJ"]),
+    (TABLE_JOB, lj_table(), ["table.style=\"cubic\""], ["table.style = 'cubic'", "'linear', 'spline'"]),
+    (TABLE_JOB, lj_table(), ["table.n=1"], ["table.n = 1", "at least 2 points"]),
+    (TABLE_JOB, lj_table(), ["table.pairs[0].types=[1, 1]"], ["table.pairs has no entry for types = [0, 0]"]),
+    (TABLE_JOB, lj_table(), ["lj.shift=true"], ["both [lj] and [table] are given"]),
+    (TABLE_PAIR, lj_table(), [], ["non-finite force on particle 0 at step 0"]),  # r < r_1
+])
+def test_a_bad_table_is_refused_with_a_message(tmp_path, capsys, monkeypatch, text, table, override,
+                                               words):
+    monkeypatch.chdir(tmp_path)  # (the job's relative table path is read from here)
+    if table is not None:
+        (tmp_path / "lj.table").write_text(table)
+    sets = [a for o in override for a in ("--set", o)]
+    code, out, err = run_cli(capsys, ["run", job(tmp_path, text)] + sets)
+    assert code == 2, err
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err

@@ -5,6 +5,7 @@ from .base import Model
 from .granular import Granular
 from .lj import LJ
 from .sph import SPH
+from .table import Table
 
 REGISTRY = {}
 
@@ -17,7 +18,7 @@ def register(cls):
     return cls
 
 
-for _cls in (LJ, SPH, Granular):
+for _cls in (LJ, Table, SPH, Granular):
     register(_cls)
 
 
