@@ -191,6 +191,44 @@ class TableConfig:
         return 1 + max(max(p.types) for p in self.pairs)
 
 
+@dataclass(frozen=True, kw_only=True)
+class LawPair:
+    """The parameters of the user's pair law for one type pair."""
+
+    types: tuple[int, int] = _f((0, 0), "the two particle types")
+    params: tuple[float, ...] = _f((), "the parameters passed to the function (the same count for every pair)")
+    cutoff: float = _required("truncation radius r_c")
+
+
+@dataclass(frozen=True)
+class PairConfig:
+    """A pair law written in Python and compiled by Numba (as HOOMD's custom pair forces): `function(r2, params)` returns (U, F/r) for r^2 < r_c^2, the force on i being (F/r) (x_i - x_j)."""
+
+    function: str = _required("`\"file.py:name\"` (a Python file, relative to the current directory, and a function in it) or a name given to `dd_sph.models.pair_law.register`")
+    pairs: tuple[LawPair, ...] = _f((), "`[[pair.pairs]]` tables: types, params, cutoff")
+    shift: bool = _f(False, "shift U so that U(r_c) = 0")
+
+    def validate(self):
+        _check_pair_types("pair.pairs", self.pairs, "params and cutoff")
+        for k, p in enumerate(self.pairs):
+            _positive(f"pair.pairs[{k}].cutoff", p.cutoff)
+            if len(p.params) != len(self.pairs[0].params):
+                raise ConfigError(f"pair.pairs[{k}].params has {len(p.params)} values but "
+                                  f"pair.pairs[0].params has {len(self.pairs[0].params)}: the "
+                                  "function takes as many for every pair")
+        path, sep, name = self.function.rpartition(":")
+        if sep and not (path and name.isidentifier()):
+            raise ConfigError(f"pair.function = {self.function!r}: expected \"file.py:name\" "
+                              "(a Python file and the name of a function in it)")
+        if not sep and not self.function.isidentifier():
+            raise ConfigError(f"pair.function = {self.function!r}: expected \"file.py:name\" or "
+                              "the name of a registered pair law")
+
+    @property
+    def ntypes(self):
+        return 1 + max(max(p.types) for p in self.pairs)
+
+
 @dataclass(frozen=True)
 class SPHConfig:
     """Weakly compressible SPH (Müller et al. 2003): poly6 density, spiky pressure; viscosity after Morris et al. (1997)."""

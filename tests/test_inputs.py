@@ -542,3 +542,88 @@ def test_a_bad_table_is_refused_with_a_message(tmp_path, capsys, monkeypatch, te
     assert "Step" not in out
     for w in words:
         assert w in err, err
+
+
+# ------------------------------------------------------------------ pair laws in Python
+PAIR_JOB = TABLE_JOB.replace('''[table]
+[[table.pairs]]
+types = [0, 0]
+file = "lj.table"
+keyword = "LJ"''', '''[pair]
+function = "laws.py:lj"
+[[pair.pairs]]
+types = [0, 0]
+params = [1.0, 1.0]
+cutoff = 2.5''')
+
+LAWS = '''
+import math
+
+
+def lj(r2, p):
+    s6 = (p[1] * p[1] / r2) ** 3
+    return 4.0 * p[0] * s6 * (s6 - 1.0), 24.0 * p[0] * s6 * (2.0 * s6 - 1.0) / r2
+
+
+def untyped(r2, p):
+    return "energy", r2
+
+
+def raises(r2, p):
+    if r2 < 1.0:
+        raise ValueError("too close")
+    return 0.0, 0.0
+
+
+def log_well(r2, p):
+    return math.log(r2 - 1.0), 0.0
+
+
+def overflows(r2, p):
+    return math.exp(1.0 / r2), 0.0
+
+
+def hole(r2, p):
+    if 1.2345 < r2 < 1.2346:
+        return 0.0, math.nan
+    return 0.0, 0.0
+'''
+
+
+@pytest.mark.parametrize("text, override, words", [
+    (PAIR_JOB, ["pair.function=\"nowhere.py:lj\""],
+     ["pair.function = 'nowhere.py:lj': no such file nowhere.py", "current directory"]),
+    (PAIR_JOB, ["pair.function=\"laws.py:ljj\""],
+     ["laws.py has no function 'ljj'", "it defines: hole, lj, log_well"]),
+    (PAIR_JOB, ["pair.function=\"laws.py:untyped\""],
+     ["pair.function = 'laws.py:untyped' does not compile under Numba"]),
+    (PAIR_JOB, ["pair.function=\"laws.py:raises\""],
+     ["pair.function = 'laws.py:raises' raised ValueError: too close at r = 0.0025",
+      "pair.pairs[0] (types [0, 0]"]),
+    (PAIR_JOB, ["pair.function=\"laws.py:log_well\""],
+     ["pair.function = 'laws.py:log_well' returned energy nan", "at r = 0.0025"]),
+    (PAIR_JOB, ["pair.function=\"laws.py:overflows\""],
+     ["pair.function = 'laws.py:overflows' returned energy inf", "finite for 0 < r <= cutoff"]),
+    (PAIR_JOB, ["pair.function=\"unregistered\""],
+     ["pair.function = 'unregistered': no pair law of that name is registered"]),
+    (PAIR_JOB, ["pair.function=\"laws.py\""], ["pair.function = 'laws.py'", "expected \"file.py:name\""]),
+    (PAIR_JOB, ["pair.pairs=[{types=[0, 0], params=[1.0, 1.0], cutoff=2.5}, {types=[0, 1], "
+                "params=[1.0], cutoff=2.5}, {types=[1, 1], params=[1.0, 1.0], cutoff=2.5}]"],
+     ["pair.pairs[1].params has 1 values but pair.pairs[0].params has 2"]),
+    (PAIR_JOB, ["pair.pairs=[{types=[0, 0], params=[1.0, 1.0]}]"], ["pair.pairs[0].cutoff is missing"]),
+    (PAIR_JOB, ["pair.pairs[0].cutoff=0.0"], ["pair.pairs[0].cutoff = 0.0: must be > 0"]),
+    (PAIR_JOB.replace('lattice = "fcc"\ndensity = 0.8442\ncells = [4, 4, 4]',
+                      'lattice = "none"\npositions = [[1.0, 1.0, 1.0], [2.111085, 1.0, 1.0]]\n'
+                      '[box]\nedges = [8.0, 8.0, 8.0]'), ["pair.function=\"laws.py:hole\""],
+     ["non-finite force on particle 0 at step 0"]),  # r^2 = 1.234510: in the law's hole
+])
+def test_a_bad_pair_law_is_refused_with_a_message(tmp_path, capsys, monkeypatch, text, override,
+                                                  words):
+    monkeypatch.chdir(tmp_path)  # (the job's relative file is read from here)
+    (tmp_path / "laws.py").write_text(LAWS)
+    sets = [a for o in override for a in ("--set", o)]
+    code, out, err = run_cli(capsys, ["run", job(tmp_path, text)] + sets)
+    assert code == 2, err
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err

@@ -4,6 +4,7 @@ the writers and the checkpoint need nothing else."""
 from .base import Model
 from .granular import Granular
 from .lj import LJ
+from .pair_law import PairLaw
 from .sph import SPH
 from .table import Table
 
@@ -18,7 +19,7 @@ def register(cls):
     return cls
 
 
-for _cls in (LJ, Table, SPH, Granular):
+for _cls in (LJ, Table, PairLaw, SPH, Granular):
     register(_cls)
 
 
