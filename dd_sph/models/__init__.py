@@ -4,7 +4,9 @@ the writers and the checkpoint need nothing else."""
 from .base import Model
 from .granular import Granular
 from .lj import LJ
+from .pair_law import PairLaw
 from .sph import SPH
+from .table import Table
 
 REGISTRY = {}
 
@@ -17,7 +19,7 @@ def register(cls):
     return cls
 
 
-for _cls in (LJ, SPH, Granular):
+for _cls in (LJ, Table, PairLaw, SPH, Granular):
     register(_cls)
 
 
