@@ -95,7 +95,7 @@ class Output:
         self.progress = Progress(sim.out, steps, until, sim.step, sim.time)
         self.progress.print(thermo.header(sim.columns))
         self.thermo_row(None)
-        if not self.started or sim.step % self.cfg.every == 0:
+        if self.cfg.every and (not self.started or sim.step % self.cfg.every == 0):
             self.frame()
         self.started = True
         self._rate_from = (time.perf_counter(), sim.step)

@@ -92,7 +92,8 @@ class Simulation:
         self.builds_total = int(state.get("builds", 1)) - 1 if state is not None else 0
         self._force_time = 0.0  # this rank's force computation since the last rebuild
         self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else self.model.default_dt
-        self.step, self.time, segment, self.until = 0, 0.0, 0, None
+        # (a job read from a trajectory frame goes on from its step and time)
+        self.step, self.time, segment, self.until = made.step, made.time, 0, None
         self.timers = thermo.Timers()
         self._ready, self._thermo_due, self.result = False, True, None
         self.bad_force, self.force_step = -1.0, 0  # a non-finite force's particle (checks.py)

@@ -300,6 +300,8 @@ def read_job(tmp_path, name, text, extra=""):
     ("p.data", DATA_FILE.replace("0 10 zlo zhi", "0 10 zlo zhi\n1.0 0.0 0.0 xy xz yz"), "",
      ["p.data line 9: a triclinic box (xy xz yz): only orthogonal boxes are read"]),
     ("p.data", DATA_FILE.replace("# atomic", "# full"), "", ["p.data line 14: atom style 'full'"]),
+    ("p.data", DATA_FILE.replace("2 1 5.0 5.0 5.0", "2 1 5.0 5.0 5.0 0 1.5 0"), "",
+     ["p.data line 17: the image flags '0 1.5 0' are not integers"]),
     ("p.data", DATA_FILE.replace("1 1 1.0 1.0 1.0", "1 1 11.0 1.0 1.0"),
      "[box]\nperiodic = [false, false, false]",
      ["p.data line 16: the particle at [11.0, 1.0, 1.0] is outside the box"]),

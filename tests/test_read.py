@@ -89,12 +89,14 @@ def lammps_file(tmp_path, atoms, velocities=None, masses=True, header=""):
     return path
 
 
-def test_image_flags_are_ignored_and_positions_wrapped(tmp_path):
+def test_positions_are_wrapped_and_the_image_flags_count_the_images(tmp_path):
     path = lammps_file(tmp_path, ["7 1 12.0 1.0 1.0 1 0 0", "3 2 5.0 -1.0 5.0 0 -1 0"],
                        ["3 0.1 0.2 0.3", "7 -1 0 0"])
     sim = started({"read": str(path)}, run={"steps": 0})
     every = sim.gather()
     assert np.allclose(every["x"], [[5.0, 9.0, 5.0], [2.0, 1.0, 1.0]])
+    # the file's flags plus the images crossed by wrapping: the unwrapped positions stay
+    assert np.array_equal(every["image"], [[0, -2, 0], [2, 0, 0]])
     assert np.array_equal(every["v"], [[0.1, 0.2, 0.3], [-1.0, 0.0, 0.0]])
     assert np.array_equal(every["type"], [1, 0]) and np.array_equal(every["mass"], [3.0, 1.0])
 
@@ -210,8 +212,9 @@ def lj_job(folder, *sets):
 
 
 def test_a_run_from_its_own_trajectory_frame_is_the_restart_from_its_checkpoint(tmp_path):
-    """10 steps with a frame and a checkpoint at step 10; then 10 more from the checkpoint
-    and 10 from the frame: the same positions and velocities, bit for bit."""
+    """10 steps with a frame and a checkpoint at step 10; then on to step 20 from the
+    checkpoint and from the frame: the same positions, images and velocities, bit for bit,
+    at the same step and time."""
     first = tmp_path / "first"
     Simulation(lj_job(first, "run.steps=10", "output.every=10"), out=None).run_job()
     a = Simulation(lj_job(tmp_path / "a", "run.steps=20", "output.every=0"), out=None,
@@ -221,13 +224,13 @@ def test_a_run_from_its_own_trajectory_frame_is_the_restart_from_its_checkpoint(
     assert snap.step == 10 and snap.time == pytest.approx(0.05, rel=1e-14)
     b = Simulation(config.from_dict({"system": {"read": str(segment)}, "lj": {},
                                      "neighbor": {"skin": 0.3}, "integrator": {"dt": 0.005},
-                                     "run": {"steps": 10, "thermo_every": 0}}),
+                                     "run": {"steps": 20, "thermo_every": 0}}),
                    out=None).run_job()
     ga, gb = a.gather(), b.gather()
     for sim, g in ((a, ga), (b, gb)):  # (a's checkpoint at its end wrapped its positions)
-        sim.box.wrap(g["x"])
-    assert a.step == 20 and b.step == 10  # (the step count starts at 0: see the README)
-    for k in ("x", "v", "type", "mass"):
+        sim.box.wrap(g["x"], g["image"])
+    assert a.step == b.step == 20 and a.time == b.time
+    for k in ("x", "image", "v", "type", "mass"):
         assert np.array_equal(ga[k], gb[k]), k
     assert a.history[-1].values["etotal"] == b.history[-1].values["etotal"]
 
@@ -241,15 +244,17 @@ def test_a_frame_is_chosen_and_time_independent_elements_are_read(tmp_path):
     assert np.array_equal(frames[0].x, frames[4].x) and not np.array_equal(frames[0].x, frames[1].x)
     fixed = tmp_path / "fixed.h5"
     fixed.write_bytes(segment.read_bytes())
-    with h5py.File(fixed, "r+") as f:  # id, species and mass as H5MD 1.1 time-independent data
+    with h5py.File(fixed, "r+") as f:  # id, species and mass as time-dependent elements
         group = f["particles/all"]
         for name in ("id", "species", "mass"):
-            value = group[f"{name}/value"][0]
+            value = group[name][()]
             del group[name]
-            group[name] = value[::-1] if name == "id" else value
+            element = group.create_group(name)
+            element["value"] = np.stack([value[::-1] if name == "id" else value] * 3)
         group["position/value"][1] = group["position/value"][1][::-1]
-    snap = readers.read(fixed, frame=1)
+    snap = readers.read(fixed, frame=1)  # (rows in the order of the frame's ids)
     assert np.array_equal(snap.ids, np.arange(384)) and np.array_equal(snap.x, frames[1].x)
+    assert np.array_equal(snap.image, frames[1].image[::-1])
     with pytest.raises(UserError, match=re.escape(f"{segment} holds 3 frames (0 .. 2, or -1 .. -3 "
                                                   "from the end): there is no system.frame = -4")):
         readers.read(segment, frame=-4)

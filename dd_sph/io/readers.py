@@ -12,7 +12,7 @@ reads the file, as every rank makes a lattice.
     header (``N atoms``, ``M atom types``, ``xlo xhi``, ``ylo yhi``, ``zlo zhi``; a
     triclinic ``xy xz yz`` is refused, as are bonds and their kin), then the sections
     ``Masses`` (type mass), ``Atoms`` (``id type x y z`` and optionally the image flags
-    ``ix iy iz``, which are ignored: dd_sph keeps no images) and ``Velocities``
+    ``ix iy iz``, which dd_sph keeps: the unwrapped positions go on) and ``Velocities``
     (``id vx vy vz``); ``Pair Coeffs`` and ``PairIJ Coeffs`` are skipped (the job's
     ``[lj]`` gives the force law). ``#`` starts a comment. The atoms are numbered 0..N-1
     in ascending LAMMPS id, whatever their order in the file; LAMMPS type ``t`` is
@@ -33,7 +33,8 @@ reads the file, as every rank makes a lattice.
 ``h5md``
     A frame of a dd_sph trajectory segment (H5MD 1.1, https://www.nongnu.org/h5md/):
     ``/particles/all/{position, velocity, species, mass, id}``, each either an element
-    ``{step, time, value}`` (``value[frame]``) or a time-independent dataset, and the box
+    ``{step, time, value}`` (``value[frame]``) or a time-independent dataset, ``image``
+    when the file has it, and the box
     from ``box/edges`` and ``box/offset`` and the ``boundary`` attribute; rows are put in
     ascending id. The step and time are those of the frame. A dd_sph checkpoint (see
     ``checkpoint.py``) is one frame, read and verified by its own reader.
@@ -73,6 +74,7 @@ class Snapshot:
     step: int = 0
     time: float = 0.0
     lines: np.ndarray | None = None
+    image: np.ndarray | None = None  # periodic images crossed, where the file has them
 
     def where(self, k):
         """Where particle ``k`` is in the file, for a message."""
@@ -199,9 +201,10 @@ def read_lammps_data(path):
         k += 1 + size
     if "Atoms" not in sections:
         raise UserError(f"{path}: no Atoms section")
-    ids, types, x, where = _atoms(path, sections["Atoms"][1], ntypes)
+    ids, types, x, image, where = _atoms(path, sections["Atoms"][1], ntypes)
     order = np.argsort(ids, kind="stable")
     ids, types, x, where = ids[order], types[order], x[order], where[order]
+    image = None if image is None else image[order]
     dup = np.flatnonzero(np.diff(ids) == 0)
     if len(dup):
         raise UserError(f"{path} line {where[dup[0] + 1]}: atom id {ids[dup[0]]} is given twice "
@@ -212,7 +215,7 @@ def read_lammps_data(path):
     v = None
     if "Velocities" in sections:
         v = _velocities(path, sections["Velocities"][1], ids)
-    return Snapshot(str(path), x, v, types, mass, ids, lo, hi, None, lines=where)
+    return Snapshot(str(path), x, v, types, mass, ids, lo, hi, None, lines=where, image=image)
 
 
 def _is_number(word):
@@ -300,7 +303,17 @@ def _atoms(path, body, ntypes):
     if len(bad):
         raise UserError(f"{path} line {where[bad[0]]}: atom type {types[bad[0]]}, but the "
                         f"header declares {ntypes} atom types")
-    return ids, (types - 1).astype(np.int32), table[:, 2:5].copy(), where
+    image = None  # (a row without image flags has none crossed)
+    if any(len(words) == 8 for _, words, _ in body):
+        image = np.zeros((len(body), 3), dtype=np.int32)
+        for k, (number, words, _) in enumerate(body):
+            if len(words) == 8:
+                try:
+                    image[k] = [int(w) for w in words[5:8]]
+                except ValueError:
+                    raise UserError(f"{path} line {number}: the image flags "
+                                    f"{' '.join(words[5:8])!r} are not integers") from None
+    return ids, (types - 1).astype(np.int32), table[:, 2:5].copy(), image, where
 
 
 def _masses(path, body, ntypes):
@@ -495,7 +508,8 @@ def _checkpoint(path, frame):
     p = state["particles"]
     return Snapshot(str(path), p["x"], p["v"], p["type"].astype(np.int32), p["mass"],
                     p["id"], state["box_lo"], state["box_hi"],
-                    tuple(bool(b) for b in state["periodic"]), state["step"], state["time"])
+                    tuple(bool(b) for b in state["periodic"]), state["step"], state["time"],
+                    image=p["image"])
 
 
 def _trajectory(path, f, frame, h5py):
@@ -518,7 +532,7 @@ def _trajectory(path, f, frame, h5py):
     ids = element("id")
     ids = np.arange(n) if ids is None else np.asarray(ids, dtype=np.int64)
     order = np.argsort(ids, kind="stable")
-    v, types, mass = (element(name) for name in ("velocity", "species", "mass"))
+    v, types, mass, image = (element(name) for name in ("velocity", "species", "mass", "image"))
     types = np.zeros(n, dtype=np.int32) if types is None else np.asarray(types, dtype=np.int32)
     box = group["box"]
     edges = np.asarray(element("edges", box), dtype=np.float64)
@@ -535,4 +549,5 @@ def _trajectory(path, f, frame, h5py):
     time = float(pos["time"][k]) if "time" in pos else 0.0
     return Snapshot(str(path), x[order], None if v is None else np.asarray(v, np.float64)[order],
                     types[order], None if mass is None else np.asarray(mass, np.float64)[order],
-                    ids[order], lo, lo + edges, periodic, step, time)
+                    ids[order], lo, lo + edges, periodic, step, time,
+                    image=None if image is None else np.asarray(image, np.int32)[order])

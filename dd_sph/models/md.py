@@ -105,10 +105,10 @@ class PointParticles(Model):
     # ---------------------------------------------------------------- set-up
     def initial(self, cfg):
         s, b = cfg.system, cfg.box
-        v = mass = None
+        v = mass = image = None
         step, time = 0, 0.0
         if s.read:
-            box, x, v, mass, types, step, time = _from_file(s, b)
+            box, x, image, v, mass, types, step, time = _from_file(s, b)
             source = f"{s.read}"
         elif s.lattice == "none":
             if b.edges is None:
@@ -143,7 +143,8 @@ class PointParticles(Model):
         self.generated_velocities = v is None
         if v is None:
             v = setups.gaussian_velocities(s.seed, np.arange(n), mass, s.temperature)
-        return Initial(box, box, x, v, mass, types, {}, step, time)
+        return Initial(box, box, x, v, mass, types, {} if image is None else {"image": image},
+                       step, time)
 
     def check_restart(self, arrays, path):
         types = arrays["type"]
@@ -203,15 +204,17 @@ def _snapshot(s):
 
 
 def _from_file(s, b):
-    """``(box, x, v or None, mass or None, types, step, time)`` of ``[system] read``: the
-    positions wrapped into the file's box along its periodic axes (the job's
-    ``box.periodic`` where the file does not say), a particle outside it along another
-    refused; the masses the file gives, where ``system.mass`` gives none."""
+    """``(box, x, image, v or None, mass or None, types, step, time)`` of ``[system] read``:
+    the positions wrapped into the file's box along its periodic axes (the job's
+    ``box.periodic`` where the file does not say), the images crossed added to the file's
+    image flags, a particle outside it along another axis refused; the masses the file
+    gives, where ``system.mass`` gives none."""
     snap = _snapshot(s)
     box = Box(snap.lo.copy(), snap.hi.copy(),
               tuple(snap.periodic) if snap.periodic is not None else tuple(b.periodic))
     x = snap.x.copy()
-    box.wrap(x)
+    image = np.zeros(x.shape, np.int32) if snap.image is None else snap.image.copy()
+    box.wrap(x, image)
     out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
     if len(out):
         k = out[0]
@@ -222,7 +225,7 @@ def _from_file(s, b):
     if snap.mass is not None and s.mass is not None:
         raise UserError(f"system.mass is given, but {snap.path} gives the masses too: leave "
                         "system.mass out")
-    return box, x, snap.v, snap.mass, snap.types, snap.step, snap.time
+    return box, x, image, snap.v, snap.mass, snap.types, snap.step, snap.time
 
 
 def type_masses(s, types):
