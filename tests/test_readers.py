@@ -15,7 +15,7 @@ MELT = ["system.cells=[4, 4, 4]", "run.steps=600", "output.every=50", "checkpoin
 # a small dam break, SI units left out for MDAnalysis (which knows no metre)
 DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
        "box.edges=[0.28575, 0.142875, 0.0142875]", "run.time=0.0", "run.steps=40",
-       "output.every=20", "checkpoint.every=0", "output.h5md_units=false"]
+       "output.every=20", "checkpoint.every=0", "output.h5md_units=false", "output.gsd=true"]
 
 
 def run(folder, job, sets, nranks=2):
@@ -77,6 +77,18 @@ def test_mdanalysis_reads_an_sph_trajectory_written_without_units(tmp_path):
         assert np.allclose(ts.positions, x, rtol=2e-7, atol=1e-9)
         assert np.allclose(ts.velocities, v, rtol=2e-7, atol=1e-9)
         assert np.allclose(ts.dimensions[:3], edges, rtol=2e-7)
+    # the GSD frames carry the SPH fields under log/particles, species as types
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    with gsd_hoomd.open(tmp_path / "trajectory.0000.gsd", "r") as f, \
+            h5py.File(segments[0], "r") as h:
+        frames = list(f)
+        assert len(frames) == 3
+        p = h["particles/all"]
+        for k, frame in enumerate(frames):
+            assert np.array_equal(frame.log["particles/density"], p["density/value"][k])
+            assert np.array_equal(frame.log["particles/pressure"], p["pressure/value"][k])
+            assert np.array_equal(frame.particles.typeid, p["species"][:])
+        assert frames[0].particles.types == ["0", "1"]  # fluid and wall
 
 
 def test_vtk_xdmf_reader_sees_every_frame_of_every_segment(melt):
