@@ -1,4 +1,4 @@
-"""Granular contact laws against their analytic collisions: the table in the README.
+"""Granular contact laws against their analytic collisions: the table in docs/granular.md.
 
 usage: .venv/bin/python benchmarks/granular_collisions.py
 
