@@ -28,11 +28,14 @@ reads the file, as every rank makes a lattice.
     ``velo`` (velocities) and ``masses`` or ``mass`` are read when present, other columns
     skipped. Types: a ``species`` column of integers (I, or strings that are all
     integers) gives them as they are; of names (``Ar``, ``Kr``), the sorted distinct
-    names are types 0, 1, ... (``Ar`` 0, ``Kr`` 1); without one every particle is type 0.
-    Particles are numbered in file order.
+    names are types 0, 1, ... (``Ar`` 0, ``Kr`` 1; the snapshot keeps the names); without
+    one every particle is type 0. Particles are numbered in file order. ``radius`` (or
+    OVITO's ``Radius``) is read when present. Where the job gives the box (SPH, granular),
+    the ``Lattice`` may be left out, and so may the whole comment line's keys: a plain XYZ
+    file (count, comment, ``name x y z`` lines) is read as it is.
 ``h5md``
     A frame of a dd_sph trajectory segment (H5MD 1.1, https://www.nongnu.org/h5md/):
-    ``/particles/all/{position, velocity, species, mass, id}``, each either an element
+    ``/particles/all/{position, velocity, species, mass, id, radius}``, each either an element
     ``{step, time, value}`` (``value[frame]``) or a time-independent dataset, ``image``
     when the file has it, and the box
     from ``box/edges`` and ``box/offset`` and the ``boundary`` attribute; rows are put in
@@ -75,6 +78,8 @@ class Snapshot:
     time: float = 0.0
     lines: np.ndarray | None = None
     image: np.ndarray | None = None  # periodic images crossed, where the file has them
+    radius: np.ndarray | None = None  # grain radii, where the file has them
+    names: tuple | None = None  # the species names of types 0, 1, ..., where they were names
 
     def where(self, k):
         """Where particle ``k`` is in the file, for a message."""
@@ -95,15 +100,19 @@ def format_of(path, given="auto"):
 
 
 _cache = {}
+KEPT = 2  # the files kept read (an SPH job may read its fluid and its walls)
 
 
-def read(path, fmt="auto", frame=-1):
+def read(path, fmt="auto", frame=-1, key="system", box=True):
     """The :class:`Snapshot` of ``path`` in the format ``fmt`` (``"auto"``: from the
-    suffix), ``frame`` of a file of several (negative: from the end). The last file read
-    is kept, so that counting the particles before set-up costs no second read."""
+    suffix), ``frame`` of a file of several (negative: from the end); ``key`` is the
+    table whose ``read``, ``format`` and ``frame`` messages name. With ``box`` False the
+    job gives the box, and an extended XYZ file need not (``lo``, ``hi`` are then None
+    where it does not). The last files read are kept, so that counting the particles
+    before set-up costs no second read."""
     fmt = format_of(path, fmt)
     if fmt not in FORMATS:
-        raise UserError(f"{path}: cannot tell its format from the suffix; give system.format "
+        raise UserError(f"{path}: cannot tell its format from the suffix; give {key}.format "
                         f"= {', '.join(map(repr, FORMATS))}")
     try:
         st = os.stat(path)
@@ -111,13 +120,18 @@ def read(path, fmt="auto", frame=-1):
         raise UserError(f"{path} does not exist") from None
     except OSError as e:
         raise UserError(f"{path} cannot be read: {e.strerror or e}") from None
-    key = (os.path.abspath(path), fmt, frame, st.st_mtime_ns, st.st_size)
-    if key not in _cache:
-        reader = {"lammps-data": read_lammps_data, "extxyz": read_extxyz, "h5md": read_h5md}[fmt]
-        snap = reader(path, frame) if fmt in MULTI_FRAME else reader(path)
-        _cache.clear()
-        _cache[key] = snap
-    return _cache[key]
+    held = (os.path.abspath(path), fmt, frame, key, box, st.st_mtime_ns, st.st_size)
+    if held not in _cache:
+        if fmt == "lammps-data":
+            snap = read_lammps_data(path)
+        elif fmt == "extxyz":
+            snap = read_extxyz(path, frame, key, box)
+        else:
+            snap = read_h5md(path, frame, key)
+        while len(_cache) >= KEPT:
+            _cache.pop(next(iter(_cache)))
+        _cache[held] = snap
+    return _cache[held]
 
 
 def _lines(path):
@@ -136,12 +150,12 @@ def _lines(path):
         raise UserError(f"{path} cannot be read: {e.strerror or e}") from None
 
 
-def _frame_index(path, frame, count):
+def _frame_index(path, frame, count, key="system"):
     """``frame`` of ``count`` frames as an index from the start."""
     k = frame + count if frame < 0 else frame
     if not 0 <= k < count:
         raise UserError(f"{path} holds {count} frame{'s' * (count != 1)} (0 .. {count - 1}, "
-                        f"or -1 .. -{count} from the end): there is no system.frame = {frame}")
+                        f"or -1 .. -{count} from the end): there is no {key}.frame = {frame}")
     return k
 
 
@@ -352,7 +366,7 @@ def _velocities(path, body, ids):
 _PAIR = re.compile(r'(\w+)\s*=\s*(?:"([^"]*)"|(\S+))')
 
 
-def read_extxyz(path, frame=-1):
+def read_extxyz(path, frame=-1, key="system", box=True):
     """A frame of an extended XYZ file (module docstring)."""
     lines = _lines(path)
     starts, k = [], 0
@@ -372,11 +386,11 @@ def read_extxyz(path, frame=-1):
         k += 2 + n
     if not starts:
         raise UserError(f"{path}: no frame (an extended XYZ file starts with the particle count)")
-    first, n = starts[_frame_index(path, frame, len(starts))]
+    first, n = starts[_frame_index(path, frame, len(starts), key)]
     info = {m.group(1).lower(): m.group(2) if m.group(2) is not None else m.group(3)
             for m in _PAIR.finditer(lines[first + 1])}
     comment = first + 2  # (the comment line's number, from 1)
-    lo, hi = _lattice(path, comment, info)
+    lo, hi = _lattice(path, comment, info) if box or "lattice" in info else (None, None)
     periodic = _pbc(path, comment, info)
     columns = _properties(path, comment, info)
     body = [(first + 3 + j, lines[first + 2 + j].split()) for j in range(n)]
@@ -405,9 +419,14 @@ def read_extxyz(path, frame=-1):
     if mass is not None and not np.all(mass > 0):
         k = int(np.argmin(mass > 0))
         raise UserError(f"{path} line {where[k]}: the mass {mass[k]:g} is not > 0")
-    types = _species(path, [w[columns["species"][0]] for _, w in body], where) \
-        if "species" in columns else np.zeros(n, dtype=np.int32)
-    return Snapshot(str(path), x, v, types, mass, np.arange(n), lo, hi, periodic, lines=where)
+    types, names = _species(path, [w[columns["species"][0]] for _, w in body], where) \
+        if "species" in columns else (np.zeros(n, dtype=np.int32), None)
+    radius = column("radius")[:, 0] if "radius" in columns else None
+    if radius is not None and not np.all(radius > 0):
+        k = int(np.argmin(radius > 0))
+        raise UserError(f"{path} line {where[k]}: the radius {radius[k]:g} is not > 0")
+    return Snapshot(str(path), x, v, types, mass, np.arange(n), lo, hi, periodic, lines=where,
+                    radius=radius, names=names)
 
 
 def _numbers(path, number, info, key, count):
@@ -454,7 +473,8 @@ def _properties(path, number, info):
                             "(type S, R, I or L and a count >= 1)")
         columns[name.lower()] = (start, kind, int(count))
         start += int(count)
-    for name, count in (("pos", 3), ("velo", 3), ("species", 1), ("masses", 1), ("mass", 1)):
+    for name, count in (("pos", 3), ("velo", 3), ("species", 1), ("masses", 1), ("mass", 1),
+                        ("radius", 1)):
         if name in columns and columns[name][2] != count:
             raise UserError(f"{path} line {number}: Properties gives {name} {columns[name][2]} "
                             f"columns, not {count}")
@@ -464,19 +484,20 @@ def _properties(path, number, info):
 
 
 def _species(path, names, where):
-    """Types from the species column: integers as they are, else the sorted names 0, 1, ..."""
+    """Types from the species column: integers as they are, else the sorted names 0, 1, ...;
+    and the names of those types (None for integers)."""
     if all(re.fullmatch(r"[+-]?\d+", s) for s in names):
         types = np.array(names, dtype=np.int64)
         if len(types) and types.min() < 0:
             k = int(np.argmin(types))
             raise UserError(f"{path} line {where[k]}: species {types[k]}: types are >= 0")
-        return types.astype(np.int32)
-    _, types = np.unique(np.array(names), return_inverse=True)
-    return types.astype(np.int32)
+        return types.astype(np.int32), None
+    distinct, types = np.unique(np.array(names), return_inverse=True)
+    return types.astype(np.int32), tuple(str(s) for s in distinct)
 
 
 # ------------------------------------------------------------------------------ H5MD
-def read_h5md(path, frame=-1):
+def read_h5md(path, frame=-1, key="system"):
     """A frame of a dd_sph trajectory segment, or a dd_sph checkpoint (module docstring)."""
     import h5py  # (only the jobs that read HDF5 load it)
 
@@ -492,18 +513,18 @@ def read_h5md(path, frame=-1):
         held = f.attrs.get("format")
         if held is not None and np.asarray(held).tobytes().startswith(b"dd_sph checkpoint"):
             f.close()
-            return _checkpoint(path, frame)
+            return _checkpoint(path, frame, key)
         try:
-            return _trajectory(path, f, frame, h5py)
+            return _trajectory(path, f, frame, h5py, key)
         except (KeyError, ValueError, TypeError, OSError) as e:
             raise UserError(f"{path} is not a dd_sph H5MD trajectory ({' '.join(str(e).split())})"
                             ) from None
 
 
-def _checkpoint(path, frame):
+def _checkpoint(path, frame, key):
     from .checkpoint import load_checkpoint
 
-    _frame_index(path, frame, 1)
+    _frame_index(path, frame, 1, key)
     state = load_checkpoint(path, lambda law: {})  # (the base fields of any law)
     p = state["particles"]
     return Snapshot(str(path), p["x"], p["v"], p["type"].astype(np.int32), p["mass"],
@@ -512,12 +533,12 @@ def _checkpoint(path, frame):
                     image=p["image"])
 
 
-def _trajectory(path, f, frame, h5py):
+def _trajectory(path, f, frame, h5py, key):
     group = f.get("particles/all")
     if group is None or "position" not in group:
         raise UserError(f"{path} has no /particles/all/position: not an H5MD trajectory")
     pos = group["position"]
-    k = _frame_index(path, frame, pos["value"].shape[0])
+    k = _frame_index(path, frame, pos["value"].shape[0], key)
 
     def element(name, parent=group):
         """The frame's value of the element ``name`` (None when absent): an element
@@ -532,7 +553,8 @@ def _trajectory(path, f, frame, h5py):
     ids = element("id")
     ids = np.arange(n) if ids is None else np.asarray(ids, dtype=np.int64)
     order = np.argsort(ids, kind="stable")
-    v, types, mass, image = (element(name) for name in ("velocity", "species", "mass", "image"))
+    v, types, mass, image, radius = (element(name) for name in
+                                     ("velocity", "species", "mass", "image", "radius"))
     types = np.zeros(n, dtype=np.int32) if types is None else np.asarray(types, dtype=np.int32)
     box = group["box"]
     edges = np.asarray(element("edges", box), dtype=np.float64)
@@ -550,4 +572,5 @@ def _trajectory(path, f, frame, h5py):
     return Snapshot(str(path), x[order], None if v is None else np.asarray(v, np.float64)[order],
                     types[order], None if mass is None else np.asarray(mass, np.float64)[order],
                     ids[order], lo, lo + edges, periodic, step, time,
-                    image=None if image is None else np.asarray(image, np.int32)[order])
+                    image=None if image is None else np.asarray(image, np.int32)[order],
+                    radius=None if radius is None else np.asarray(radius, np.float64)[order])
