@@ -328,18 +328,33 @@ def _overlap(a, b):
 
 @dataclass(frozen=True)
 class FluidConfig:
-    """SPH fluid: blocks filled with a simple-cubic lattice of spacing `dx` (first layer dx/2 from a face)."""
+    """SPH fluid: blocks filled with a simple-cubic lattice of spacing `dx` (first layer dx/2 from a face), or particles read from a file."""
 
     dx: float = _f(0.01, "particle spacing (m); the mass makes the lattice's summation density rho0")
     blocks: tuple[Block, ...] = _f((), "`[[fluid.blocks]]` tables: lo, hi")
-    hydrostatic: bool = _f(False, "start each block in hydrostatic equilibrium: p = rho0 g d at the depth d below its top (g the magnitude of sph.gravity), rho from the equation of state (with sph.density = `continuity`)")
+    hydrostatic: bool = _f(False, "start each block in hydrostatic equilibrium: p = rho0 g d at the depth d below its top (g the magnitude of sph.gravity), rho from the equation of state (with sph.density = `continuity`); with `read`, d below the highest fluid particle plus dx/2")
+    read: str = _f("", "fluid particles (positions, and velocities where the file has them) from this file instead of blocks, relative to the working directory: species 0 (or `fluid`) are fluid, 1 (or `wall`) fixed wall particles")
+    format: str = _f("auto", "format of `read`: `lammps-data`, `extxyz` (a plain XYZ file too), `h5md` (a trajectory segment or checkpoint), or `auto` from the suffix")
+    frame: int = _f(-1, "frame of a `read` file of several (extxyz, H5MD trajectory); negative: from the end")
 
     def validate(self):
         _positive("fluid.dx", self.dx)
-        if not self.blocks:
-            raise ConfigError("fluid.blocks is empty: give at least one [[fluid.blocks]] with lo and hi")
+        if self.read:
+            _particle_file("fluid", self.read, self.format)
+        elif not self.blocks:
+            raise ConfigError("fluid.blocks is empty: give at least one [[fluid.blocks]] with lo "
+                              "and hi, or the particles' file as fluid.read")
         check_blocks("fluid.blocks", self.blocks, self.dx, f"fluid.dx = {self.dx:g}",
                       "their particles would coincide; make the blocks touch instead")
+
+
+def _particle_file(table, read, fmt):
+    """``{table}.read`` and ``{table}.format``: a known format, or a suffix that names one."""
+    from .io.readers import FORMATS, format_of
+    _choice(f"{table}.format", fmt, ("auto",) + FORMATS)
+    if format_of(read, fmt) is None:
+        raise ConfigError(f"{table}.read = {read!r}: its suffix names no format; "
+                          f"give {table}.format = " + ", ".join(map(repr, FORMATS)))
 
 
 @dataclass(frozen=True)
@@ -352,19 +367,24 @@ class MovingWall:
 
 @dataclass(frozen=True)
 class WallsConfig:
-    """Fixed boundary particles closing every non-periodic face (but `open`), and box obstacles."""
+    """Fixed boundary particles closing every non-periodic face (but `open`), box obstacles, and wall particles read from a file."""
 
-    layers: int = _f(3, "layers of wall particles (at least h / dx)")
+    layers: int = _f(3, "layers of wall particles (at least h / dx); 0: none, the walls are read from a file")
     open: tuple[str, ...] = _f((), "faces without a wall, e.g. [\"y+\"]: a particle leaving one stops the run")
     obstacles: tuple[Block, ...] = _f((), "`[[walls.obstacles]]` boxes filled with wall particles: lo, hi")
     model: str = _f("summation", "`adami` (Adami, Hu & Adams 2012: pressure extrapolated from the fluid, "
                                  "no-slip velocity) or `summation` (walls sum their density like fluid)")
     free_slip: tuple[str, ...] = _f((), "faces whose wall exerts no shear on the fluid, e.g. [\"y+\"] (the others are no-slip)")
     moving: tuple[MovingWall, ...] = _f((), "`[[walls.moving]]` tables: face, velocity")
+    read: str = _f("", "fixed wall particles (positions) from this file, beside the layers and obstacles: any shape of wall, relative to the working directory")
+    format: str = _f("auto", "format of `read`, as fluid.format")
+    frame: int = _f(-1, "frame of a `read` file of several; negative: from the end")
 
     def validate(self):
-        if self.layers < 1:
-            raise ConfigError(f"walls.layers = {self.layers}: must be >= 1")
+        if self.layers < 0:
+            raise ConfigError(f"walls.layers = {self.layers}: must be >= 0")
+        if self.read:
+            _particle_file("walls", self.read, self.format)
         for face in self.open:
             _choice("walls.open", face, FACES)
         _choice("walls.model", self.model, ("adami", "summation"))

@@ -63,8 +63,10 @@ from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
+from ..io import readers
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 from ..taylor_green import initial_field
+from . import sph_files
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 from .sph_walls import SUMS, set_wall_motion, sph_wall_state, sph_wall_sums
 
@@ -615,6 +617,9 @@ class SPH(Model):
                                   f"fluid.dx = {cfg.fluid.dx:g} ({cells:.6g}): the wall and "
                                   "periodic lattices need it")
         f, w, b = cfg.fluid, cfg.walls, cfg.box
+        if w.layers == 0 and not (f.read or w.read):
+            raise ConfigError("walls.layers = 0 makes no wall layers: the walls must then come "
+                              "from a file (walls.read, or wall particles in fluid.read)")
         check_blocks("walls.obstacles", w.obstacles, f.dx, f"fluid.dx = {f.dx:g}",
                      "their wall particles would coincide; make the obstacles touch instead")
         top = [o + e for o, e in zip(b.origin, b.edges)]
@@ -684,6 +689,16 @@ class SPH(Model):
 
     @classmethod
     def idle(cls, cfg, add):
+        f, w = cfg.fluid, cfg.walls
+        if f.read:
+            add("fluid", ("blocks",), f"has no effect: fluid.read = {f.read!r} places the fluid; "
+                "leave it out")
+        for table, t in (("fluid", f), ("walls", w)):
+            if not t.read:
+                add(table, ("format", "frame"), f"has no effect without {table}.read; leave it out")
+            elif readers.format_of(t.read, t.format) not in readers.MULTI_FRAME:
+                add(table, ("frame",), "has no effect: a LAMMPS data file holds one "
+                    "configuration; leave it out")
         if cfg.fluid.hydrostatic and cfg.sph.density == "summation":
             add("fluid", ("hydrostatic",), "has no effect: sph.density = \"summation\" sums "
                 "the density from the positions (use sph.density = \"continuity\")")
@@ -694,17 +709,24 @@ class SPH(Model):
 
     @classmethod
     def parts(cls, cfg):
-        """Fluid blocks, then walls and obstacles, as :meth:`initial` makes them."""
+        """Fluid blocks (or the fluid file's), then walls, obstacles and the files' walls,
+        as :meth:`initial` makes them."""
         f, w, tank = cfg.fluid, cfg.walls, sizes.tank(cfg)
         walls = sizes.beyond(setups.wall_count, tank.lo, tank.hi, tank.periodic, w.open,
-                             w.layers, f.dx)
-        return [("fluid", f"fluid.dx = {f.dx:g}", cls._fluid_count(cfg)),
+                             w.layers, f.dx) if w.layers else 0
+        read = [(f"{t}.read = {path!r}", path) for t, path in (("fluid", f.read), ("walls", w.read))
+                if path]
+        return [("fluid", f"fluid.read = {f.read!r}" if f.read else f"fluid.dx = {f.dx:g}",
+                 cls._fluid_count(cfg)),
                 ("wall", f"walls.layers = {w.layers}", walls),
                 ("obstacle", "walls.obstacles",
-                 sum(sizes.block_count(b, f.dx) for b in w.obstacles))]
+                 sum(sizes.block_count(b, f.dx) for b in w.obstacles))] + \
+            [("read wall", " and ".join(k for k, _ in read), sph_files.counts(cfg)[1])] * bool(read)
 
     @staticmethod
     def _fluid_count(cfg):
+        if cfg.fluid.read:
+            return sph_files.counts(cfg)[0]
         return sum(sizes.block_count(b, cfg.fluid.dx) for b in cfg.fluid.blocks)
 
     @classmethod
@@ -895,27 +917,60 @@ class SPH(Model):
 
     # ---------------------------------------------------------------- set-up
     def initial(self, cfg):
-        """Fluid blocks and wall layers; ids: fluid first (block order), then walls."""
+        """Fluid blocks or the fluid file's particles, then wall layers, obstacles and the
+        files' wall particles (:mod:`dd_sph.models.sph_files`); ids: fluid first (block or
+        file order), then walls in that order."""
         f, w, b = cfg.fluid, cfg.walls, cfg.box
         tank = Box.from_edges(b.edges, b.origin, b.periodic)
-        blocks = [setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks]
-        fluid = np.vstack(blocks)
-        setups.check_inside(fluid, tank.lo, tank.hi)
-        setups.check_outside_blocks(fluid, w.obstacles, "fluid")
-        walls, lo, hi = setups.wall_layers(tank.lo, tank.hi, tank.periodic, w.open, w.layers, f.dx)
-        if w.layers * f.dx < self.h * (1 - 1e-12):
+        if w.layers:
+            layers, lo, hi = setups.wall_layers(tank.lo, tank.hi, tank.periodic, w.open,
+                                                w.layers, f.dx)
+        else:  # (the walls are read)
+            layers, lo, hi = np.zeros((0, 3)), tank.lo.copy(), tank.hi.copy()
+        if w.layers and w.layers * f.dx < self.h * (1 - 1e-12):
             raise UserError(f"walls.layers = {w.layers} of spacing {f.dx:g} are thinner than the "
                             f"support h = {self.h:g}: use at least "
                             f"{int(np.ceil(self.h / f.dx - 1e-9))} layers")
-        walls = np.vstack([walls] + [setups.cubic_block(o.lo, o.hi, f.dx) for o in w.obstacles])
+        outer = Box(lo, hi, tank.periodic)
+        parts = [sph_files.Part(layers, "wall layer")]
+        parts += [sph_files.Part(setups.cubic_block(o.lo, o.hi, f.dx), f"walls.obstacles[{k}]")
+                  for k, o in enumerate(w.obstacles)]
+        fluid_v = None
+        if f.read:
+            read, fluid_v, read_walls = sph_files.fluid_file(cfg, tank, outer)
+            fluid = read.x
+            parts = [read] + parts + [read_walls] * (read_walls is not None)
+        else:
+            blocks = [setups.cubic_block(blk.lo, blk.hi, f.dx) for blk in f.blocks]
+            fluid = np.vstack(blocks)
+            setups.check_inside(fluid, tank.lo, tank.hi)
+            setups.check_outside_blocks(fluid, w.obstacles, "fluid")
+            parts = [sph_files.Part(fluid, "fluid")] + parts
+        if w.read:
+            parts.append(sph_files.walls_file(cfg, outer))
+        if f.read or w.read:
+            sph_files.check_overlaps(parts, f.dx)
+        walls = np.vstack([part.x for part in parts[1:]])
+        closed = [face for face in self.walled(tank) if not tank.periodic["xyz".index(face[0])]]
+        if not len(walls) and closed:
+            raise UserError(f"walls.layers = 0 and the files give no wall particles: nothing "
+                            f"closes the faces {', '.join(closed)} (give walls.read, wall "
+                            "particles in fluid.read, or walls.layers)")
         x = np.vstack([fluid, walls])
         fixed = np.r_[np.zeros(len(fluid), np.int8), np.ones(len(walls), np.int8)]
         mass = np.full(len(x), lattice_mass(cfg.sph.rho0, f.dx, self.h, cfg.sph.kernel))
         self.n_fluid = len(fluid)
         v, p = np.zeros_like(x), np.zeros(len(x))
+        if fluid_v is not None:
+            if self.vortex > 0.0:
+                raise UserError(f"taylor_green.velocity = {self.vortex:g} sets the fluid's "
+                                f"velocities, but {f.read} gives them too: leave one out")
+            v[:len(fluid)] = fluid_v
         if self.vortex > 0.0:  # the density that carries the vortex's pressure
             v, p = initial_field(x, b.origin, b.edges[0], self.vortex, self.rho0)
-        if f.hydrostatic:
+        if f.hydrostatic and f.read:
+            p[:len(fluid)] = sph_files.hydrostatic_pressure(fluid, self.gravity, self.rho0, f.dx)
+        elif f.hydrostatic:
             p[:len(fluid)] = hydrostatic_pressure(blocks, f.blocks, self.gravity, self.rho0)
         rho = equation_of_state_density(p, self.rho0, self.k, self.tait)
         rho[len(fluid):] = self.rho0
