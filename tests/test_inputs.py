@@ -177,7 +177,8 @@ TANK = str(Path(__file__).resolve().parents[1] / "jobs" / "hydrostatic_tank.toml
 
 @pytest.mark.parametrize("override, words", [
     (["walls.layers=1"], ["walls.layers = 1", "thinner than the support", "at least 2 layers"]),
-    (["walls.layers=0"], ["walls.layers = 0: must be >= 1"]),
+    (["walls.layers=-1"], ["walls.layers = -1: must be >= 0"]),
+    (["walls.layers=0"], ["walls.layers = 0 makes no wall layers: the walls must then come from a file"]),
     (["walls.open=[\"top\"]"], ["walls.open = 'top'", "'y+'"]),
     (["box.edges=[0.205, 0.3, 0.05]"], ["box.edges[0] = 0.205", "not a whole number of fluid.dx"]),
     (["output.dir=\"\""], ["output.every = 500 but output.dir is empty"]),
@@ -331,6 +332,96 @@ def test_a_bad_particle_file_is_refused_naming_the_file_and_line(tmp_path, capsy
     assert "Step" not in out
     for w in words:
         assert w in err, err
+
+
+FLUID_XYZ = """2
+fluid particles
+0 0.015 0.015 0.015
+0 0.025 0.015 0.015
+"""
+WALL_XYZ = """2
+Properties=species:S:1:pos:R:3
+wall 0.065 0.005 0.015
+wall 0.075 0.005 0.015
+"""
+
+
+def sph_read_job(tmp_path, fluid=FLUID_XYZ, walls=None, extra="", name="f.xyz", walls_extra=""):
+    """An SPH job reading its fluid from ``name`` holding ``fluid`` (None: no such file)
+    and, with ``walls``, its walls from w.xyz; ``extra``, ``walls_extra``: more lines of
+    [fluid] and [walls]."""
+    if fluid is not None:
+        (tmp_path / name).write_text(fluid)
+    lines = ["[sph]", "[fluid]", "dx = 0.01", f'read = "{tmp_path / name}"', extra, "[walls]",
+             walls_extra]
+    if walls is not None:
+        (tmp_path / "w.xyz").write_text(walls)
+        lines.append(f'read = "{tmp_path / "w.xyz"}"')
+    lines += ["[box]", "edges = [0.1, 0.1, 0.05]", "periodic = [false, false, true]",
+              "[run]", "steps = 1"]
+    return job(tmp_path, "\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("fluid, walls, extra, words", [
+    (None, None, "", ["gone.xyz does not exist"]),
+    (FLUID_XYZ.replace("0.025 0.015", "0.125 0.015"), None, "",
+     ["f.xyz line 4: the fluid particle at [0.125, 0.015, 0.015] is outside the tank [[0.0, 0.0, "
+      "0.0], [0.1, 0.1, 0.05]) (box.origin to box.origin + box.edges; 1 fluid particles of "
+      "fluid.read outside in all)"]),
+    (FLUID_XYZ, WALL_XYZ.replace("0.065 0.005", "0.065 -0.045"), "",
+     ["w.xyz line 3: the wall particle at [0.065, -0.045, 0.015] is outside the tank and its "
+      "wall layers"]),
+    (FLUID_XYZ, WALL_XYZ.replace("0.065 0.005", "0.017 0.015"), "",
+     ["the fluid particle at [0.015, 0.015, 0.015] (", "f.xyz line 3) is 0.2 dx from the wall "
+      "particle at [0.017, 0.015, 0.015] (", "w.xyz line 3): particles closer than dx/2 overlap"]),
+    (FLUID_XYZ.replace("0 0.025", "0 0.018"), None, "",
+     ["f.xyz line 3) is 0.3 dx from the fluid particle at [0.018, 0.015, 0.015] ("]),
+    (FLUID_XYZ.replace("0 0.025", "2 0.025"), None, "",
+     ["f.xyz line 4: species 2: a fluid.read file's species are 0 (fluid) and 1 (wall)"]),
+    (FLUID_XYZ.replace("0 0.025", "sand 0.025").replace("0 0.015", "fluid 0.015"), None, "",
+     ["f.xyz line 4: species 'sand': a fluid.read file's species are fluid (or 0) and wall (or 1)"]),
+    (FLUID_XYZ, None, "frame = 1",
+     ["f.xyz holds 1 frame (0 .. 0, or -1 .. -1 from the end): there is no fluid.frame = 1"]),
+    (FLUID_XYZ, None, "[[fluid.blocks]]\nlo = [0, 0, 0]\nhi = [0.02, 0.02, 0.02]",
+     ["fluid.blocks has no effect: fluid.read = ", "places the fluid; leave it out"]),
+    (FLUID_XYZ, None, 'format = "pdb"', ["fluid.format = 'pdb'", "'lammps-data', 'extxyz', 'h5md'"]),
+    (FLUID_XYZ.replace("2\n", "3\n", 1), None, "",
+     ["f.xyz line 1: the frame declares 3 particles but the file ends after 2 more lines"]),
+])
+def test_a_bad_sph_particle_file_is_refused_naming_the_file_and_line(tmp_path, capsys, fluid,
+                                                                     walls, extra, words):
+    name = "gone.xyz" if fluid is None else "f.xyz"
+    code, out, err = run_cli(capsys, ["run", sph_read_job(tmp_path, fluid, walls, extra, name)])
+    assert code == 2, err
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err
+
+
+def test_an_sph_job_whose_files_give_no_walls_to_close_its_faces_is_refused(tmp_path, capsys):
+    code, out, err = run_cli(capsys, ["run", sph_read_job(tmp_path, walls_extra="layers = 0")])
+    assert code == 2 and "Step" not in out
+    assert ("walls.layers = 0 and the files give no wall particles: nothing closes the faces "
+            "x-, x+, y-, y+") in err, err
+
+
+@pytest.mark.parametrize("fluid, walls, words", [
+    ({"read": "f.txt"}, {}, "fluid.read = 'f.txt': its suffix names no format"),
+    ({"blocks": [{"lo": [0, 0, 0], "hi": [0.02, 0.02, 0.02]}], "format": "extxyz"}, {},
+     "fluid.format has no effect without fluid.read"),
+    ({"blocks": [{"lo": [0, 0, 0], "hi": [0.02, 0.02, 0.02]}]}, {"frame": 0},
+     "walls.frame has no effect without walls.read"),
+    ({"read": "f.data", "frame": 0}, {}, "fluid.frame has no effect: a LAMMPS data file holds one"),
+    ({"blocks": [{"lo": [0, 0, 0], "hi": [0.02, 0.02, 0.02]}]}, {"layers": 0},
+     "walls.layers = 0 makes no wall layers: the walls must then come from a file"),
+    ({}, {}, "or the particles' file as fluid.read"),
+])
+def test_an_sph_file_key_that_cannot_act_is_refused(fluid, walls, words):
+    from dd_sph import config
+    from dd_sph.errors import ConfigError
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        config.from_dict({"sph": {}, "fluid": {"dx": 0.01, **fluid}, "walls": walls,
+                          "box": {"edges": [0.1, 0.1, 0.05]}})
 
 
 @pytest.mark.parametrize("tables, words", [

@@ -2,7 +2,7 @@
 
 usage: run_and_dump.py CONFIG.json OUT.npz STEPS [raise-on-rank R | record-cuts]
 Writes, on rank 0: ids, forces at step 0, positions and velocities after STEPS,
-the number of rebuilds and of migrated particles, the load imbalance of every thermo
+the number of rebuilds and of migrated particles, density and pressure (SPH), the load imbalance of every thermo
 row, the rebalances done and the final x cuts and the grid. With ``record-cuts``, also ``rlist``
 and per rebuild (after its migration, which moves no particle): ``cut_x`` (all x of the
 rebuild, concatenated; ``cut_n`` per rebuild), ``cut_bounds`` (the x cuts) and
@@ -63,4 +63,5 @@ if sim.comm.rank == 0:
              epair=np.array([t.values.get("epair", t.ke) for t in sim.history]),
              imbalance=np.array([t.imbalance for t in sim.history]),
              rebalances=sim.balancer.count if sim.balancer is not None else 0,
-             bounds=sim.decomposition.cuts[0], grid=sim.decomposition.grid, **cuts)
+             bounds=sim.decomposition.cuts[0], grid=sim.decomposition.grid, **cuts,
+             **{k: last[k] for k in ("rho", "p") if k in last})
