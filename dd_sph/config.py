@@ -494,7 +494,7 @@ class GranularConfig:
 
 @dataclass(frozen=True)
 class GrainsConfig:
-    """Grains: blocks filled with a jittered simple-cubic lattice, then any explicit grains."""
+    """Grains: blocks filled with a jittered simple-cubic lattice, then any explicit grains; or grains read from a file."""
 
     radius: tuple[float, float] = _f((0.001, 0.001), "smallest and largest radius (m); block radii are uniform between them")
     spacing: float | None = _f(None, "lattice spacing of the blocks (default 2.1 times the largest radius)")
@@ -504,6 +504,9 @@ class GrainsConfig:
     radii: tuple[float, ...] = _f((), "radii of the explicit grains (default: the largest radius)")
     velocities: tuple[Vec3, ...] = _f((), "velocities of the explicit grains (default: at rest)")
     seed: int = _f(2024, "seed of the radii and offsets (hash of seed and grain id)")
+    read: str = _f("", "grains (positions, radii, and velocities where the file has them) from this file instead of blocks and positions, relative to the working directory: an extended XYZ file with a `radius` (OVITO: `Radius`) column, or a frame of a granular H5MD trajectory or checkpoint")
+    format: str = _f("auto", "format of `read`: `extxyz`, `h5md`, or `auto` from the suffix")
+    frame: int = _f(-1, "frame of a `read` file of several; negative: from the end")
 
     def validate(self):
         r_min, r_max = self.radius
@@ -514,8 +517,11 @@ class GrainsConfig:
                               f"{2 * r_max:g}: neighbouring grains would start overlapping")
         if not 0.0 <= self.jitter <= 1.0:
             raise ConfigError(f"grains.jitter = {self.jitter!r}: must be in [0, 1]")
-        if not self.blocks and not self.positions:
-            raise ConfigError("grains has neither [[grains.blocks]] nor grains.positions: give the grains")
+        if self.read:
+            _particle_file("grains", self.read, self.format)
+        elif not self.blocks and not self.positions:
+            raise ConfigError("grains has neither [[grains.blocks]] nor grains.positions: give the "
+                              "grains (or their file as grains.read)")
         s = self.lattice_spacing
         check_blocks("grains.blocks", self.blocks, s, f"the spacing {s:g}",
                       "their grains would overlap")

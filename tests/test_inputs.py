@@ -405,6 +405,39 @@ def test_an_sph_job_whose_files_give_no_walls_to_close_its_faces_is_refused(tmp_
             "x-, x+, y-, y+") in err, err
 
 
+GRAINS_XYZ = """2
+Lattice="0.02 0 0 0 0.02 0 0 0 0.04" Properties=pos:R:3:Radius:R:1 pbc="T T F"
+0.005 0.005 0.005 0.001
+0.015 0.015 0.01 0.0015
+"""
+
+
+@pytest.mark.parametrize("text, extra, words", [
+    (None, "", ["gone.xyz does not exist"]),
+    (GRAINS_XYZ.replace(":Radius:R:1", "").replace(" 0.001\n", "\n").replace(" 0.0015\n", "\n"),
+     "", ["g.xyz gives no radii: grains.read needs one per grain (a radius (or Radius) column in "
+          "Properties)"]),
+    (GRAINS_XYZ.replace("0.015 0.015 0.01 ", "0.015 0.015 0.05 "), "",
+     ["g.xyz line 4: the grain at [0.015, 0.015, 0.05] is outside the box"]),
+    (GRAINS_XYZ.replace(" 0.0015\n", " -0.0015\n"), "", ["g.xyz line 4: the radius -0.0015 is not > 0"]),
+    (GRAINS_XYZ, "seed = 3", ["grains.seed has no effect: grains.read = ", "places the grains"]),
+    (GRAINS_XYZ, "frame = 2", ["there is no grains.frame = 2"]),
+])
+def test_a_bad_grain_file_is_refused_naming_the_file(tmp_path, capsys, text, extra, words):
+    name = "gone.xyz" if text is None else "g.xyz"
+    if text is not None:
+        (tmp_path / name).write_text(text)
+    path = job(tmp_path, "\n".join([
+        "[granular]", "[grains]", f'read = "{tmp_path / name}"', extra,
+        "[box]", "edges = [0.02, 0.02, 0.04]", "periodic = [true, true, false]",
+        "[run]", "steps = 1"]) + "\n")
+    code, out, err = run_cli(capsys, ["run", path])
+    assert code == 2, err
+    assert "Step" not in out
+    for w in words:
+        assert w in err, err
+
+
 @pytest.mark.parametrize("fluid, walls, words", [
     ({"read": "f.txt"}, {}, "fluid.read = 'f.txt': its suffix names no format"),
     ({"blocks": [{"lo": [0, 0, 0], "hi": [0.02, 0.02, 0.02]}], "format": "extxyz"}, {},

@@ -318,3 +318,57 @@ def test_a_job_that_reads_a_file_writes_back_to_the_same_job():
                    {"read": "b.h5", "format": "h5md", "frame": 0}):
         cfg = config.from_dict({"system": system, "lj": TWO_TYPES})
         assert config.from_dict(tomllib.loads(config.to_toml(cfg))) == cfg
+
+
+# ------------------------------------------------------------------ grains
+def grains_job(folder, grains, steps, **tables):
+    """Elastic Hooke grains falling onto the floor of a box periodic in x and y: without a
+    dashpot the contacts do not feel the predicted velocities, which a frame does not hold."""
+    return config.from_dict({
+        "granular": {"model": "hooke", "stiffness": 1000.0, "gravity": [0.0, 0.0, -9.81]},
+        "grains": grains, "box": {"edges": [0.02, 0.02, 0.04], "periodic": [True, True, False]},
+        "integrator": {"dt": 2e-5}, "output": {"dir": str(folder), "every": 0},
+        "run": {"steps": steps, "thermo_every": 0}, **tables})
+
+
+BLOCK = {"radius": [0.0008, 0.0012], "seed": 7,
+         "blocks": [{"lo": [0.0, 0.0, 0.0], "hi": [0.02, 0.02, 0.02]}]}
+
+
+def test_a_granular_run_from_its_own_frame_is_the_restart_from_its_checkpoint(tmp_path):
+    """500 steps with a frame and a checkpoint at the end; then on to step 1000 from the
+    checkpoint and from the frame (grains.read): the same positions, images, velocities
+    and radii, bit for bit, at the same step and time."""
+    first = tmp_path / "first"
+    made = Simulation(grains_job(first, BLOCK, 500, output={"dir": str(first), "every": 500}),
+                      out=None).run_job()
+    row = made.history[-1].values
+    assert row["contacts"] + row["wall_contacts"] > 0  # (the lowest grains have landed)
+    a = Simulation(grains_job(tmp_path / "a", BLOCK, 1000), out=None,
+                   restart=first / "checkpoint.h5").run_job()
+    segment = first / "trajectory.0000.h5"
+    b = Simulation(grains_job(tmp_path / "b", {"read": str(segment)}, 1000), out=None).run_job()
+    c = Simulation(grains_job(tmp_path / "c", {"read": str(first / "checkpoint.h5")}, 1000),
+                   out=None).run_job()
+    ga, gb, gc = a.gather(), b.gather(), c.gather()
+    for sim, g in ((a, ga), (b, gb), (c, gc)):
+        sim.box.wrap(g["x"], g["image"])
+    assert a.step == b.step == c.step == 1000 and a.time == b.time == c.time
+    for k in ("x", "image", "v", "radius", "mass"):
+        assert np.array_equal(ga[k], gb[k]), k
+        assert np.array_equal(ga[k], gc[k]), k
+
+
+def test_grains_read_from_an_ovito_extended_xyz_file_keep_its_radii(tmp_path):
+    path = tmp_path / "grains.xyz"
+    path.write_text('2\nLattice="0.02 0 0 0 0.02 0 0 0 0.04" Origin="0 0 0" '
+                    'Properties=pos:R:3:Radius:R:1:velo:R:3 pbc="T T F"\n'
+                    "0.005 0.005 0.005 0.001 0 0 -0.5\n0.015 0.015 0.01 0.0015 0.1 0 0\n")
+    sim = Simulation(grains_job(tmp_path, {"read": str(path)}, 0), out=None)
+    every = sim.gather()
+    assert np.array_equal(every["radius"], [0.001, 0.0015])
+    assert np.array_equal(every["v"], [[0, 0, -0.5], [0.1, 0, 0]])
+    assert sim.model.cutoff == 0.003
+    import tomllib
+    cfg = grains_job(tmp_path, {"read": str(path), "frame": 0}, 0)
+    assert config.from_dict(tomllib.loads(config.to_toml(cfg))) == cfg

@@ -40,7 +40,8 @@ reads the file, as every rank makes a lattice.
     when the file has it, and the box
     from ``box/edges`` and ``box/offset`` and the ``boundary`` attribute; rows are put in
     ascending id. The step and time are those of the frame. A dd_sph checkpoint (see
-    ``checkpoint.py``) is one frame, read and verified by its own reader.
+    ``checkpoint.py``) is one frame, read and verified by its own reader (a granular
+    one's radii too).
 """
 import os
 import re
@@ -525,12 +526,14 @@ def _checkpoint(path, frame, key):
     from .checkpoint import load_checkpoint
 
     _frame_index(path, frame, 1, key)
-    state = load_checkpoint(path, lambda law: {})  # (the base fields of any law)
+    # (the base fields of any law, and a granular one's radii)
+    state = load_checkpoint(path, lambda law: {"radius": (np.float64, ())} if law == "granular"
+                            else {})
     p = state["particles"]
     return Snapshot(str(path), p["x"], p["v"], p["type"].astype(np.int32), p["mass"],
                     p["id"], state["box_lo"], state["box_hi"],
                     tuple(bool(b) for b in state["periodic"]), state["step"], state["time"],
-                    image=p["image"])
+                    image=p["image"], radius=p.get("radius"))
 
 
 def _trajectory(path, f, frame, h5py, key):

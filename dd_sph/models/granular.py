@@ -59,6 +59,7 @@ from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import VelocityVerlet
+from ..io import readers
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 
 
@@ -295,6 +296,17 @@ class Granular(Model):
         other = "hertz" if model == "hooke" else "hooke"
         add("granular", MODEL_KEYS[other],
             f"belongs to model = {other!r}; this job has granular.model = {model!r}")
+        g = cfg.grains
+        if g.read:
+            add("grains", ("blocks", "positions", "radii", "velocities", "radius", "spacing",
+                           "jitter", "seed"),
+                f"has no effect: grains.read = {g.read!r} places the grains and gives their "
+                "radii; leave it out")
+            if readers.format_of(g.read, g.format) not in readers.MULTI_FRAME:
+                add("grains", ("frame",), "has no effect: a LAMMPS data file holds one "
+                    "configuration; leave it out")
+            return
+        add("grains", ("format", "frame"), "has no effect without grains.read; leave it out")
         if not cfg.grains.blocks:
             add("grains", ("spacing", "jitter", "seed"),
                 "has no effect: there are no [[grains.blocks]] (explicit grains are placed as "
@@ -303,6 +315,8 @@ class Granular(Model):
     @classmethod
     def parts(cls, cfg):
         g = cfg.grains
+        if g.read:
+            return [("read grains", f"grains.read = {g.read!r}", len(grain_file(g)[0].x))]
         spacing = f", grains.spacing = {g.spacing:g}" if g.spacing is not None else ""
         blocks = sum(sizes.block_count(b, g.lattice_spacing) for b in g.blocks)
         return [("grains of blocks", f"grains.radius = {list(g.radius)}{spacing}", blocks),
@@ -310,14 +324,20 @@ class Granular(Model):
 
     @classmethod
     def packing_density(cls, cfg):
-        return cfg.grains.lattice_spacing ** -3.0 if cfg.grains.blocks else None
+        g = cfg.grains
+        return g.lattice_spacing ** -3.0 if g.blocks and not g.read else None
 
 
     def __init__(self, cfg):
         g, grains = cfg.granular, cfg.grains
         self.hertz = g.model == "hertz"
         self.density = g.density
-        r_max, r_min = grains.radius_range
+        if grains.read:
+            radius = grain_file(grains)[1]
+            r_max = float(radius.max(initial=0.0))
+            r_min = float(radius.min(initial=r_max))
+        else:
+            r_max, r_min = grains.radius_range
         self.cutoff = 2.0 * r_max
         self.default_skin = 0.5 * r_max
         self.K = g.stiffness
@@ -344,9 +364,12 @@ class Granular(Model):
                             "integrator.dt")
 
     def initial(self, cfg):
-        """Grains of the blocks (lattice order), then the explicit ones; masses from radii."""
+        """Grains of the blocks (lattice order), then the explicit ones, or those of
+        ``grains.read`` (:func:`grains_from_file`); masses from radii."""
         g, b = cfg.grains, cfg.box
         box = Box.from_edges(b.edges, b.origin, b.periodic)
+        if g.read:
+            return grains_from_file(g, box, self.density)
         x, radius = setups.grain_blocks(g.blocks, g.lattice_spacing, g.jitter, *g.radius, g.seed)
         n_blocks = len(x)
         if g.positions:
@@ -390,3 +413,38 @@ class Granular(Model):
         return {"ke": ke, "pe": pe, "etotal": ke + pe, "contacts": round(contacts),
                 "wall_contacts": round(walls),
                 "coordination": 2.0 * contacts / max(sim.natoms, 1), "overlap": overlap}
+
+
+def grain_file(g):
+    """``(snapshot, radii)`` of ``grains.read``; a file without radii is refused."""
+    snap = readers.read(g.read, g.format, g.frame, key="grains", box=False)
+    if snap.radius is None:
+        column = ("a radius (or Radius) column in Properties" if readers.format_of(
+            g.read, g.format) == "extxyz" else "a /particles/all/radius element")
+        raise UserError(f"{snap.path} gives no radii: grains.read needs one per grain "
+                        f"({column})")
+    return snap, snap.radius
+
+
+def grains_from_file(g, box, density):
+    """The :class:`Initial` of ``grains.read``: the file's positions (wrapped along the
+    job's periodic axes, the images crossed counted on the file's image flags), radii and
+    velocities (else at rest), in the file's order (H5MD: by id), at the file's step and
+    time (a frame goes on from there); a grain outside the box is refused naming its line
+    (or id). Overlaps are contacts, as a frame of a run holds them: they are not refused.
+    A frame holds no predicted velocities: they start as the velocities (a checkpoint's
+    own are kept only by a restart), which velocity-dependent contacts feel at once."""
+    snap, radius = grain_file(g)
+    x = snap.x.copy()
+    image = np.zeros(x.shape, np.int32) if snap.image is None else snap.image.copy()
+    box.wrap(x, image)
+    out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+    if len(out):
+        k = out[0]
+        raise UserError(f"{snap.where(k)}: the grain at {snap.x[k].tolist()} is outside the box "
+                        f"[{box.lo.tolist()}, {box.hi.tolist()}) (box.origin to box.origin + "
+                        f"box.edges; {len(out)} grains outside in all)")
+    v = np.zeros_like(x) if snap.v is None else snap.v.copy()
+    return Initial(box, box, x, v, grain_mass(density, radius), np.zeros(len(x), dtype=np.int32),
+                   {"radius": radius.copy(), "vt": v.copy(), "image": image},
+                   snap.step, snap.time)

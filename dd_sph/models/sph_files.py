@@ -82,7 +82,7 @@ class Part:
         return at
 
 
-def _placed(table, snap, rows, kind, box, where_to):
+def _placed(table, snap, rows, kind, box, where_to, hint):
     """The positions of ``rows`` of ``snap``, wrapped along the periodic axes of ``box``;
     one outside it is refused naming its line."""
     x = snap.x[rows].copy()
@@ -92,7 +92,7 @@ def _placed(table, snap, rows, kind, box, where_to):
         k = out[0]
         raise UserError(f"{snap.where(int(rows[k]))}: the {kind} particle at "
                         f"{snap.x[rows[k]].tolist()} is outside {where_to} [{box.lo.tolist()}, "
-                        f"{box.hi.tolist()}) ({len(out)} {kind} particles of {table}.read "
+                        f"{box.hi.tolist()}) ({hint}{len(out)} {kind} particles of {table}.read "
                         "outside in all)")
     return x
 
@@ -103,7 +103,7 @@ def fluid_file(cfg, tank, outer):
     snap = snapshot("fluid", cfg.fluid)
     kind = fluid_species(snap)
     rows = np.flatnonzero(kind == FLUID)
-    x = _placed("fluid", snap, rows, "fluid", tank, "the tank (box.origin to box.origin + box.edges)")
+    x = _placed("fluid", snap, rows, "fluid", tank, "the tank", TANK)
     for k, b in enumerate(cfg.walls.obstacles):
         inside = np.flatnonzero(np.all((x > np.array(b.lo)) & (x < np.array(b.hi)), axis=1))
         if len(inside):
@@ -115,7 +115,7 @@ def fluid_file(cfg, tank, outer):
     rows = np.flatnonzero(kind == WALL)
     walls = None
     if len(rows):
-        walls = Part(_placed("fluid", snap, rows, "wall", outer, _outer_name(cfg)), "wall",
+        walls = Part(_placed("fluid", snap, rows, "wall", outer, *_outer_name(cfg)), "wall",
                      snap, rows)
     return fluid, v, walls
 
@@ -124,12 +124,17 @@ def walls_file(cfg, outer):
     """The wall :class:`Part` of ``walls.read``, placed in ``outer``."""
     snap = snapshot("walls", cfg.walls)
     rows = np.arange(len(snap.x))
-    return Part(_placed("walls", snap, rows, "wall", outer, _outer_name(cfg)), "wall", snap, rows)
+    return Part(_placed("walls", snap, rows, "wall", outer, *_outer_name(cfg)), "wall", snap, rows)
+
+
+TANK = "box.origin to box.origin + box.edges; "
 
 
 def _outer_name(cfg):
-    return ("the tank and its wall layers" if cfg.walls.layers else
-            "the tank (box.origin to box.origin + box.edges; walls.layers = 0)")
+    """Where a file's wall particles may be, and the keys that say so."""
+    if cfg.walls.layers:
+        return "the tank and its wall layers", f"walls.layers = {cfg.walls.layers}; "
+    return "the tank", TANK + "walls.layers = 0; "
 
 
 def check_overlaps(parts, dx):
