@@ -160,20 +160,32 @@ def table_forces(x, typ, nlocal, nbr, first, e, g, e2, g2, s0, invdelta, deltasq
         out[:nlocal] = 0.0
         epot = 0.0
         vir = 0.0
+        last = e.shape[2] - 2
         for i in range(bounds[c], bounds[c + 1]):
             ti = typ[i]
+            xi = x[i, 0]
+            yi = x[i, 1]
+            zi = x[i, 2]
             fx = 0.0
             fy = 0.0
             fz = 0.0
             for k in range(first[i], first[i + 1]):
                 j = nbr[k]
-                dx = x[i, 0] - x[j, 0]
-                dy = x[i, 1] - x[j, 1]
-                dz = x[i, 2] - x[j, 2]
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
                 r2 = dx * dx + dy * dy + dz * dz
                 tj = typ[j]
                 if r2 < cutsq[ti, tj]:
-                    u, fpair = lookup(r2, ti, tj, e, g, e2, g2, s0, invdelta, deltasq6, splined)
+                    # lookup() written out, the energy only where a row wants it
+                    t = (r2 - s0[ti, tj]) * invdelta[ti, tj]
+                    u = fpair = np.nan  # (below the table's first r)
+                    if t >= 0.0:
+                        m = min(int(t), last)
+                        b = t - m
+                        fpair = interpolate(g, g2, ti, tj, m, b, splined, deltasq6[ti, tj])
+                        if energy:
+                            u = interpolate(e, e2, ti, tj, m, b, splined, deltasq6[ti, tj])
                     fx += dx * fpair
                     fy += dy * fpair
                     fz += dz * fpair
