@@ -1,7 +1,10 @@
-"""Numba threads per rank."""
+"""Numba threads per rank, and the per-thread force buffers of the threaded pair loops."""
 import os
 
 import numba
+import numpy as np
+
+from .kernels.chunks import row_chunks
 
 
 def default_threads(ranks_on_node):
@@ -19,3 +22,19 @@ def set_threads(n, comm):
     n = min(n, numba.config.NUMBA_NUM_THREADS)
     numba.set_num_threads(n)
     return n
+
+
+class ChunkBuffers:
+    """The rows' chunks of a threaded pair loop (``kernels/chunks.py``): one chunk of about
+    equal pair count per thread, and a force buffer per chunk, grown on demand."""
+
+    def __init__(self):
+        self.fbuf = np.empty((1, 0, 3))
+
+    def chunks(self, p, first):
+        """``(bounds, fbuf)`` for the particles ``p`` and their list's row offsets."""
+        nchunks = numba.get_num_threads()
+        bounds = row_chunks(first, p.n_local, nchunks)
+        if nchunks > 1 and self.fbuf.shape[:2] != (nchunks, len(p.f)):
+            self.fbuf = np.empty((nchunks, len(p.f), 3))
+        return bounds, self.fbuf

@@ -20,11 +20,11 @@ P_tail = W_tail / 3V = (16/3) pi rho^2 eps sigma^3 [2 s^9/3 - s^3]).
 """
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numba import njit, prange
 
 from ..config import LJConfig
+from ..threads import ChunkBuffers
 from .base import ForceResult
 from .md import PointParticles
 
@@ -68,25 +68,6 @@ class LJTables:
         return cls(48.0 * eps * s6 * s6, 24.0 * eps * s6, 4.0 * eps * s6 * s6, 4.0 * eps * s6,
                    rc * rc, offset, c * (s3 ** 3 / 9.0 - s3 / 3.0),
                    c * (4.0 * s3 ** 3 / 3.0 - 2.0 * s3), float(rc.max()))
-
-
-@njit(cache=True, error_model="numpy")
-def row_chunks(first, nlocal, nchunks):
-    """Row bounds that split the first ``nlocal`` rows into ``nchunks`` runs of about
-    equal pair counts (rows near a brick face hold every ghost pair, so rows differ)."""
-    bounds = np.empty(nchunks + 1, dtype=np.int64)
-    total = np.int64(first[nlocal]) - np.int64(first[0])
-    bounds[0] = 0
-    c = 1
-    for i in range(nlocal):
-        done = np.int64(first[i + 1]) - np.int64(first[0])
-        while c < nchunks and done * nchunks >= total * c:
-            bounds[c] = i + 1
-            c += 1
-    while c <= nchunks:
-        bounds[c] = nlocal
-        c += 1
-    return bounds
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -181,7 +162,7 @@ class LJ(PointParticles):
     def __init__(self, cfg):
         super().__init__(cfg)
         self.coeffs = LJTables.from_config(cfg.lj)
-        self._fbuf = np.empty((1, 0, 3))  # per-thread force buffers, grown on demand
+        self.buffers = ChunkBuffers()
         self.cutoff = self.coeffs.cutoff
         self.ntypes = cfg.lj.ntypes
         self.with_tail = cfg.lj.tail
@@ -199,10 +180,7 @@ class LJ(PointParticles):
         """Forces on the locals; with ``energy``, this rank's potential energy and virial
         too (they cost a tenth of the pair loop and most steps print nothing)."""
         tb = self.coeffs
-        nchunks = numba.get_num_threads()
-        bounds = row_chunks(first, p.n_local, nchunks)
-        if nchunks > 1 and self._fbuf.shape[:2] != (nchunks, len(p.f)):
-            self._fbuf = np.empty((nchunks, len(p.f), 3))
+        bounds, fbuf = self.buffers.chunks(p, first)
         epot, virial = lj_forces(p.x, p.type, p.n_local, nbr, first, tb.lj1, tb.lj2, tb.lj3,
-                                 tb.lj4, tb.cutsq, tb.offset, energy, bounds, self._fbuf, p.f)
+                                 tb.lj4, tb.cutsq, tb.offset, energy, bounds, fbuf, p.f)
         return ForceResult(sums={"epot": epot, "virial": virial}, energy=energy)

@@ -3,10 +3,9 @@ of their constants and the per-thread force buffers of their threaded kernels (t
 pattern of ``lj.lj_forces``: one chunk of rows per thread, each adding its forces into
 its own buffer, summed in chunk order, so the forces depend on the thread count only).
 """
-import numba
 import numpy as np
 
-from .lj import row_chunks
+from ..threads import ChunkBuffers
 from .md import PointParticles
 
 
@@ -25,12 +24,8 @@ class ThreadedPairs(PointParticles):
 
     def __init__(self, cfg):
         super().__init__(cfg)
-        self._fbuf = np.empty((1, 0, 3))  # per-thread force buffers, grown on demand
+        self.buffers = ChunkBuffers()
 
     def chunks(self, p, first):
         """``(bounds, fbuf)``: one chunk of rows of about equal pair counts per thread."""
-        nchunks = numba.get_num_threads()
-        bounds = row_chunks(first, p.n_local, nchunks)
-        if nchunks > 1 and self._fbuf.shape[:2] != (nchunks, len(p.f)):
-            self._fbuf = np.empty((nchunks, len(p.f), 3))
-        return bounds, self._fbuf
+        return self.buffers.chunks(p, first)
