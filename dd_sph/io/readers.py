@@ -82,6 +82,17 @@ class Snapshot:
     radius: np.ndarray | None = None  # grain radii, where the file has them
     names: tuple | None = None  # the species names of types 0, 1, ..., where they were names
 
+    def wrapped(self, box, rows=None):
+        """``(x, image, outside)`` of the particles ``rows`` (default: all): the positions
+        wrapped into ``box`` along its periodic axes, the file's image flags plus the
+        images crossed, and the indices (into ``rows``) of those outside ``box`` (along
+        another axis, or not finite)."""
+        pick = slice(None) if rows is None else rows
+        x = self.x[pick].copy()
+        image = np.zeros(x.shape, np.int32) if self.image is None else self.image[pick].copy()
+        box.wrap(x, image)
+        return x, image, np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+
     def where(self, k):
         """Where particle ``k`` is in the file, for a message."""
         if self.lines is not None:

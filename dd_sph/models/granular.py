@@ -435,10 +435,7 @@ def grains_from_file(g, box, density):
     A frame holds no predicted velocities: they start as the velocities (a checkpoint's
     own are kept only by a restart), which velocity-dependent contacts feel at once."""
     snap, radius = grain_file(g)
-    x = snap.x.copy()
-    image = np.zeros(x.shape, np.int32) if snap.image is None else snap.image.copy()
-    box.wrap(x, image)
-    out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+    x, image, out = snap.wrapped(box)
     if len(out):
         k = out[0]
         raise UserError(f"{snap.where(k)}: the grain at {snap.x[k].tolist()} is outside the box "

@@ -212,10 +212,7 @@ def _from_file(s, b):
     snap = _snapshot(s)
     box = Box(snap.lo.copy(), snap.hi.copy(),
               tuple(snap.periodic) if snap.periodic is not None else tuple(b.periodic))
-    x = snap.x.copy()
-    image = np.zeros(x.shape, np.int32) if snap.image is None else snap.image.copy()
-    box.wrap(x, image)
-    out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+    x, image, out = snap.wrapped(box)
     if len(out):
         k = out[0]
         raise UserError(f"{snap.where(k)}: the particle at {snap.x[k].tolist()} is outside the "

@@ -85,9 +85,7 @@ class Part:
 def _placed(table, snap, rows, kind, box, where_to, hint):
     """The positions of ``rows`` of ``snap``, wrapped along the periodic axes of ``box``;
     one outside it is refused naming its line."""
-    x = snap.x[rows].copy()
-    box.wrap(x, np.zeros(x.shape, np.int32))
-    out = np.flatnonzero(~np.all((x >= box.lo) & (x < box.hi), axis=1))
+    x, _, out = snap.wrapped(box, rows)
     if len(out):
         k = out[0]
         raise UserError(f"{snap.where(int(rows[k]))}: the {kind} particle at "
