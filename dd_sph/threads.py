@@ -30,6 +30,7 @@ class ChunkBuffers:
 
     def __init__(self):
         self.fbuf = np.empty((1, 0, 3))
+        self._stores = {}
 
     def chunks(self, p, first):
         """``(bounds, fbuf)`` for the particles ``p`` and their list's row offsets."""
@@ -38,3 +39,16 @@ class ChunkBuffers:
         if nchunks > 1 and self.fbuf.shape[:2] != (nchunks, len(p.f)):
             self.fbuf = np.empty((nchunks, len(p.f), 3))
         return bounds, self.fbuf
+
+    def buffer(self, key, nchunks, shape):
+        """A C-contiguous ``(nchunks, *shape)`` array for the chunks of the pair loop
+        ``key`` (an empty one for a single chunk, which writes its output directly): a view
+        of a store that only grows, so the ghosts' count changing at every list build
+        allocates nothing once the store holds the largest."""
+        if nchunks == 1:
+            return np.empty((1, 0) + tuple(shape[1:]))
+        size = nchunks * int(np.prod(shape))
+        store = self._stores.get(key)
+        if store is None or len(store) < size:
+            store = self._stores[key] = np.empty(int(size * 1.25) + 1)
+        return store[:size].reshape((nchunks,) + tuple(shape))

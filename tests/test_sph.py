@@ -3,6 +3,7 @@ import csv
 import json
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
@@ -27,9 +28,9 @@ def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles()
     mass = np.full(len(x), 1.0 / len(x))
     h = 0.2
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.ones(3), maxn=400)
-    rho, (near, near_first, grad_w, _) = density(x, mass, nbr, nn, h)
+    rho, pairs = density(x, mass, nbr, nn, h)
     vol, *_ = volumes(mass, rho, rho)
-    L = correction(x, vol, np.zeros(len(x), np.int8), near, near_first, grad_w)
+    L = correction(x, vol, np.zeros(len(x), np.int8), pairs)
     grad = np.array([0.3, -1.7, 2.2])
     fval = x @ grad
     d = x[:, None, :] - x[None, :, :]
@@ -48,7 +49,7 @@ def test_hydrostatic_tank_pressure_and_density():
     sim = Simulation(cfg, out=None)
     sim.run(None, until=1.0)  # gravity is on fully from 0.5 s
     dx, h, rho0, g = cfg.fluid.dx, sim.model.h, cfg.sph.rho0, 9.81
-    ratios, spread = [], []
+    ratios, rms, worst = [], [], []
     for _ in range(20):  # average the acoustic ringing over 0.5 s
         sim.run(None, until=sim.time + 0.025)
         p = sim.gather()
@@ -58,11 +59,18 @@ def test_hydrostatic_tank_pressure_and_density():
         bottom = y < dx
         ratios.append(pres[bottom].mean() / (rho0 * g * (top - y[bottom])).mean())
         deep = y < top - h  # below the surface layer the summation has full support
-        spread.append((rho[deep].max() - rho[deep].min()) / rho0)
+        # the density of p = k (rho - rho0) = rho0 g depth
+        dev = (rho[deep] - rho0 * (1.0 + g * (top - y[deep]) / cfg.sph.k)) / rho0
+        rms.append(np.sqrt((dev ** 2).mean()))
+        worst.append(np.abs(dev).max())
     # measured: mean ratio 1.0034, the 20 samples spread by 0.042 (the ringing), so the
-    # mean's standard error is about 0.01: 3 of them. Density spread measured 0.024.
+    # mean's standard error is about 0.01: 3 of them. The density's deviation from the
+    # hydrostatic one, measured on 1 and 2 threads (which round differently, so the
+    # ringing differs): rms 0.0019 and 0.0020, the largest of about 1780 particles 0.022
+    # and 0.023 (the hydrostatic rise over the depth is g H / k = 0.005).
     assert abs(np.mean(ratios) - 1.0) < 0.03, np.mean(ratios)
-    assert np.mean(spread) < 0.03, np.mean(spread)
+    assert np.mean(rms) < 0.004, np.mean(rms)
+    assert np.mean(worst) < 0.03, np.mean(worst)
 
 
 def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_after_rebuilds():
@@ -143,6 +151,28 @@ def test_sph_run_does_not_depend_on_rank_count(tmp_path):
            "box": {"edges": [0.28575, 0.142875, 0.0142875], "periodic": [False, False, True]}}
     moved = np.abs(same_run_on_1_2_and_3_ranks(tmp_path, raw, 50)["v"]).max()
     assert moved > 1e-3  # the column has started to fall
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two Numba threads")
+@pytest.mark.parametrize("sets", [[], ['walls.model="adami"', 'sph.density="continuity"',
+                                       "sph.delta=0.1", 'sph.kernel="wendland_c2"']])
+def test_two_threads_repeat_their_bits_and_agree_with_one_to_rounding(sets):
+    """The SPH passes on two threads (two row chunks, their buffers summed in chunk order):
+    the same bits in every run, whatever the scheduling, and one thread's run to
+    rounding (the chunks' sums are added in another order)."""
+    cfg = config.load(JOBS / "dam_break.toml", NO_FILES + COARSE_DAM + ["run.time=0.0"] + sets)
+
+    def run(threads):
+        sim = Simulation(cfg, out=None, threads=threads).run(30)
+        p = sim.gather()
+        return p["x"], p["v"], p["rho"], p["p"]
+
+    one, two, again = run(1), run(2), run(2)
+    for a, b, c in zip(one, two, again):
+        assert np.array_equal(b, c)
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+    assert np.abs(one[1]).max() > 1e-3  # the column has started to fall
+    assert not np.array_equal(one[2], two[2])  # two chunks did sum in another order
 
 
 def test_a_fluid_particle_through_a_wall_stops_the_run_with_its_id(tmp_path, capsys):

@@ -4,6 +4,7 @@ import pytest
 
 from dd_sph.kernels.smoothing import (poly6, spiky_gradient_factor, viscosity_laplacian,
                                       wendland_c2, wendland_gradient_factor)
+from dd_sph.kernels.chunks import row_chunks
 from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correction_sums,
                                sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
 from test_neighbour_lists import build
@@ -73,12 +74,26 @@ def random_fluid(n=500, seed=1):
     return x, v, mass
 
 
-def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None):
+class Pairs(tuple):
+    """(near, near_first, near_end, grad, lap) of :func:`density`, with the row chunks
+    ``bounds`` the pair loops run in."""
+
+
+def chunked(bounds, *shapes):
+    """``bounds`` and a buffer per output of a threaded pair loop, each (chunks, *shape)
+    (:mod:`dd_sph.kernels.chunks`; empty for one chunk, as the SPH stage passes them)."""
+    nc = len(bounds) - 1
+    return (bounds, *(np.empty((nc,) + s) if nc > 1 else np.empty((1, 0) + s[1:])
+                      for s in shapes))
+
+
+def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None, chunks=1):
     """The density, and the pairs within h with their kernel factors, as the SPH stage
-    makes them (``mixed``: also the pairs of a fixed and a mobile particle; ``v``: also
-    the continuity equation's rate, returned last)."""
+    makes them, its pair loops in ``chunks`` chunks (``mixed``: also the pairs of a fixed
+    and a mobile particle; ``v``: also the continuity equation's rate, returned last)."""
     n, m = len(x), int(nn[len(x)]) - int(nn[0]) + 1
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
+    near_end = np.empty(n + 1, np.int64)
     grad, lap = np.empty(m), np.empty(m)
     fixed = np.zeros(n, np.int8) if fixed is None else fixed
     nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
@@ -86,19 +101,31 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, wendland, nbr_m, first_m, mixed, wf, wf_first,
                     rho_start)
     drho = np.empty(n)
+    bounds = row_chunks(first_m, n, chunks)
     sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
-                rho_start, rho, near, near_first, grad, lap, v is not None, drho)
+                rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
+                *chunked(bounds, (n,), (n,)))
+    pairs = Pairs((near, near_first, near_end, grad, lap))
+    pairs.bounds = bounds
     if v is not None:
-        return rho, (near, near_first, grad, lap), drho
+        return rho, pairs, drho
     if mixed:
-        return rho, (near, near_first, grad, lap), (wf, wf_first)
-    return rho, (near, near_first, grad, lap)
+        return rho, pairs, (wf, wf_first)
+    return rho, pairs
 
 
-def correction(x, vol, fixed, near, near_first, grad):
+def near_pairs(pairs, n):
+    """The (i, j) of the pairs :func:`density` kept, and their places in ``near``."""
+    near, near_first, near_end = pairs[:3]
+    k = np.concatenate([np.arange(near_first[i], near_end[i]) for i in range(n)])
+    i = np.repeat(np.arange(n), near_end[:n] - near_first[:n])
+    return i, near[k], k
+
+
+def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
     A, L = np.empty((len(x), 6)), np.empty((len(x), 9))
-    sph_correction_sums(x, vol, len(x), near, near_first, grad, A)
+    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A.shape))
     sph_correction_inverse(A, fixed, len(x), L)
     return L
 
@@ -111,30 +138,30 @@ def volumes(mass, rho, p, slip=None):
     return vol, q, vvol
 
 
-def test_density_equals_brute_force_sum():
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_density_equals_brute_force_sum(chunks):
     x, v, mass = random_fluid()
     h = 0.35
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    rho, (near, near_first, grad, lap) = density(x, mass, nbr, nn, h)
+    rho, pairs = density(x, mass, nbr, nn, h, chunks=chunks)
+    assert len(pairs.bounds) == chunks + 1
     r2 = ((x[:, None] - x[None]) ** 2).sum(-1)
     expect = (mass[None, :] * np.vectorize(poly6)(r2, h)).sum(1)
     assert np.allclose(rho, expect, rtol=1e-13)
     # the pairs kept for the later loops: each pair with 0 < r < h once, with its factors
-    i = np.repeat(np.arange(len(x)), np.diff(near_first[: len(x) + 1]))
-    j = near[: near_first[len(x)]]
+    i, j, k = near_pairs(pairs, len(x))
     kept = {(min(a, b), max(a, b)) for a, b in zip(i, j)}
     a, b = np.nonzero(np.triu((r2 < h * h) & (r2 > 0), 1))
     assert kept == set(zip(a, b)) and len(kept) == len(j)
     r = np.sqrt(r2[i, j])
-    assert np.allclose(grad[: len(j)], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
-    assert np.allclose(lap[: len(j)], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
+    assert np.allclose(pairs[3][k], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
+    assert np.allclose(pairs[4][k], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
     # with a floor of fixed particles: the same density (their pairs summed once per build,
     # in another order), and the pairs of two fixed ones left out of the kept pairs
     fixed = (x[:, 1] < 0.5).astype(np.int8)
-    rho_f, (near, near_first, _, _) = density(x, mass, nbr, nn, h, fixed)
+    rho_f, pairs = density(x, mass, nbr, nn, h, fixed, chunks=chunks)
     assert np.allclose(rho_f, expect, rtol=1e-13)
-    i = np.repeat(np.arange(len(x)), np.diff(near_first[: len(x) + 1]))
-    j = near[: near_first[len(x)]]
+    i, j, _ = near_pairs(pairs, len(x))
     both = fixed[a].astype(bool) & fixed[b].astype(bool)
     assert 0 < both.sum() < len(a)
     assert {(min(p, q), max(p, q)) for p, q in zip(i, j)} == set(zip(a[~both], b[~both]))
@@ -150,7 +177,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     for muller in (True, False):
         sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
                    len(x), *pairs, h, 0.7, False, np.zeros(3), muller, 0.3, 10.0, False,
-                   np.zeros((1, 9)), f, *NO_DELTA)
+                   np.zeros((1, 9)), f, *NO_DELTA, *chunked(pairs.bounds, f.shape, (1,)))
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
     # and the pressure part pushes a compressed pair apart, the viscous part drags them together
@@ -162,12 +189,13 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
                np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, False, np.zeros(3), False, 0.0, 1.0,
-               False, np.zeros((1, 9)), f2, *NO_DELTA)
+               False, np.zeros((1, 9)), f2, *NO_DELTA, *chunked(pairs2.bounds, f2.shape, (1,)))
     assert f2[0, 0] < 0 < f2[1, 0]
     v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
     sph_forces(x2, v2, v2, one, one, 0 * one,
                *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0, False,
-               np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA)
+               np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA,
+               *chunked(pairs2.bounds, f2.shape, (1,)))
     assert f2[0, 0] < 0 < f2[1, 0]
 
 
@@ -276,30 +304,31 @@ def brute_force_correction(x, vol, fixed, h, rows, wendland=False):
                      for i, a in zip(rows, A)])
 
 
-@pytest.mark.parametrize("muller, wendland, morris", [(False, False, False), (True, False, False),
-                                                      (False, False, True), (False, True, True)])
-def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morris):
+@pytest.mark.parametrize("muller, wendland, morris, chunks",
+                         [(False, False, False, 1), (True, False, False, 2),
+                          (False, False, True, 1), (False, True, True, 3)])
+def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morris, chunks):
     x, v, mass = random_fluid(600, seed=5)
     h, mu, alpha, c, g = 0.45, 0.3, 0.4, 12.0, np.array([0.0, -9.81, 0.0])
     fixed = (x[:, 1] < 0.3).astype(np.int8)  # a floor of fixed particles
     slip = (fixed == 1) & (x[:, 0] < 0.5)  # part of it free-slip
     vw = v + np.where(fixed[:, None] == 1, 0.7, 0.0)  # walls show the viscous term their own
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    rho, pairs = density(x, mass, nbr, nn, h, fixed, wendland)
+    rho, pairs = density(x, mass, nbr, nn, h, fixed, wendland, chunks=chunks)
     p = 30.0 * (rho - rho.mean())
     vol, q, vvol = volumes(mass, rho, p, slip.astype(np.int8))
-    L = correction(x, vol, fixed, *pairs[:3])
+    L = correction(x, vol, fixed, pairs)
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
-               alpha, c, True, L, f, *NO_DELTA[:3], True)
+               alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.bounds, f.shape, (1,)))
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
 
 
-@pytest.mark.parametrize("wendland", [False, True])
-def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
+@pytest.mark.parametrize("wendland, chunks", [(False, 1), (True, 3)])
+def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
     """d rho_i/dt = sum_j m_j v_ij . grad W_ij + delta h_s c sum_j psi_ij . grad W_ij V_j
     (mobile pairs), psi_ij = 2 (rho_j - rho_i) (x_j - x_i)/r^2 - (g_i + g_j), g = L G,
     G_i = sum_j V_j (rho_j - rho_i) grad W_ij (Antuono et al. 2010), with numpy; and the
@@ -310,19 +339,21 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland):
     h, c, delta = 0.45, 12.0, 0.1
     fixed = (x[:, 1] < 0.3).astype(np.int8)
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
-    _, pairs, cont = density(x, mass, nbr, nn, h, fixed, wendland, v=v)
+    _, pairs, cont = density(x, mass, nbr, nn, h, fixed, wendland, v=v, chunks=chunks)
     for rho in (1000.0 + np.random.default_rng(1).normal(0, 5, len(x)),
                 1000.0 + x @ np.array([3.0, -20.0, 7.0])):  # random, then linear
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
         A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 9)), np.empty((len(x), 3)), np.empty((len(x), 3))
-        sph_correction_sums(x, vol, len(x), *pairs[:3], A)
+        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A.shape))
         sph_correction_inverse(A, fixed, len(x), L)
-        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:3], G)
+        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:4], G,
+                                  *chunked(pairs.bounds, G.shape))
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
         sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,
-                   np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion, False)
+                   np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion, False,
+                   *chunked(pairs.bounds, f.shape, diffusion.shape))
         drho = cont + diffusion
         d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)
         listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))

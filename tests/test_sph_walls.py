@@ -9,11 +9,12 @@ import pytest
 from dd_sph import config
 from dd_sph.channel import couette, poiseuille
 from dd_sph.errors import ConfigError
+from dd_sph.kernels.chunks import row_chunks
 from dd_sph.models.sph_walls import SUMS, sph_wall_state, sph_wall_sums
 from mpirun import run_python
 from test_neighbour_lists import build
 from test_sph import same_run_on_1_2_and_3_ranks
-from test_sph_kernels import density
+from test_sph_kernels import chunked, density
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 # the channel jobs at L / dx = 20 (5 x 20 x 5 fluid particles)
@@ -22,12 +23,14 @@ COARSE_CHANNEL = ["fluid.dx=5e-5", "box.edges=[2.5e-4, 1e-3, 2.5e-4]",
 
 
 def wall_state(x, v, mass, fixed, rho, p, h, g, rho0=1000.0, k=400.0, tait=False,
-               wendland=False):
-    """The wall state as the SPH stage makes it, on one rank without ghosts."""
+               wendland=False, chunks=1):
+    """The wall state as the SPH stage makes it, on one rank without ghosts, its sums in
+    ``chunks`` chunks."""
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
     *_, (mixed, mixed_first) = density(x, mass, nbr, nn, h, fixed, wendland, mixed=True)
     S = np.empty((len(x), SUMS))
-    sph_wall_sums(x, v, rho, p, fixed, len(x), mixed, mixed_first, h, wendland, S)
+    sph_wall_sums(x, v, rho, p, fixed, len(x), mixed, mixed_first, h, wendland, S,
+                  *chunked(row_chunks(mixed_first, len(x), chunks), S.shape))
     p, rho, vw = p.copy(), rho.copy(), np.empty_like(v)
     sph_wall_state(S, fixed, v, len(x), np.asarray(g, float), rho0, k, tait, False, 0.0, p, rho, vw)
     return p, rho, vw, S
@@ -40,8 +43,8 @@ def kernel(r2, h, wendland):
     return np.where(r2 < h * h, 315 / (64 * np.pi * h ** 9) * (h * h - r2) ** 3, 0.0)
 
 
-@pytest.mark.parametrize("wendland, tait", [(False, False), (True, True)])
-def test_wall_state_equals_adamis_sums(wendland, tait):
+@pytest.mark.parametrize("wendland, tait, chunks", [(False, False, 1), (True, True, 3)])
+def test_wall_state_equals_adamis_sums(wendland, tait, chunks):
     """p_w = (sum_f p_f W + g . sum_f rho_f (x_w - x_f) W) / sum_f W, rho_w from the equation
     of state, v~_w = 2 u_w - sum_f v_f W / sum_f W (Adami et al. 2012, eqs. 22-27), summed
     with numpy over every fluid particle; walls without fluid near: p 0, rho0, u_w."""
@@ -54,7 +57,8 @@ def test_wall_state_equals_adamis_sums(wendland, tait):
     rho = rng.uniform(990.0, 1010.0, len(x))
     p = rng.uniform(0.0, 3000.0, len(x))
     h, g = 0.3, [0.5, -9.81, 0.2]
-    pw, rhow, vw, S = wall_state(x, v, mass, fixed, rho, p, h, g, tait=tait, wendland=wendland)
+    pw, rhow, vw, S = wall_state(x, v, mass, fixed, rho, p, h, g, tait=tait, wendland=wendland,
+                                 chunks=chunks)
     wall, fl = np.flatnonzero(fixed == 1), np.flatnonzero(fixed == 0)
     d = x[wall, None, :] - x[None, fl, :]
     W = kernel((d ** 2).sum(-1), h, wendland)

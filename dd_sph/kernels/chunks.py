@@ -2,9 +2,20 @@
 forces into a buffer of its own (Newton's third law writes rows of other chunks) and the
 buffers are summed in chunk order, so a result depends on the number of chunks, never on
 the scheduling (the pattern of LAMMPS' OPENMP package, whose threads own force arrays
-they reduce afterwards)."""
+they reduce afterwards).
+
+A threaded pair loop over half-list rows reads::
+
+    initialise out (the start values of every row)
+    for c in prange(nchunks):
+        target = chunk_target(out, buf, c, nchunks)   # out itself for one chunk
+        for i in rows bounds[c] .. bounds[c + 1]: add row i's and its pairs' terms to target
+    add_chunks(buf, out, nchunks)                     # nothing for one chunk
+
+so that one chunk gives the bits of the serial loop.
+"""
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, error_model="numpy")
@@ -25,3 +36,29 @@ def row_chunks(first, nlocal, nchunks):
         c += 1
     return bounds
 
+
+@njit(inline="always")
+def chunk_target(out, buf, c, nchunks):
+    """Where chunk ``c`` adds its terms: ``out`` itself when there is one chunk, else its
+    own buffer ``buf[c]`` (``buf``: one C-contiguous array per chunk, shaped as ``out``),
+    zeroed."""
+    if nchunks == 1:
+        return out
+    b = buf[c]
+    b[:] = 0.0
+    return b
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def add_chunks(buf, out, nchunks):
+    """out += buf[0] + buf[1] + ... in chunk order, element by element (rows in parallel);
+    nothing for one chunk. ``out`` and each ``buf[c]`` are C-contiguous and alike."""
+    if nchunks == 1:
+        return
+    flat = out.reshape(out.size)
+    parts = buf.reshape((nchunks, out.size))
+    for e in prange(out.size):
+        acc = flat[e]
+        for c in range(nchunks):
+            acc += parts[c, e]
+        flat[e] = acc

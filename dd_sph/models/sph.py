@@ -53,8 +53,9 @@ free surface; ``fluid.hydrostatic``, a start in hydrostatic equilibrium.
 """
 import math
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .. import setups, sizes
 from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig, TankConfig,
@@ -64,8 +65,10 @@ from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
 from ..io import readers
+from ..kernels.chunks import add_chunks, chunk_target, row_chunks
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 from ..taylor_green import initial_field
+from ..threads import ChunkBuffers
 from . import sph_files
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 from .sph_walls import SUMS, set_wall_motion, sph_wall_state, sph_wall_sums
@@ -123,15 +126,15 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
         mixed_first[nlocal] = mm
 
 
-@njit(cache=True, error_model="numpy", fastmath=FUSED)
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
 def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, near,
-                near_first, grad, lap, continuity, drho):
+                near_first, near_end, grad, lap, continuity, drho, bounds, rbuf, dbuf):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
 
     It also writes the pairs with 0 < r_ij < h, row by row, to ``near`` (row i's are
-    ``near[near_first[i]:near_first[i + 1]]``), with their gradient factor ``grad``
+    ``near[near_first[i]:near_end[i]]``), with their gradient factor ``grad``
     (-grad W = grad * (x_i - x_j): spiky, or Wendland C2 with ``wendland``) and Müller's
     viscosity Laplacian ``lap`` (0 for Wendland C2, which has none), so that the later
     pair loops of the step visit only those (the Verlet list also holds the skin's pairs,
@@ -141,81 +144,90 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
     ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
     ghost row gathers the ghost's share, which the caller adds to its owner (``reverse``).
+
+    The rows run in the chunks ``bounds`` (:mod:`dd_sph.kernels.chunks`), a thread each,
+    with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``): a chunk keeps its
+    pairs within its own stretch of the list, from ``first[bounds[c]]`` on, so rows hold
+    their pairs contiguously and a gap of skin pairs lies between chunks.
     The loop has no branch on the distance, which half of the list's pairs would
-    mispredict (15 % faster): W takes max(h^2 - r^2, 0), and every pair is written to ``near`` at
-    the running count ``m``, which only a kept pair advances (``near``, ``grad``,
-    ``lap`` hold one row more than the list).
+    mispredict (15 % faster): W takes max(h^2 - r^2, 0), and every pair is written to
+    ``near`` at the running count ``m``, which only a kept pair advances (m never passes
+    the pair's own place in the list).
     As in every pair loop here, row i's values are read into locals once: the stores
     to row j could alias them, so the compiler would otherwise reload them per pair."""
     h2 = h * h
     c = density_norm(h, wendland)
     cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
     inv_h = 1.0 / h
-    for i in range(nlocal):
-        rho[i] = rho_start[i]
-    for i in range(nlocal, len(rho)):
-        rho[i] = 0.0
-    if continuity:
-        for i in range(len(drho)):
-            drho[i] = 0.0
-    m = 0
-    for i in range(nlocal):
-        near_first[i] = m
-        xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
-        ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
-        acc = 0.0
-        rate = 0.0
-        for k in range(first[i], first[i + 1]):
-            j = nbr[k]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            r = math.sqrt(r2)
-            if wendland:
-                e = max(1.0 - r * inv_h, 0.0)
-                e3 = e * e * e
-                w = c * e3 * e * (1.0 + 4.0 * r * inv_h)
-                s = cg * e3
-                visc = 0.0
-            else:
-                e = max(h2 - r2, 0.0)
-                w = c * e * e * e
-                u = h - r
-                s = cg * u * u / r
-                visc = cg * u
-            acc += mass[j] * w
-            rho[j] += mi * w
-            kept = (r2 < h2) & (r2 > 0.0)
-            if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
-                cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
-                                              + (wi - v[j, 2]) * dz)
-                rate += mass[j] * cr
-                drho[j] += mi * cr
-            near[m] = j
-            grad[m] = s
-            lap[m] = visc
-            m += kept
-        rho[i] += acc
+    nchunks = len(bounds) - 1
+    for i in prange(len(rho)):
+        rho[i] = rho_start[i] if i < nlocal else 0.0
         if continuity:
-            drho[i] += rate
-    near_first[nlocal] = m
+            drho[i] = 0.0
+    for chunk in prange(nchunks):
+        out = chunk_target(rho, rbuf, chunk, nchunks)
+        rates = chunk_target(drho, dbuf, chunk, nchunks) if continuity else drho
+        m = first[bounds[chunk]]
+        for i in range(bounds[chunk], bounds[chunk + 1]):
+            near_first[i] = m
+            xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
+            ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
+            acc = 0.0
+            rate = 0.0
+            for k in range(first[i], first[i + 1]):
+                j = nbr[k]
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                r = math.sqrt(r2)
+                if wendland:
+                    e = max(1.0 - r * inv_h, 0.0)
+                    e3 = e * e * e
+                    w = c * e3 * e * (1.0 + 4.0 * r * inv_h)
+                    s = cg * e3
+                    visc = 0.0
+                else:
+                    e = max(h2 - r2, 0.0)
+                    w = c * e * e * e
+                    u = h - r
+                    s = cg * u * u / r
+                    visc = cg * u
+                acc += mass[j] * w
+                out[j] += mi * w
+                kept = (r2 < h2) & (r2 > 0.0)
+                if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
+                    cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
+                                                  + (wi - v[j, 2]) * dz)
+                    rate += mass[j] * cr
+                    rates[j] += mi * cr
+                near[m] = j
+                grad[m] = s
+                lap[m] = visc
+                m += kept
+            out[i] += acc
+            if continuity:
+                rates[i] += rate
+            near_end[i] = m
+    add_chunks(rbuf, rho, nchunks)
+    if continuity:
+        add_chunks(dbuf, drho, nchunks)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_density_step(rho, drho, ddelta, fixed, n, dt, delta):
     """rho += dt (d rho/dt + D) for the mobile of the first ``n`` particles: the rate of
     the continuity equation at this step's positions and velocities, and the δ-SPH
     diffusion D of the last force computation (``delta``: whether there is one)."""
-    for i in range(n):
+    for i in prange(n):
         if not fixed[i]:
             rho[i] += dt * (drho[i] + ddelta[i]) if delta else dt * drho[i]
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_pressure(rho, n, rho0, k, tait, clamp, pb, p):
     """Equation of state for the first ``n`` particles: linear k (rho - rho0) or Tait,
     plus the background pressure ``pb``."""
-    for i in range(n):
+    for i in prange(n):
         if tait:
             val = rho0 * k / 7.0 * ((rho[i] / rho0) ** 7 - 1.0) + pb
         else:
@@ -223,106 +235,117 @@ def sph_pressure(rho, n, rho0, k, tait, clamp, pb, p):
         p[i] = max(val, 0.0) if clamp else val
 
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_volumes(mass, rho, p, slip, n, vol, q, vvol):
     """Per particle, so that no pair loop divides by a density: the volume
     V_i = m_i / rho_i, q_i = p_i / rho_i^2 and the volume the viscous term sees, V_i but
     0 for a free-slip wall particle (``slip``), which exerts no shear (Adami, Hu & Adams
     2012), for the first ``n`` rows (ghosts too)."""
-    for i in range(n):
+    for i in prange(n):
         vol[i] = mass[i] / rho[i]
         q[i] = p[i] / (rho[i] * rho[i])
         vvol[i] = 0.0 if slip[i] else vol[i]
 
 
-@njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_correction_sums(x, vol, nlocal, near, near_first, grad, A):
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bounds, buf):
     """The matrices of the kernel gradient correction (Bonet & Lok 1999)
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
     (ghost rows gather the ghosts' share, which the caller adds to their owners).
     A_i = sum_j V_j s_ij d (x) d (d = x_i - x_j, grad W = -s d) is symmetric: the six
     components (xx, xy, xz, yy, yz, zz) of s d (x) d are formed once per pair and added
     to row i (in registers) with V_j and to row j with V_i. ``near``, ``grad``: the pairs
-    within the support and their s, from :func:`sph_density`."""
-    for i in range(len(A)):
+    within the support and their s, from :func:`sph_density`; the rows run in the chunks
+    ``bounds`` with the buffers ``buf`` (:mod:`dd_sph.kernels.chunks`)."""
+    nchunks = len(bounds) - 1
+    for i in prange(len(A)):
         for m in range(6):
             A[i, m] = 0.0
-    for i in range(nlocal):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        vi = vol[i]
-        a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-        for k in range(near_first[i], near_first[i + 1]):
-            j = near[k]
-            d0 = xi - x[j, 0]
-            d1 = yi - x[j, 1]
-            d2 = zi - x[j, 2]
-            s = grad[k]  # -grad W = s d
-            s0, s1, s2 = s * d0, s * d1, s * d2
-            t0, t1, t2, t3, t4, t5 = s0 * d0, s0 * d1, s0 * d2, s1 * d1, s1 * d2, s2 * d2
-            vj = vol[j]
-            a0 += vj * t0
-            a1 += vj * t1
-            a2 += vj * t2
-            a3 += vj * t3
-            a4 += vj * t4
-            a5 += vj * t5
-            A[j, 0] += vi * t0
-            A[j, 1] += vi * t1
-            A[j, 2] += vi * t2
-            A[j, 3] += vi * t3
-            A[j, 4] += vi * t4
-            A[j, 5] += vi * t5
-        A[i, 0] += a0
-        A[i, 1] += a1
-        A[i, 2] += a2
-        A[i, 3] += a3
-        A[i, 4] += a4
-        A[i, 5] += a5
+    for chunk in prange(nchunks):
+        out = chunk_target(A, buf, chunk, nchunks)
+        for i in range(bounds[chunk], bounds[chunk + 1]):
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            vi = vol[i]
+            a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+            for k in range(near_first[i], near_end[i]):
+                j = near[k]
+                d0 = xi - x[j, 0]
+                d1 = yi - x[j, 1]
+                d2 = zi - x[j, 2]
+                s = grad[k]  # -grad W = s d
+                s0, s1, s2 = s * d0, s * d1, s * d2
+                t0, t1, t2, t3, t4, t5 = s0 * d0, s0 * d1, s0 * d2, s1 * d1, s1 * d2, s2 * d2
+                vj = vol[j]
+                a0 += vj * t0
+                a1 += vj * t1
+                a2 += vj * t2
+                a3 += vj * t3
+                a4 += vj * t4
+                a5 += vj * t5
+                out[j, 0] += vi * t0
+                out[j, 1] += vi * t1
+                out[j, 2] += vi * t2
+                out[j, 3] += vi * t3
+                out[j, 4] += vi * t4
+                out[j, 5] += vi * t5
+            out[i, 0] += a0
+            out[i, 1] += a1
+            out[i, 2] += a2
+            out[i, 3] += a3
+            out[i, 4] += a4
+            out[i, 5] += a5
+    add_chunks(buf, A, nchunks)
 
 
-@njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, grad, G):
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, grad, G, bounds,
+                              buf):
     """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (a ghost row
     gathers the ghost's share): with L_i, the renormalized density gradient of
     Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
-    both rows of a pair get -(rho_j - rho_i) s d times the other's volume."""
-    for i in range(len(G)):
+    both rows of a pair get -(rho_j - rho_i) s d times the other's volume. The rows run
+    in the chunks ``bounds`` with the buffers ``buf``."""
+    nchunks = len(bounds) - 1
+    for i in prange(len(G)):
         for m in range(3):
             G[i, m] = 0.0
-    for i in range(nlocal):
-        xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
-        g0 = g1 = g2 = 0.0
-        for k in range(near_first[i], near_first[i + 1]):
-            j = near[k]
-            e = (ri - rho[j]) * grad[k]  # -(rho_j - rho_i) s
-            t0, t1, t2 = e * (xi - x[j, 0]), e * (yi - x[j, 1]), e * (zi - x[j, 2])
-            vj = vol[j]
-            g0 += vj * t0
-            g1 += vj * t1
-            g2 += vj * t2
-            G[j, 0] += vi * t0
-            G[j, 1] += vi * t1
-            G[j, 2] += vi * t2
-        G[i, 0] += g0
-        G[i, 1] += g1
-        G[i, 2] += g2
+    for chunk in prange(nchunks):
+        out = chunk_target(G, buf, chunk, nchunks)
+        for i in range(bounds[chunk], bounds[chunk + 1]):
+            xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
+            g0 = g1 = g2 = 0.0
+            for k in range(near_first[i], near_end[i]):
+                j = near[k]
+                e = (ri - rho[j]) * grad[k]  # -(rho_j - rho_i) s
+                t0, t1, t2 = e * (xi - x[j, 0]), e * (yi - x[j, 1]), e * (zi - x[j, 2])
+                vj = vol[j]
+                g0 += vj * t0
+                g1 += vj * t1
+                g2 += vj * t2
+                out[j, 0] += vi * t0
+                out[j, 1] += vi * t1
+                out[j, 2] += vi * t2
+            out[i, 0] += g0
+            out[i, 1] += g1
+            out[i, 2] += g2
+    add_chunks(buf, G, nchunks)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_renormalized_gradient(L, G, nlocal, out):
     """out_i = L_i G_i (L from :func:`sph_correction_inverse`, G from
     :func:`sph_density_gradient_sums`) for the first ``nlocal`` rows."""
-    for i in range(nlocal):
+    for i in prange(nlocal):
         for a in range(3):
             out[i, a] = L[i, 3 * a] * G[i, 0] + L[i, 3 * a + 1] * G[i, 1] + L[i, 3 * a + 2] * G[i, 2]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_correction_inverse(A, fixed, nlocal, L):
     """L_i = A_i^-1 (from :func:`sph_correction_sums`), so that
     sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
     singular (det < 0.1: the free surface) and for fixed particles, L_i = I."""
-    for i in range(nlocal):
+    for i in prange(nlocal):
         xx, xy, xz, yy, yz, zz = A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5]
         c0 = yy * zz - yz * yz  # cofactors of the symmetric matrix
         c1 = xz * yz - xy * zz
@@ -344,10 +367,10 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         L[i, 8] = c8 / det
 
 
-@njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, grad, lap,
-               h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta, grad_rho, ddelta,
-               wall_velocities):
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end,
+               grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta,
+               grad_rho, ddelta, wall_velocities, bounds, fbuf, dbuf):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -373,94 +396,100 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     psi_ij = 2 (rho_j - rho_i) (x_j - x_i) / r^2 - (<grad rho>_i + <grad rho>_j),
     with the renormalized gradients ``grad_rho`` (:func:`sph_renormalized_gradient`): it
     vanishes for a linear density (a hydrostatic column) and keeps the total mass.
+
+    The rows run in the chunks ``bounds`` with the buffers ``fbuf`` and ``dbuf`` (of ``f``
+    and ``ddelta``; :mod:`dd_sph.kernels.chunks`).
     """
     hs = 0.5 * h  # smoothing length: half the support
     eps2 = 0.01 * hs * hs
     avc = 2.0 * alpha * c * hs
-    for i in range(nlocal):
-        for d in range(3):
-            f[i, d] = 0.0 if fixed[i] else mass[i] * gravity[d]
-    for i in range(nlocal, len(f)):
-        for d in range(3):
-            f[i, d] = 0.0
-    l0 = l1 = l2 = l4 = l5 = l8 = 0.0
+    nchunks = len(bounds) - 1
     half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
     dcoef = delta * hs * c
-    if dcoef > 0.0:
-        for i in range(len(ddelta)):
+    for i in prange(len(f)):
+        for d in range(3):
+            f[i, d] = mass[i] * gravity[d] if i < nlocal and not fixed[i] else 0.0
+        if dcoef > 0.0:
             ddelta[i] = 0.0
-    for i in range(nlocal):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
-        mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
-        mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
-        ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
-        mobile_i = fixed[i] == 0
-        gi0 = gi1 = gi2 = 0.0
-        if dcoef > 0.0:
-            gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
-        rate = 0.0
-        if correct:
-            l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        for k in range(near_first[i], near_first[i + 1]):
-            j = near[k]
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            du = ui - v[j, 0]
-            dv = vi - v[j, 1]
-            dw = wi - v[j, 2]
-            mm = mi * mass[j]
-            if muller:
-                pterm = hv_i * vol[j] * (pi_ + p[j])
-            else:
-                pterm = mm * (qi + q[j])
-            if alpha > 0.0:
-                # m_i m_j Pi_ij, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992), with
-                # mu_ij = h_s v_ij . x_ij / (r^2 + eps^2) and rho_bar = (rho_i + rho_j) / 2,
-                # in one division; for approaching pairs only: min(vr, 0), not a branch
-                # that half the pairs miss
-                vr = du * dx + dv * dy + dw * dz
-                r2 = dx * dx + dy * dy + dz * dz
-                pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
-            fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
-            if morris:
-                r2 = dx * dx + dy * dy + dz * dz
-                visc = 2.0 * grad[k] * r2 / (r2 + eps2)
-            else:
-                visc = lap[k]
-            if dcoef > 0.0 and mobile_i and fixed[j] == 0:
-                dd = dcoef * grad[k] * (2.0 * (rho[j] - ri) + (gi0 + grad_rho[j, 0]) * dx
-                                        + (gi1 + grad_rho[j, 1]) * dy + (gi2 + grad_rho[j, 2]) * dz)
-                rate += dd * vol[j]
-                ddelta[j] -= dd * vol[i]
-            fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
-            ex, ey, ez = dx, dy, dz
-            if correct:  # L is symmetric: six of its nine entries
-                sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
-                syy, syz, szz = l4 + L[j, 4], l5 + L[j, 5], l8 + L[j, 8]
-                ex = sxx * dx + sxy * dy + sxz * dz
-                ey = sxy * dx + syy * dy + syz * dz
-                ez = sxz * dx + syz * dy + szz * dz
-            if wall_velocities:
-                du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
-            gx = fp * ex - fv * du
-            gy = fp * ey - fv * dv
-            gz = fp * ez - fv * dw
-            fx += gx
-            fy += gy
-            fz += gz
-            f[j, 0] -= gx
-            f[j, 1] -= gy
-            f[j, 2] -= gz
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        if dcoef > 0.0:
-            ddelta[i] += rate
+    for chunk in prange(nchunks):
+        out = chunk_target(f, fbuf, chunk, nchunks)
+        dout = chunk_target(ddelta, dbuf, chunk, nchunks) if dcoef > 0.0 else ddelta
+        l0 = l1 = l2 = l4 = l5 = l8 = 0.0
+        for i in range(bounds[chunk], bounds[chunk + 1]):
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
+            mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
+            mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
+            ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
+            mobile_i = fixed[i] == 0
+            gi0 = gi1 = gi2 = 0.0
+            if dcoef > 0.0:
+                gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
+            rate = 0.0
+            if correct:
+                l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for k in range(near_first[i], near_end[i]):
+                j = near[k]
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                du = ui - v[j, 0]
+                dv = vi - v[j, 1]
+                dw = wi - v[j, 2]
+                mm = mi * mass[j]
+                if muller:
+                    pterm = hv_i * vol[j] * (pi_ + p[j])
+                else:
+                    pterm = mm * (qi + q[j])
+                if alpha > 0.0:
+                    # m_i m_j Pi_ij, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992), with
+                    # mu_ij = h_s v_ij . x_ij / (r^2 + eps^2) and rho_bar = (rho_i + rho_j) / 2,
+                    # in one division; for approaching pairs only: min(vr, 0), not a branch
+                    # that half the pairs miss
+                    vr = du * dx + dv * dy + dw * dz
+                    r2 = dx * dx + dy * dy + dz * dz
+                    pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
+                fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
+                if morris:
+                    r2 = dx * dx + dy * dy + dz * dz
+                    visc = 2.0 * grad[k] * r2 / (r2 + eps2)
+                else:
+                    visc = lap[k]
+                if dcoef > 0.0 and mobile_i and fixed[j] == 0:
+                    dd = dcoef * grad[k] * (2.0 * (rho[j] - ri) + (gi0 + grad_rho[j, 0]) * dx
+                                            + (gi1 + grad_rho[j, 1]) * dy + (gi2 + grad_rho[j, 2]) * dz)
+                    rate += dd * vol[j]
+                    dout[j] -= dd * vol[i]
+                fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
+                ex, ey, ez = dx, dy, dz
+                if correct:  # L is symmetric: six of its nine entries
+                    sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
+                    syy, syz, szz = l4 + L[j, 4], l5 + L[j, 5], l8 + L[j, 8]
+                    ex = sxx * dx + sxy * dy + sxz * dz
+                    ey = sxy * dx + syy * dy + syz * dz
+                    ez = sxz * dx + syz * dy + szz * dz
+                if wall_velocities:
+                    du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
+                gx = fp * ex - fv * du
+                gy = fp * ey - fv * dv
+                gz = fp * ez - fv * dw
+                fx += gx
+                fy += gy
+                fz += gz
+                out[j, 0] -= gx
+                out[j, 1] -= gy
+                out[j, 2] -= gz
+            out[i, 0] += fx
+            out[i, 1] += fy
+            out[i, 2] += fz
+            if dcoef > 0.0:
+                dout[i] += rate
+    add_chunks(fbuf, f, nchunks)
+    if dcoef > 0.0:
+        add_chunks(dbuf, ddelta, nchunks)
 
 
 @njit(cache=True, error_model="numpy")
@@ -788,7 +817,10 @@ class SPH(Model):
         self._near = np.empty(0, dtype=np.int32)
         self._grad = np.empty(0)
         self._lap = np.empty(0)
-        self._near_first = np.empty(0, dtype=np.int64)
+        self._near_first = np.empty(0, dtype=np.int64)  # row i's: near_first[i]:near_end[i]
+        self._near_end = np.empty(0, dtype=np.int64)
+        self.buffers = ChunkBuffers()  # the threaded pair loops' per-chunk buffers
+        self._bounds = self._wall_bounds = np.zeros(2, dtype=np.int64)  # their row chunks
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
         self._vvol = np.empty(0)  # the viscous term's volumes: 0 for free-slip walls
@@ -821,6 +853,7 @@ class SPH(Model):
             if self.adami:
                 self._mixed_first = np.empty(n + 1, dtype=np.int64)
             self._near_first = np.empty(n + 1, dtype=np.int64)
+            self._near_end = np.empty(n + 1, dtype=np.int64)
         if len(self._rho_start) < nt:  # rows for the ghosts too, as the particles have
             self._rho_start = np.empty(len(p.x))
             self._vol = np.empty(len(p.x))
@@ -837,6 +870,10 @@ class SPH(Model):
         sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self.wendland, self._nbr,
                         self._first, self.adami, self._mixed, self._mixed_first, rho_start)
         ghosts.reverse((rho_start,))
+        nchunks = numba.get_num_threads()
+        self._bounds = row_chunks(self._first, n, nchunks)
+        if self.adami:
+            self._wall_bounds = row_chunks(self._mixed_first, n, nchunks)
 
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
@@ -845,13 +882,16 @@ class SPH(Model):
         the correction's A, F) is added to the owners with ``ghosts.reverse`` before it
         is used. Returns this rank's largest |a| and |v| (mobile particles)."""
         n, nt = p.n_local, p.n_total
-        near, near_first, grad, lap = self._near, self._near_first, self._grad, self._lap
+        pairs = (self._near, self._near_first, self._near_end, self._grad)
+        lap, bounds, nchunks = self._lap, self._bounds, len(self._bounds) - 1
+        buffer = self.buffers.buffer
         # the density: summed, or with the continuity equation integrated (walls without
         # Adami's condition keep the summed one)
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
         sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
-                    self._rho_start, rho_sum, near, near_first, grad, lap, self.continuity,
-                    p.drho[:nt])
+                    self._rho_start, rho_sum, *pairs[:3], self._grad, lap, self.continuity,
+                    p.drho[:nt], bounds, buffer("rho", nchunks, (nt,)),
+                    buffer("drho", nchunks if self.continuity else 1, (nt,)))
         if self.continuity:
             self._advance_density(p, ghosts, rho_sum, t, dt)
         else:
@@ -862,7 +902,8 @@ class SPH(Model):
         if self.adami:  # the walls' pressure, density and velocity from the fluid near them
             S = self._S[:nt]
             sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, self._mixed, self._mixed_first,
-                          self.h, self.wendland, S)
+                          self.h, self.wendland, S, self._wall_bounds,
+                          buffer("S", nchunks, S.shape))
             ghosts.reverse((S,))
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
                            self.clamp, self.pb, p.p, p.rho, p.vw)
@@ -870,11 +911,12 @@ class SPH(Model):
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct or self.delta > 0.0:
             A = self._A[:nt]
-            sph_correction_sums(p.x, self._vol, n, near, near_first, grad, A)
+            sph_correction_sums(p.x, self._vol, n, *pairs, A, bounds, buffer("A", nchunks, A.shape))
             sums = (A,)
             if self.delta > 0.0:
                 G = self._G[:nt]
-                sph_density_gradient_sums(p.x, self._vol, p.rho, n, near, near_first, grad, G)
+                sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, bounds,
+                                          buffer("G", nchunks, G.shape))
                 sums = (A, G)
             ghosts.reverse(sums)
             sph_correction_inverse(A, p.fixed, n, p.L)
@@ -884,9 +926,11 @@ class SPH(Model):
         # (without free-slip walls the viscous volumes are the volumes)
         vvol = self._vvol if self.walls.free_slip else self._vol
         sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
-                   self._q, vvol, p.fixed, n, near, near_first, grad, lap, self.h,
-                   self.mu_pairs, self.morris, gravity, self.muller, self.alpha, self.c, self.correct, p.L,
-                   p.f[:nt], self.delta, p.grad_rho, p.ddelta[:nt], self.adami)
+                   self._q, vvol, p.fixed, n, *pairs, lap, self.h, self.mu_pairs, self.morris,
+                   gravity, self.muller, self.alpha, self.c, self.correct, p.L, p.f[:nt],
+                   self.delta, p.grad_rho, p.ddelta[:nt], self.adami, bounds,
+                   buffer("f", nchunks, (nt, 3)),
+                   buffer("ddelta", nchunks if self.delta > 0.0 else 1, (nt,)))
         ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})

@@ -21,48 +21,54 @@ ghost rows' share to their owners (``reverse``) between :func:`sph_wall_sums` an
 :func:`sph_wall_state`.
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from ..kernels.chunks import add_chunks, chunk_target
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 
 SUMS = 8  # sum W, sum p W, sum rho W (x_w - x_f) (3), sum v W (3)
 
 
-@njit(cache=True, error_model="numpy", fastmath=FUSED)
-def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S):
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S, bounds, buf):
     """S_w = (sum_f W_wf, sum_f p_f W_wf, sum_f rho_f W_wf (x_w - x_f), sum_f v_f W_wf) over
     the pairs of a wall and a fluid particle (``mixed``, rows ``mixed_first``, from
     :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (a ghost row gathers
-    the ghost's share)."""
+    the ghost's share). The rows run in the chunks ``bounds`` (of this list) with the
+    buffers ``buf`` (:mod:`dd_sph.kernels.chunks`)."""
     h2 = h * h
     c = density_norm(h, wendland)
-    for i in range(len(S)):
+    nchunks = len(bounds) - 1
+    for i in prange(len(S)):
         for m in range(SUMS):
             S[i, m] = 0.0
-    for i in range(nlocal):
-        wall_i = fixed[i] != 0
-        for k in range(mixed_first[i], mixed_first[i + 1]):
-            j = mixed[k]
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= h2:
-                continue
-            w = kernel_value(r2, h, c, wendland)
-            if wall_i:  # x_w - x_f = x_i - x_j
-                wall, fl, sign = i, j, 1.0
-            else:
-                wall, fl, sign = j, i, -1.0
-            rw = rho[fl] * w * sign
-            S[wall, 0] += w
-            S[wall, 1] += p[fl] * w
-            S[wall, 2] += rw * dx
-            S[wall, 3] += rw * dy
-            S[wall, 4] += rw * dz
-            S[wall, 5] += v[fl, 0] * w
-            S[wall, 6] += v[fl, 1] * w
-            S[wall, 7] += v[fl, 2] * w
+    for chunk in prange(nchunks):
+        out = chunk_target(S, buf, chunk, nchunks)
+        for i in range(bounds[chunk], bounds[chunk + 1]):
+            wall_i = fixed[i] != 0
+            for k in range(mixed_first[i], mixed_first[i + 1]):
+                j = mixed[k]
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= h2:
+                    continue
+                w = kernel_value(r2, h, c, wendland)
+                if wall_i:  # x_w - x_f = x_i - x_j
+                    wall, fl, sign = i, j, 1.0
+                else:
+                    wall, fl, sign = j, i, -1.0
+                rw = rho[fl] * w * sign
+                out[wall, 0] += w
+                out[wall, 1] += p[fl] * w
+                out[wall, 2] += rw * dx
+                out[wall, 3] += rw * dy
+                out[wall, 4] += rw * dz
+                out[wall, 5] += v[fl, 0] * w
+                out[wall, 6] += v[fl, 1] * w
+                out[wall, 7] += v[fl, 2] * w
+    add_chunks(buf, S, nchunks)
 
 
 @njit(cache=True, error_model="numpy")
