@@ -5,7 +5,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 
-.PHONY: setup demo test readme bench bench-setup
+.PHONY: setup demo test readme bench bench-setup bench-setup-pysph
 setup:
 	bash scripts/setup.sh
 
@@ -31,3 +31,8 @@ bench: setup
 # LAMMPS from PyPI (with its own MPICH) in a venv of its own, away from dd_sph's Open MPI
 bench-setup:
 	test -x .venv-bench/bin/lmp || (python3 -m venv .venv-bench && .venv-bench/bin/pip install "lammps[mpi]")
+
+# PySPH 1.0b2 for the harness's PySPH rows, in a venv of its own: pip builds it from the
+# sdist (Cython, numpy, mako, compyle, cyarray; a C compiler with OpenMP), about 3.5 min
+bench-setup-pysph:
+	test -x .venv-pysph/bin/pysph || (python3 -m venv .venv-pysph && echo '*' > .venv-pysph/.gitignore && .venv-pysph/bin/pip install pysph==1.0b2)
