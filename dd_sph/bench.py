@@ -45,11 +45,11 @@ Anchors:
   the obstacle (dd_sph's count has the fluid and the walls).
 
 ``--only lj,sph`` runs the cases whose name (the table's case and PxT, as in ``lj in.lj
-32000 2x1``, or ``jit compile``) contains one of the comma-separated patterns. ``--save`` also
-writes ``benchmarks/results/YYYY-MM-DD-<commit>.txt`` (the command line, then the table)
-and ``.json``. Every run is its own process (``mpiexec`` for 2 ranks), so memory and
-threads are its own. ``--tiny`` runs every case at a small size (the CI smoke run takes a
-few of them).
+32000 2x1``, or ``jit compile``) contains one of the comma-separated patterns. ``--save``
+also writes ``benchmarks/results/YYYY-MM-DD-<commit>.txt`` (the command line, then the
+table; the commit has a ``+`` when the tree has uncommitted changes) and ``.json``. Every
+run is its own process (``mpiexec`` for 2 ranks), so memory and threads are its own.
+``--tiny`` runs every case at a small size (the CI smoke run takes a few of them).
 """
 import argparse
 import json
@@ -78,8 +78,8 @@ COARSE_DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142
 
 def pysph_neighbours(tiny):
     """The dam break with PySPH's neighbour count: its 3D dam break has a Wendland
-    support of 2 x 1.3 dx, about 79 neighbours, where dd_sph's h = 2 dx has 34. Seven
-    layers deep, so that the periodic depth holds twice the interaction range."""
+    support of 2 x 1.3 dx, 80 neighbours on the starting lattice, where dd_sph's h = 2 dx
+    has 32. Seven layers deep, so that the periodic depth holds twice the interaction range."""
     dx, z = (0.0028575, 0.0200025) if tiny else (0.00142875, 0.01000125)
     return dam(dx, z)
 
@@ -335,7 +335,8 @@ def select(keys, only, hint=""):
     if only is None:
         return list(keys)
     patterns = [p.strip() for p in only.split(",") if p.strip()]
-    unmatched = [p for p in patterns if not any(p in k for k in keys)] or ([] if patterns else [""])
+    unmatched = [p for p in patterns if not any(p in k for k in keys)] or (
+        [] if patterns else [""])
     if unmatched:
         raise UserError(f"--only {only}: {', '.join(map(repr, unmatched))} matches no case{hint}; "
                         f"the cases are: {'; '.join(keys)}")
@@ -466,7 +467,8 @@ def table(result):
                 lines.append(f"  {a['label']:<34}missing: {a['missing']}")
                 continue
             lines.append(f"  {a['label']:<34}{a['natoms']:>9}"
-                         f"{_spread(a['s_per_step'], a['spread']):>23}{1.0 / a['s_per_step']:13.4g}{'':>49}"
+                         f"{_spread(a['s_per_step'], a['spread']):>23}"
+                         f"{1.0 / a['s_per_step']:13.4g}{'':>49}"
                          f"{_ratio(a['ratio'], a['ratio_spread']):>19}")
     lines.append(f"medians of {result['repeats']} runs (min-max); under a row, its anchors run "
                  "alternately with it; ratio: dd_sph's time over the anchor's, run by run")
@@ -529,7 +531,8 @@ def main(argv=None):
             raise UserError(f"--repeats {args.repeats}: runs of each case must be >= 1")
         lmp, pysph = find_lammps(args.lammps), find_pysph(args.pysph)
         result = {"command": command, "commit": _commit(),
-                  "date": time.strftime("%Y-%m-%d %H:%M:%S"), "cpus": os.cpu_count(), "tiny": args.tiny, "repeats": args.repeats,
+                  "date": time.strftime("%Y-%m-%d %H:%M:%S"), "cpus": os.cpu_count(),
+                  "tiny": args.tiny, "repeats": args.repeats,
                   "lammps": str(lmp) if lmp else None, "pysph": str(pysph) if pysph else None}
         with tempfile.TemporaryDirectory() as folder:
             todo = cases(args.tiny, lmp, pysph, folder)

@@ -29,15 +29,15 @@ def test_bench_smoke_run_writes_valid_json(tmp_path):
     # env: Python's copy of the environment, without what MPI_Init (run by other test
     # modules in this process) set underneath it, which would make the children's fail
     r = subprocess.run([sys.executable, "-m", "dd_sph.bench", "--tiny", "--repeats", "2",
-                        "--only", "lj in.lj 2048 1x1,sph dam break 2x1", "--json", str(out)],
+                        "--only", "lj in.lj 2048 1x1,granular column 2x1", "--json", str(out)],
                        capture_output=True, text=True, timeout=120, env=dict(os.environ))
     assert r.returncode == 0, r.stderr[-3000:]
     assert "s/atom-step (min-max)" in r.stdout and "medians of 2 runs" in r.stdout
     result = json.loads(out.read_text())
     assert result["compile"] is None and result["repeats"] == 2
-    lj, sph = result["rows"]
-    assert (lj["case"], lj["ranks"], sph["case"], sph["ranks"]) == ("lj in.lj 2048", 1,
-                                                                    "sph dam break", 2)
+    lj, grains = result["rows"]
+    assert (lj["case"], lj["ranks"], grains["case"], grains["ranks"]) == ("lj in.lj 2048", 1,
+                                                                          "granular column", 2)
     for row in result["rows"]:
         assert len(row["repeats"]) == 2 and row["natoms"] > 0 and row["steps"] > 0
         s = sorted(rep["s_per_step"] for rep in row["repeats"])
@@ -46,15 +46,16 @@ def test_bench_smoke_run_writes_valid_json(tmp_path):
         for a in row["anchors"]:  # LAMMPS, where this machine has it
             assert "missing" in a or len(a["repeats"]) == 2 and a["ratio"] > 0
     # a ratio of two timings on a shared machine: only its sign and finiteness are facts
-    assert lj["efficiency"] == 1.0 and "efficiency" not in sph  # no 1 x 1 run of the SPH
-    assert "rss_above_small_per_atom" in lj and "rss_above_small_per_atom" not in sph
+    assert lj["efficiency"] == 1.0 and "efficiency" not in grains  # no 1 x 1 run of it
+    assert "rss_above_small_per_atom" in lj and "rss_above_small_per_atom" not in grains
 
 
 @pytest.mark.parametrize("args, words", [
     (["--lammps", "/no/such/lmp"], ["--lammps /no/such/lmp: no such file"]),
     (["--pysph", "/no/such/python"], ["--pysph /no/such/python: no such file"]),
     (["--repeats", "0"], ["--repeats 0", ">= 1"]),
-    (["--only", "lj,nothing"], ["--only lj,nothing: 'nothing' matches no case", "lj in.lj 2048 1x1"]),
+    (["--only", "lj,nothing"],
+     ["--only lj,nothing: 'nothing' matches no case", "lj in.lj 2048 1x1"]),
     (["--only", ","], ["matches no case"]),
 ])
 def test_bench_bad_options_stop_with_a_message(capsys, args, words):
@@ -128,7 +129,8 @@ def test_pysph_time_is_per_particle_and_force_evaluation(tmp_path):
     python.write_text("#!/bin/sh\ncat <<'END'\nSetup took: 9.5 secs\n---\nNo of particles:\n"
                       "  fluid: 100\n  boundary: 40\n  obstacle: 10\n  Total: 150\n---\n"
                       "Run took: 2.1 secs\nEND\nmkdir -p pysph\n"
-                      "echo '0,0,Integrator.initial_acceleration,1,0.35' > pysph/profile_info.csv\n")
+                      "echo '0,0,Integrator.initial_acceleration,1,0.35' "
+                      "> pysph/profile_info.csv\n")
     python.chmod(0o755)
     rec = run_pysph(python, 0.05, 3, 1, tmp_path)
     assert (rec["natoms"], rec["fluid"], rec["evaluations"], rec["setup"]) == (150, 100, 6, 9.5)
