@@ -24,7 +24,8 @@ test: setup
 readme:
 	$(PY) scripts/update_readme.py
 
-# benchmark table (and bench.json); LAMMPS alongside when .venv-bench has it
+# benchmark table (and bench.json); LAMMPS and PySPH alongside when .venv-bench and
+# .venv-pysph have them (python -m dd_sph.bench --help: --repeats, --only, --save)
 bench: setup
 	$(PY) -m dd_sph.bench --json bench.json
 
