@@ -134,7 +134,7 @@ def _mpiexec():
 
 
 def run_case(job, overrides, steps, ranks, threads, env_extra=None):
-    """One dd_sph run in a fresh process; returns the worker's record and the wall time."""
+    """One dd_sph run in a fresh process; returns the worker's record."""
     spec = json.dumps({"job": str(job), "overrides": overrides, "steps": steps,
                        "threads": threads})
     cmd = [sys.executable, "-m", "dd_sph.bench", "--worker", spec]
@@ -142,14 +142,12 @@ def run_case(job, overrides, steps, ranks, threads, env_extra=None):
         cmd = [_mpiexec(), "-n", str(ranks), "--bind-to", "none"] + cmd
     env = _env(threads)
     env.update(env_extra or {})
-    t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
-    wall = time.perf_counter() - t0
     line = next((ln for ln in r.stdout.splitlines() if ln.startswith("BENCH ")), None)
     if r.returncode != 0 or line is None:
         raise RuntimeError(f"benchmark run failed (exit {r.returncode}: {' '.join(cmd[-4:])}):\n"
                            f"{r.stdout[-1000:]}{r.stderr[-2000:]}")
-    return json.loads(line[6:]), wall
+    return json.loads(line[6:])
 
 
 # ---------------------------------------------------------------------------- LAMMPS
@@ -180,12 +178,11 @@ run             $n
 """
 
 
-def _find(given, option, env, names):
+def _find(given, option, env, names, where):
     """The program ``given`` (which must exist), else the first of ``$env`` and ``names``."""
     if given:
         if not Path(given).is_file():
-            raise UserError(f"{option} {given}: no such file (omit it to look in ${env} "
-                            f"and {', '.join(map(str, names))})")
+            raise UserError(f"{option} {given}: no such file (omit it to look in {where})")
         return Path(given)
     for name in (os.environ.get(env), *names):
         if name and Path(name).is_file():
@@ -195,7 +192,8 @@ def _find(given, option, env, names):
 
 def find_lammps(given=None):
     return _find(given, "--lammps", "DD_SPH_LMP",
-                 [shutil.which("lmp") or "lmp", ROOT / ".venv-bench" / "bin" / "lmp"])
+                 [shutil.which("lmp"), ROOT / ".venv-bench" / "bin" / "lmp"],
+                 "$DD_SPH_LMP, on the PATH and in .venv-bench/bin")
 
 
 def lammps_packages(lmp):
@@ -244,7 +242,8 @@ def run_lammps(lmp, cells, steps, ranks, threads, check, folder, grid=None, suff
 
 # ---------------------------------------------------------------------------- PySPH
 def find_pysph(given=None):
-    return _find(given, "--pysph", "DD_SPH_PYSPH", [ROOT / ".venv-pysph" / "bin" / "python"])
+    return _find(given, "--pysph", "DD_SPH_PYSPH", [ROOT / ".venv-pysph" / "bin" / "python"],
+                 "$DD_SPH_PYSPH and .venv-pysph/bin/python")
 
 
 def run_pysph(python, dx, steps, threads, folder):
@@ -283,7 +282,7 @@ class Case(NamedTuple):
 
 
 def _dd(job, sets, steps, ranks, threads):
-    return _rates(run_case(job, sets, steps, ranks, threads)[0])
+    return _rates(run_case(job, sets, steps, ranks, threads))
 
 
 def cases(tiny, lmp, pysph, folder):
