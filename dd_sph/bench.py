@@ -8,8 +8,8 @@ Prints one table and writes it as JSON. The cases:
   grids [2, 1, 1] (slabs) and [1, 2, 1]; each as ``in.lj`` is published (``neigh_modify
   every 20 check no``: ``neighbor.every = 20``, ``neighbor.check = false``) and as ``in.lj
   check`` (``every 1 check yes``, dd_sph's default); and a 1 000 188-atom memory run;
-* the SPH dam break (h = 2 dx), the same at PySPH's neighbour count (h = 2.6 dx) and the
-  granular column, on 1 and 2 ranks;
+* the SPH dam break (h = 2 dx) and the same at PySPH's neighbour count (h = 2.6 dx) on
+  1 x 1, 1 x 2 and 2 x 1, the granular column on 1 x 1 and 2 x 1;
 * with PySPH, its example ``dam_break_3d`` (143 051 particles) against dd_sph's dam break at
   about the same particle and neighbour counts (h = 2.6 dx, 28 layers deep: 141 008), on
   1 thread and on 2 threads (PySPH with OpenMP);
@@ -315,8 +315,11 @@ def cases(tiny, lmp, pysph, folder):
               ("granular column", JOBS / "granular_column.toml", ["run.time=0.0"],
                200 if tiny else 5000)]
     for name, job, sets, steps in others:
-        for ranks in (1, 2):
-            out.append(Case(name, ranks, 1, partial(_dd, job, sets, steps, ranks, 1), []))
+        # SPH also on 2 threads (its passes are threaded); a grain has too few pairs
+        layouts = [(1, 1), (2, 1)] if name.startswith("granular") else [(1, 1), (1, 2), (2, 1)]
+        for ranks, threads in layouts:
+            out.append(Case(name, ranks, threads, partial(_dd, job, sets, steps, ranks, threads),
+                            []))
     if pysph:
         dx, pysph_steps, sets, steps = PYSPH[tiny]
         for threads in (1, 2):

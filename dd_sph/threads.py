@@ -40,15 +40,15 @@ class ChunkBuffers:
             self.fbuf = np.empty((nchunks, len(p.f), 3))
         return bounds, self.fbuf
 
-    def buffer(self, key, nchunks, shape):
-        """A C-contiguous ``(nchunks, *shape)`` array for the chunks of the pair loop
-        ``key`` (an empty one for a single chunk, which writes its output directly): a view
-        of a store that only grows, so the ghosts' count changing at every list build
-        allocates nothing once the store holds the largest."""
+    def buffer(self, key, nchunks, out):
+        """The per-chunk buffers of the output ``out`` of the pair loop ``key``: a
+        C-contiguous ``(nchunks, *out.shape)`` array, a view of a store that only grows (so
+        the ghosts' count changing at every list build allocates nothing once the store
+        holds the largest); for one chunk, ``out`` itself as ``(1, *out.shape)``."""
         if nchunks == 1:
-            return np.empty((1, 0) + tuple(shape[1:]))
-        size = nchunks * int(np.prod(shape))
+            return out.reshape((1,) + out.shape)
+        size = nchunks * out.size
         store = self._stores.get(key)
         if store is None or len(store) < size:
             store = self._stores[key] = np.empty(int(size * 1.25) + 1)
-        return store[:size].reshape((nchunks,) + tuple(shape))
+        return store[:size].reshape((nchunks,) + out.shape)

@@ -79,12 +79,13 @@ class Pairs(tuple):
     ``bounds`` the pair loops run in."""
 
 
-def chunked(bounds, *shapes):
-    """``bounds`` and a buffer per output of a threaded pair loop, each (chunks, *shape)
-    (:mod:`dd_sph.kernels.chunks`; empty for one chunk, as the SPH stage passes them)."""
+def chunked(bounds, *outputs):
+    """``bounds`` and the per-chunk buffers of each output of a threaded pair loop, each
+    (chunks, *output.shape) (:mod:`dd_sph.kernels.chunks`; for one chunk the output itself,
+    as the SPH stage passes them)."""
     nc = len(bounds) - 1
-    return (bounds, *(np.empty((nc,) + s) if nc > 1 else np.empty((1, 0) + s[1:])
-                      for s in shapes))
+    return (bounds, *(np.empty((nc,) + a.shape) if nc > 1 else a.reshape((1,) + a.shape)
+                      for a in outputs))
 
 
 def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None, chunks=1):
@@ -104,7 +105,7 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     bounds = row_chunks(first_m, n, chunks)
     sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
                 rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
-                *chunked(bounds, (n,), (n,)))
+                *chunked(bounds, rho, drho))
     pairs = Pairs((near, near_first, near_end, grad, lap))
     pairs.bounds = bounds
     if v is not None:
@@ -125,7 +126,7 @@ def near_pairs(pairs, n):
 def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
     A, L = np.empty((len(x), 6)), np.empty((len(x), 9))
-    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A.shape))
+    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
     sph_correction_inverse(A, fixed, len(x), L)
     return L
 
@@ -177,7 +178,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     for muller in (True, False):
         sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
                    len(x), *pairs, h, 0.7, False, np.zeros(3), muller, 0.3, 10.0, False,
-                   np.zeros((1, 9)), f, *NO_DELTA, *chunked(pairs.bounds, f.shape, (1,)))
+                   np.zeros((1, 9)), f, *NO_DELTA, *chunked(pairs.bounds, f, NO_DELTA[2]))
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
     # and the pressure part pushes a compressed pair apart, the viscous part drags them together
@@ -189,13 +190,13 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
                np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, False, np.zeros(3), False, 0.0, 1.0,
-               False, np.zeros((1, 9)), f2, *NO_DELTA, *chunked(pairs2.bounds, f2.shape, (1,)))
+               False, np.zeros((1, 9)), f2, *NO_DELTA, *chunked(pairs2.bounds, f2, NO_DELTA[2]))
     assert f2[0, 0] < 0 < f2[1, 0]
     v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
     sph_forces(x2, v2, v2, one, one, 0 * one,
                *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0, False,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA,
-               *chunked(pairs2.bounds, f2.shape, (1,)))
+               *chunked(pairs2.bounds, f2, NO_DELTA[2]))
     assert f2[0, 0] < 0 < f2[1, 0]
 
 
@@ -321,7 +322,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
-               alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.bounds, f.shape, (1,)))
+               alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.bounds, f, NO_DELTA[2]))
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
@@ -345,15 +346,15 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
         A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 9)), np.empty((len(x), 3)), np.empty((len(x), 3))
-        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A.shape))
+        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
         sph_correction_inverse(A, fixed, len(x), L)
         sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:4], G,
-                                  *chunked(pairs.bounds, G.shape))
+                                  *chunked(pairs.bounds, G))
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
         sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,
                    np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion, False,
-                   *chunked(pairs.bounds, f.shape, diffusion.shape))
+                   *chunked(pairs.bounds, f, diffusion))
         drho = cont + diffusion
         d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)
         listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))

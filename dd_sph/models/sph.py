@@ -165,9 +165,9 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
         if continuity:
             drho[i] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(rho, rbuf, chunk, nchunks)
-        rates = chunk_target(drho, dbuf, chunk, nchunks) if continuity else drho
-        m = first[bounds[chunk]]
+        out = chunk_target(rbuf, chunk, nchunks)
+        rates = chunk_target(dbuf, chunk, nchunks if continuity else 1)  # (else unused)
+        m = np.int64(first[bounds[chunk]])
         for i in range(bounds[chunk], bounds[chunk + 1]):
             near_first[i] = m
             xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
@@ -262,7 +262,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
         for m in range(6):
             A[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(A, buf, chunk, nchunks)
+        out = chunk_target(buf, chunk, nchunks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             vi = vol[i]
@@ -310,7 +310,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, g
         for m in range(3):
             G[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(G, buf, chunk, nchunks)
+        out = chunk_target(buf, chunk, nchunks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
             g0 = g1 = g2 = 0.0
@@ -412,8 +412,8 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
         if dcoef > 0.0:
             ddelta[i] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(f, fbuf, chunk, nchunks)
-        dout = chunk_target(ddelta, dbuf, chunk, nchunks) if dcoef > 0.0 else ddelta
+        out = chunk_target(fbuf, chunk, nchunks)
+        dout = chunk_target(dbuf, chunk, nchunks if dcoef > 0.0 else 1)  # (else unused)
         l0 = l1 = l2 = l4 = l5 = l8 = 0.0
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -890,8 +890,8 @@ class SPH(Model):
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
         sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
                     self._rho_start, rho_sum, *pairs[:3], self._grad, lap, self.continuity,
-                    p.drho[:nt], bounds, buffer("rho", nchunks, (nt,)),
-                    buffer("drho", nchunks if self.continuity else 1, (nt,)))
+                    p.drho[:nt], bounds, buffer("rho", nchunks, rho_sum),
+                    buffer("drho", nchunks, p.drho[:nt]))
         if self.continuity:
             self._advance_density(p, ghosts, rho_sum, t, dt)
         else:
@@ -903,7 +903,7 @@ class SPH(Model):
             S = self._S[:nt]
             sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, self._mixed, self._mixed_first,
                           self.h, self.wendland, S, self._wall_bounds,
-                          buffer("S", nchunks, S.shape))
+                          buffer("S", nchunks, S))
             ghosts.reverse((S,))
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
                            self.clamp, self.pb, p.p, p.rho, p.vw)
@@ -911,12 +911,12 @@ class SPH(Model):
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct or self.delta > 0.0:
             A = self._A[:nt]
-            sph_correction_sums(p.x, self._vol, n, *pairs, A, bounds, buffer("A", nchunks, A.shape))
+            sph_correction_sums(p.x, self._vol, n, *pairs, A, bounds, buffer("A", nchunks, A))
             sums = (A,)
             if self.delta > 0.0:
                 G = self._G[:nt]
                 sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, bounds,
-                                          buffer("G", nchunks, G.shape))
+                                          buffer("G", nchunks, G))
                 sums = (A, G)
             ghosts.reverse(sums)
             sph_correction_inverse(A, p.fixed, n, p.L)
@@ -929,8 +929,8 @@ class SPH(Model):
                    self._q, vvol, p.fixed, n, *pairs, lap, self.h, self.mu_pairs, self.morris,
                    gravity, self.muller, self.alpha, self.c, self.correct, p.L, p.f[:nt],
                    self.delta, p.grad_rho, p.ddelta[:nt], self.adami, bounds,
-                   buffer("f", nchunks, (nt, 3)),
-                   buffer("ddelta", nchunks if self.delta > 0.0 else 1, (nt,)))
+                   buffer("f", nchunks, p.f[:nt]),
+                   buffer("ddelta", nchunks, p.ddelta[:nt]))
         ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})
