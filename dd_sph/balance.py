@@ -1,12 +1,18 @@
 """Load balancing: cut planes that follow the work (LAMMPS ``fix balance ... shift xyz``).
 
 At a neighbour-list rebuild, before migration, the work of every brick under the current
-cuts is counted from the particles' positions: each particle carries the weight ``w_r``
-of the rank holding it, 1 (``balance.mode = "count"``) or that rank's force time since
-the last rebuild over its particle count (``"time"``, LAMMPS' ``weight time``). The
-imbalance is the largest brick's work over the mean,
+cuts is counted from the particles' positions: each particle carries a weight, 1
+(``balance.mode = "count"``), its rank's force time since the last rebuild over the rank's
+particle count (``"time"``, LAMMPS' ``weight time``), or that time shared out over the
+rank's particles in proportion to one plus their pairs in the last list (``"cost"``,
+LAMMPS' ``weight time`` with ``weight neigh``),
 
-    I = max_b W_b / (W / P),   W_b = sum_r w_r #{x of rank r in brick b}.
+    w_i = T_r (1 + n_i) / sum_{k of rank r} (1 + n_k),
+
+so that a wall particle, whose pairs with other walls the SPH passes never visit, weighs
+less than a fluid one. The imbalance is the largest brick's work over the mean,
+
+    I = max_b W_b / (W / P),   W_b = sum_{i in brick b} w_i.
 
 When ``I`` exceeds ``balance.threshold`` (or at every ``balance.every``-th rebuild) the
 planes move:
@@ -50,24 +56,32 @@ class Balancer:
         self.count = 0  # rebalances done
         self.imbalance = 1.0  # of the last rebuild, before any rebalance there
 
-    def rebalance(self, x, force_time, build):
+    def rebalance(self, x, force_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
-        positions, ``force_time`` its force computation since the last rebuild. Each
-        particle weighs 1, or with ``time`` its rank's force time over its count; while
-        no rank has timed a force computation (set-up) counts stand in, except at a
+        positions, ``force_time`` its force computation since the last rebuild, ``pairs``
+        (with ``cost``) the pairs in each one's row of the last list. Each particle weighs
+        1, or with ``time`` its rank's force time over its count, or with ``cost`` that
+        time shared out by 1 + pairs; while no rank has timed a force computation (set-up)
+        counts stand in (with ``cost``, 1 + pairs, where there is a list), except at a
         restart's replayed build, which keeps the time-balanced cuts of its checkpoint.
         Collective; returns whether the cuts moved."""
         restored, self.restored = self.restored, False
         w = 1.0
-        if self.mode == "time":
-            if self.comm.sum(force_time) > 0.0:
+        if self.mode in ("time", "cost"):
+            timed = self.comm.sum(force_time) > 0.0
+            share = 1.0 + pairs if pairs is not None else None
+            if self.mode == "cost" and share is not None and (timed or not restored):
+                w = share * (force_time / share.sum() if timed else 1.0)
+            elif timed:
                 w = force_time / max(len(x), 1)
             elif restored:
                 return False
         bricks = self.bricks
-        total = self.comm.sum(w * len(x))
-        counts = np.bincount(bricks.owner(x), minlength=bricks.nranks).astype(np.float64)
-        work = self.comm.sum_array(w * counts)
+        total = self.comm.sum(float(np.sum(w)) if np.ndim(w) else w * len(x))
+        owners = bricks.owner(x)
+        counts = (np.bincount(owners, weights=w, minlength=bricks.nranks) if np.ndim(w)
+                  else w * np.bincount(owners, minlength=bricks.nranks).astype(np.float64))
+        work = self.comm.sum_array(counts)
         self.imbalance = float(work.max() * len(work) / total) if total > 0 else 1.0
         due = self.imbalance > self.threshold or (self.every and build % self.every == 0)
         if not due or total <= 0:
@@ -76,11 +90,13 @@ class Balancer:
         if len(split) == 1:
             d = split[0]
             cuts = bricks.cuts[d]
-            bricks.cuts[d] = balanced_bounds(self.comm, np.sort(x[:, d]), w, total, cuts[0],
+            order = np.argsort(x[:, d], kind="stable")
+            bricks.cuts[d] = balanced_bounds(self.comm, x[order, d],
+                                             w[order] if np.ndim(w) else w, total, cuts[0],
                                              cuts[-1], self.min_width, bricks.grid[d])
         else:
             lo, hi = [c[0] for c in bricks.cuts], [c[-1] for c in bricks.cuts]
-            work = self.comm.sum_array(w * work_histogram(x, lo, hi, bricks.grid))
+            work = self.comm.sum_array(work_histogram(x, lo, hi, bricks.grid, w))
             planes = climbed_planes(work, bricks.grid)
             for d in split:
                 edges = lo[d] + (hi[d] - lo[d]) * np.asarray(planes[d]) / work.shape[d]
@@ -90,21 +106,26 @@ class Balancer:
         return True
 
 
-def _counts_below(xs, cuts):
-    """``#{x < c}`` for each cut, of the sorted ``xs``."""
-    return np.searchsorted(xs, cuts, side="left").astype(np.float64)
+def _work_below(xs, w, cuts):
+    """The work ``W(x < c)`` for each cut, of the sorted ``xs`` weighing ``w`` each (a
+    number, or one weight per x in the same order)."""
+    k = np.searchsorted(xs, cuts, side="left")
+    if np.ndim(w):
+        return np.concatenate([[0.0], np.cumsum(w)])[k]
+    return w * k.astype(np.float64)
 
 
 def balanced_bounds(comm, xs, w, total, lo, hi, min_width, parts):
     """Planes ``lo = b_0 < ... < b_P = hi`` (P = ``parts``) cutting the work ``total``
     into equal shares along one dimension, each layer at least ``min_width`` wide.
-    ``xs``: this rank's sorted coordinates along it, each of weight ``w``. Collective."""
+    ``xs``: this rank's sorted coordinates along it, of weight ``w`` (a number, or one
+    per coordinate). Collective."""
     target = total * np.arange(1, parts) / parts
     a = np.full(parts - 1, float(lo))  # invariant: W(< a) < target <= W(< b)
     b = np.full(parts - 1, float(hi))
     for _ in range(BISECTIONS):
         m = 0.5 * (a + b)
-        low = comm.sum_array(w * _counts_below(xs, m)) < target
+        low = comm.sum_array(_work_below(xs, w, m)) < target
         a = np.where(low, m, a)
         b = np.where(low, b, m)
     # the gap around each cut, between the last particle before b and the first from b
@@ -116,17 +137,21 @@ def balanced_bounds(comm, xs, w, total, lo, hi, min_width, parts):
     return widened(np.concatenate([[lo], cuts, [hi]]), min_width)
 
 
-def work_histogram(x, lo, hi, grid):
-    """This rank's particle counts in the bins of the cut dimensions: ``n`` equal bins
-    along each (``n^k <= HISTOGRAM_BINS`` for k cut dimensions), one along the others;
-    a particle beyond a face (a wall) counts in the bin at that face."""
+def work_histogram(x, lo, hi, grid, w=1.0):
+    """This rank's work in the bins of the cut dimensions: ``n`` equal bins along each
+    (``n^k <= HISTOGRAM_BINS`` for k cut dimensions), one along the others, each particle
+    weighing ``w`` (a number or one weight per particle); a particle beyond a face (a
+    wall) counts in the bin at that face."""
     split = [d for d in range(3) if grid[d] > 1]
     n = int(round(HISTOGRAM_BINS ** (1.0 / len(split))))
     shape = tuple(n if d in split else 1 for d in range(3))
     index = [np.clip(((x[:, d] - lo[d]) * (shape[d] / (hi[d] - lo[d]))).astype(np.int64), 0,
                      shape[d] - 1) for d in range(3)]
     flat = np.ravel_multi_index(tuple(index), shape)
-    return np.bincount(flat, minlength=int(np.prod(shape))).astype(np.float64).reshape(shape)
+    size = int(np.prod(shape))
+    if np.ndim(w):
+        return np.bincount(flat, weights=w, minlength=size).reshape(shape)
+    return w * np.bincount(flat, minlength=size).astype(np.float64).reshape(shape)
 
 
 def climbed_planes(work, grid):

@@ -119,8 +119,10 @@ class Simulation:
         hops = 1
         if self.balancer is not None:
             with self.timers.section("comm"):
+                pairs = (self.model.pair_counts(p.n_local, nl.first)
+                         if nl.first is not None and self.balancer.mode == "cost" else None)
                 if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
-                                           self.builds_total):
+                                           self.builds_total, pairs):
                     hops = self.decomposition.max_hops  # owners may be several away
         self._force_time = 0.0
         with self.timers.section("comm"):

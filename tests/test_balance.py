@@ -160,6 +160,56 @@ def test_time_weighted_cuts_follow_the_force_times_not_the_counts(tmp_path, nran
     assert untimed["bounds"] == pytest.approx(by_count, rel=0, abs=1e-14)
 
 
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_path, nranks):
+    """``cost``: each particle weighs its rank's force time times (1 + its pairs) over the
+    rank's sum of (1 + pairs), against ``cumulative_cuts`` of those weights (numpy only);
+    particles with no pairs (walls among walls) weigh little, so the cuts differ from the
+    time-weighted ones; before any time is measured the weights are 1 + pairs."""
+    from mpirun import run_parallel
+
+    case = THREE if nranks == 3 else TWO
+    rng = np.random.default_rng(7)
+    pairs = [np.where(rng.random(len(x)) < 0.3, 0, rng.integers(20, 60, len(x))).tolist()
+             for x in case["x"]]
+    cases = [{**case, "mode": "cost", "pairs": pairs},
+             {**case, "mode": "cost", "pairs": pairs, "force_time": [0.0] * nranks},
+             {**case, "mode": "time"}]
+    job = tmp_path / "cases.json"
+    job.write_text(json.dumps(cases))
+    r = run_parallel("bal_time_weights.py", [job], nranks, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    cost, untimed, timed = json.loads(r.stdout.split("RESULT", 1)[1])
+    xs = np.concatenate(case["x"])
+    share = [1.0 + np.array(n, float) for n in pairs]
+    w = np.concatenate([t * s / s.sum() for s, t in zip(share, case["force_time"])])
+    lo, hi = case["box"]
+    want = cumulative_cuts(xs, w, nranks, lo, hi)
+    assert cost["moved"] and cost["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
+    assert cost["bounds"] != pytest.approx(timed["bounds"], rel=0, abs=1e-6)
+    # the imbalance of the old bounds (equal slabs hold each rank's particles): T_r / mean
+    assert cost["imbalance"] == pytest.approx(max(case["force_time"]) * nranks
+                                              / sum(case["force_time"]), rel=1e-12)
+    want = cumulative_cuts(xs, np.concatenate(share), nranks, lo, hi)
+    assert untimed["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
+
+
+def test_weighted_work_histogram_sums_each_particles_weight_into_its_bin():
+    from dd_sph.balance import work_histogram
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 1.0, (2000, 3))
+    w = rng.uniform(0.0, 5.0, len(x))
+    got = work_histogram(x, [0.0] * 3, [1.0] * 3, (2, 2, 1), w)
+    n = got.shape[0]
+    i, j = (x[:, 0] * n).astype(int), (x[:, 1] * n).astype(int)
+    want = np.zeros((n, n, 1))
+    np.add.at(want, (i, j, 0), w)
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(work_histogram(x, [0.0] * 3, [1.0] * 3, (2, 2, 1), 2.5),
+                          2.5 * work_histogram(x, [0.0] * 3, [1.0] * 3, (2, 2, 1)))
+
+
 def run_recorded(tmp_path, cfg, nranks, steps):
     """``run`` through run_and_dump.py record-cuts: also the x and bounds of every rebuild."""
     from mpirun import run_parallel
@@ -276,8 +326,9 @@ def test_dam_break_on_2x2x1_bricks_stays_balanced_with_cuts_along_x_and_y(tmp_pa
     # not the same to round-off however it is cut: tests/test_grids.py compares 150 steps)
 
 
-def test_time_weights_balance_and_keep_the_id_set(tmp_path):
-    got = run(tmp_path, {**DAM, "balance": {"mode": "time", "threshold": 1.05}}, 2, 200)
+@pytest.mark.parametrize("mode", ["time", "cost"])
+def test_time_weights_balance_and_keep_the_id_set(tmp_path, mode):
+    got = run(tmp_path, {**DAM, "balance": {"mode": mode, "threshold": 1.05}}, 2, 200)
     assert got["rebalances"] >= 1  # at set-up by count, then by the measured force time
     assert np.array_equal(np.sort(got["id"]), np.arange(got["natoms"]))
 

@@ -204,6 +204,12 @@ class Model:
         """After every list build, with the new half list (in CSR: the neighbours of
         local ``i`` are ``nbr[first[i]:first[i + 1]]``)."""
 
+    def pair_counts(self, n, first):
+        """The pairs in each of the ``n`` locals' rows of the lists the force computation
+        walks, from the last build (``balance.mode = "cost"``): the half list's rows
+        (``first``, its CSR offsets)."""
+        return np.diff(first[:n + 1]).astype(np.float64)
+
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """Forces ``p.f`` on the locals at time ``t``; returns a :class:`ForceResult`.
         ``ghosts.forward(fields)`` refreshes the ghosts' fields, ``ghosts.reverse(arrays)``

@@ -875,6 +875,11 @@ class SPH(Model):
         if self.adami:
             self._wall_bounds = row_chunks(self._mixed_first, n, nchunks)
 
+    def pair_counts(self, n, first):
+        """The rows of this law's list (:meth:`rebuilt`: without the pairs of two fixed
+        particles, so a wall deep in the wall layers weighs nothing but itself)."""
+        return np.diff(self._first[:n + 1]).astype(np.float64)
+
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
         ``first`` are the Verlet list it was made from). Each local-ghost pair is in the

@@ -2,7 +2,7 @@
 
 usage: bal_time_weights.py CASES.json
 CASES: a list of {"mode", "box": [lo, hi], "bounds", "min_width", "x": [per rank],
-"force_time": [per rank]}. Prints on rank 0 one JSON line: per case the bounds after
+"force_time": [per rank]} and for ``cost`` "pairs": [per rank]. Prints on rank 0 one JSON line: per case the bounds after
 the call, whether they moved, and the imbalance the Balancer measured before moving them.
 """
 import json
@@ -27,7 +27,8 @@ for case in json.load(open(sys.argv[1])):
     bal = Balancer(cfg, comm, slabs, case["min_width"])
     x = np.zeros((len(case["x"][comm.rank]), 3))
     x[:, 0] = case["x"][comm.rank]
-    moved = bal.rebalance(x, float(case["force_time"][comm.rank]), 1)
+    pairs = np.array(case["pairs"][comm.rank], dtype=np.float64) if "pairs" in case else None
+    moved = bal.rebalance(x, float(case["force_time"][comm.rank]), 1, pairs)
     out.append({"bounds": slabs.cuts[0].tolist(), "moved": bool(moved),
                 "imbalance": bal.imbalance})
 if comm.rank == 0:
