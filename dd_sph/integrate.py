@@ -2,12 +2,12 @@
 
 Velocity Verlet (Swope et al. 1982), split around the force computation:
 
-    v(t + dt/2) = v(t) + dt/2 F(t)/m ;  x(t + dt) = x(t) + dt v(t + dt/2)   (half_kick, drift)
+    v(t + dt/2) = v(t) + dt/2 F(t)/m ;  x(t + dt) = x(t) + dt v(t + dt/2)   (verlet_first_half)
     v(t + dt)   = v(t + dt/2) + dt/2 F(t + dt)/m                             (half_kick)
 
 is exact to second order only for forces of the positions alone (Allen & Tildesley
 2017, sec. 3.2). A dashpot needs v(t + dt) to compute F(t + dt), so granular steps
-give the forces the predicted velocity (predict_velocity)
+give the forces the predicted velocity (verlet_first_half with ``predict``)
 
     vt(t + dt)  = v(t + dt/2) + dt/2 F(t)/m = v(t) + dt F(t)/m,
 
@@ -16,37 +16,63 @@ which the last half-kick multiplies by dt/2: the step stays O(dt^3) locally and 
 scheme second order overall. Plain velocity Verlet hands the dashpots the half-step
 velocity v(t + dt/2), which is O(dt) off, and is first order in the damping;
 tests/test_granular.py measures the error of both against the analytic collisions.
+
+The first half updates each particle's v, x (and vt) in one pass; every component is
+the same arithmetic as in three separate loops, so the results are the same to the bit.
 """
 import math
 
 import numpy as np
 from numba import njit, prange
 
+from .kernels.loops import pick, serial_and_threaded
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def half_kick(v, f, mass, n, dt):
-    """``v += dt/2 * f / m`` for the first ``n`` particles."""
+
+def _first_half(x, v, vt, f, mass, n, dt, predict):
+    for i in prange(n):
+        s = 0.5 * dt / mass[i]
+        for d in range(3):
+            v[i, d] += s * f[i, d]
+            x[i, d] += dt * v[i, d]
+            if predict:
+                vt[i, d] = v[i, d] + s * f[i, d]
+
+
+def _kick(v, f, mass, n, dt):
     for i in prange(n):
         s = 0.5 * dt / mass[i]
         for d in range(3):
             v[i, d] += s * f[i, d]
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def predict_velocity(vt, v, f, mass, n, dt):
-    """``vt = v + dt/2 * f / m`` for the first ``n`` particles (after the first half-kick)."""
+def _euler(x, v, f, mass, fixed, n, dt):
     for i in prange(n):
-        s = 0.5 * dt / mass[i]
+        if fixed[i]:
+            continue
+        s = dt / mass[i]
         for d in range(3):
-            vt[i, d] = v[i, d] + s * f[i, d]
-
-
-@njit(parallel=True, cache=True, error_model="numpy")
-def drift(x, v, n, dt):
-    """``x += dt * v`` for the first ``n`` particles."""
-    for i in prange(n):
-        for d in range(3):
+            v[i, d] += s * f[i, d]
             x[i, d] += dt * v[i, d]
+
+
+_FIRST_HALF, _KICK, _EULER = (serial_and_threaded(k) for k in (_first_half, _kick, _euler))
+
+
+def verlet_first_half(x, v, vt, f, mass, n, dt, predict):
+    """The first half of a velocity Verlet step for the first ``n`` particles, in one
+    pass: ``v += dt/2 f / m`` (half-kick), ``x += dt v`` (drift) and, with ``predict``,
+    ``vt = v + dt/2 f / m`` (the predicted velocity; ``vt`` is not touched without it)."""
+    pick(_FIRST_HALF, n)(x, v, vt, f, mass, n, dt, predict)
+
+
+def half_kick(v, f, mass, n, dt):
+    """``v += dt/2 * f / m`` for the first ``n`` particles."""
+    pick(_KICK, n)(v, f, mass, n, dt)
+
+
+def euler_step(x, v, f, mass, fixed, n, dt):
+    """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles."""
+    pick(_EULER, n)(x, v, f, mass, fixed, n, dt)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -104,15 +130,3 @@ class BussiThermostat:
                   + 2.0 * r1 * math.sqrt(c * (1.0 - c) * kt / (ndof * ke)))
         sign = -1.0 if r1 + math.sqrt(c * ndof * ke / ((1.0 - c) * kt)) < 0.0 else 1.0
         return sign * math.sqrt(alpha2)
-
-
-@njit(parallel=True, cache=True, error_model="numpy")
-def euler_step(x, v, f, mass, fixed, n, dt):
-    """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles."""
-    for i in prange(n):
-        if fixed[i]:
-            continue
-        s = dt / mass[i]
-        for d in range(3):
-            v[i, d] += s * f[i, d]
-            x[i, d] += dt * v[i, d]

@@ -11,7 +11,7 @@ it ends on it. The kernels and the equations are in :mod:`dd_sph.integrate`.
 """
 import json
 
-from .integrate import drift, euler_step, half_kick, kinetic_energy, predict_velocity
+from .integrate import euler_step, half_kick, kinetic_energy, verlet_first_half
 
 
 class VelocityVerlet:
@@ -30,10 +30,8 @@ class VelocityVerlet:
         self.ndof = ndof
 
     def initial(self, p, dt):
-        half_kick(p.v, p.f, p.mass, p.n_local, dt)
-        drift(p.x, p.v, p.n_local, dt)
-        if self.predict:
-            predict_velocity(p.vt, p.v, p.f, p.mass, p.n_local, dt)
+        verlet_first_half(p.x, p.v, p.vt if self.predict else p.v, p.f, p.mass, p.n_local,
+                          dt, self.predict)
 
     def final(self, p, dt):
         half_kick(p.v, p.f, p.mass, p.n_local, dt)
