@@ -1,16 +1,22 @@
 """The faults a step can meet, found where they happen and reported on every rank.
 
-Every step makes one MAX reduction of four numbers: the largest displacement since the
-list build (for the rebuild decision), the id of a particle with a non-finite force
-(from the last force computation), the id of one with a non-finite position, and
-whether a particle escaped (left the box, crossed a wall, entered an obstacle, as the
-model says). A fault raises a :class:`UserError` naming the particle and the step on
-every rank at once, so the run ends in order instead of one rank hanging.
+Every step makes one pass over the locals (:func:`dd_sph.kernels.verlet.step_scan`) and
+one MAX reduction of four numbers: the largest displacement since the list build (for
+the rebuild decision), the id of a particle with a non-finite force (from the last force
+computation), the id of one with a non-finite position, and whether a particle escaped
+(left the box, crossed a wall, entered an obstacle, as the model says). A fault raises a
+:class:`UserError` naming the particle and the step on every rank at once, so the run
+ends in order instead of one rank hanging.
+
+A particle that escapes moves at least as far as it was from the interior's faces at
+the last list build: until the displacement shows a local that far
+(``Model.escape_margin``, the nearest one's distance), the model is not asked. A model
+with escapes of its own (SPH's obstacles) is asked at every step.
 """
 import numpy as np
 
 from .errors import UserError
-from .kernels.verlet import first_nonfinite
+from .kernels.verlet import first_nonfinite, step_scan
 
 BLEW_UP = "(the run blew up: reduce integrator.dt or check for overlapping particles)"
 
@@ -39,15 +45,22 @@ def check_escape(sim, local=None):
 
 
 def step_reduction(sim):
-    """The step's one MAX reduction (the module's four numbers); raises on a fault,
-    else returns the largest squared displacement since the build over ranks."""
+    """The step's one MAX reduction (the module's four numbers; none on one rank); raises
+    on a fault, else returns the largest squared displacement since the build over ranks."""
     p, n = sim.p, sim.p.n_local
-    k = first_nonfinite(p.x, n)
-    escaped = sim.model.escaped(p, n, sim.interior) if k < 0 else None
-    local = np.array([sim.neighbors.displacement2(p) if k < 0 else np.inf, sim.bad_force,
-                      float(p.id[k]) if k >= 0 else -1.0, 1.0 if escaped else 0.0])
-    with sim.timers.section("comm"):
-        d2, bad_f, bad_x, any_escaped = sim.comm.max_array(local)
+    k_f, k_x, d2 = step_scan(p.x, sim.neighbors.x_built, p.f, n)
+    escaped = None
+    if k_x >= 0:  # (a non-finite position: no displacement or escape to speak of)
+        d2 = np.inf
+    elif not sim.neighbors.within(d2, sim.escape_margin):
+        escaped = sim.model.escaped(p, n, sim.interior)
+    bad_f = float(p.id[k_f]) if k_f >= 0 else -1.0
+    bad_x = float(p.id[k_x]) if k_x >= 0 else -1.0
+    any_escaped = escaped is not None
+    if sim.comm.size > 1:
+        with sim.timers.section("comm"):
+            d2, bad_f, bad_x, any_escaped = sim.comm.max_array(
+                np.array([d2, bad_f, bad_x, float(any_escaped)]))
     raise_nonfinite(bad_f, sim.force_step, bad_x, sim.step)
     if any_escaped:
         check_escape(sim, escaped)

@@ -131,20 +131,24 @@ class Comm:
         communicator (``MPI_Cart_shift``), -1 where a wall closes the grid."""
         return self.shifts[d]
 
+    # (on one rank a reduction is its argument: no call into MPI, 3 us a step less)
     def sum(self, value):
-        return self.mpi.allreduce(value, op=MPI.SUM)
+        return value if self.size == 1 else self.mpi.allreduce(value, op=MPI.SUM)
 
     def max(self, value):
-        return self.mpi.allreduce(value, op=MPI.MAX)
+        return value if self.size == 1 else self.mpi.allreduce(value, op=MPI.MAX)
 
     def sum_array(self, a):
-        out = np.empty_like(a)
-        self.mpi.Allreduce(a, out, op=MPI.SUM)
-        return out
+        return self._reduce_array(a, MPI.SUM)
 
     def max_array(self, a):
+        return self._reduce_array(a, MPI.MAX)
+
+    def _reduce_array(self, a, op):
+        if self.size == 1:
+            return a.copy()
         out = np.empty_like(a)
-        self.mpi.Allreduce(a, out, op=MPI.MAX)
+        self.mpi.Allreduce(a, out, op=op)
         return out
 
     def first_given(self, obj):

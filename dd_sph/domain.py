@@ -44,14 +44,6 @@ class Box:
                 c[up | (c < self.lo[d])] = self.lo[d]
                 image[:, d] += k.astype(np.int32)
 
-    def outside(self, x):
-        """Indices of positions outside ``[lo, hi)`` along any non-periodic axis."""
-        bad = np.zeros(len(x), dtype=bool)
-        for d in range(3):
-            if not self.periodic[d]:
-                bad |= (x[:, d] < self.lo[d]) | (x[:, d] >= self.hi[d])
-        return np.flatnonzero(bad)
-
     def check_range(self, rng, what):
         """Refuse an interaction range that a periodic axis cannot hold twice."""
         for d in range(3):

@@ -7,12 +7,13 @@ kernels/verlet.py). Between builds the list stays valid while no particle has mo
 ``skin / 2`` (Verlet 1967); the positions at the build are kept to tell, as LAMMPS'
 ``neigh_modify every N check yes/no`` does.
 """
+import math
+
 import numpy as np
 
 from .errors import UserError
 from .kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
-from .kernels.verlet import (MAX_PAIRS, max_displacement2, single_precision_slack,
-                             verlet_list)
+from .kernels.verlet import MAX_PAIRS, single_precision_slack, verlet_list
 
 CELL_REACH = 2  # cells of half the list range: 1.7 times fewer candidate pairs than 27 full cells
 CELLS_PER_PARTICLE = 8  # at most this many cells per local particle (a sparse box: coarser)
@@ -113,13 +114,15 @@ class NeighborList:
                             "32-bit indices hold; use more ranks")
 
     # ---------------------------------------------------------------- between builds
-    def displacement2(self, p):
-        """This rank's largest squared displacement since the last build."""
-        return max_displacement2(p.x, self.x_built, p.n_local)
-
     def moved(self, d2):
         """Whether the largest squared displacement over ranks ``d2`` reaches skin/2."""
-        return np.sqrt(d2) > 0.5 * self.skin - self._slack
+        return math.sqrt(d2) > 0.5 * self.skin - self._slack
+
+    def within(self, d2, distance):
+        """Whether the largest squared displacement ``d2`` shows that no local has moved
+        ``distance`` since the build (the rounding of the float32 build positions taken
+        off, twice over)."""
+        return math.sqrt(d2) + 2.0 * self._slack < distance
 
     def due(self, moved, step):
         """Rebuild at ``step`` (LAMMPS' neigh_modify every N check yes/no)? A step that

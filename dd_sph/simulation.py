@@ -96,7 +96,8 @@ class Simulation:
         self.step, self.time, segment, self.until = made.step, made.time, 0, None
         self.timers = thermo.Timers()
         self._ready, self._thermo_due, self.result = False, True, None
-        self.bad_force, self.force_step = -1.0, 0  # a non-finite force's particle (checks.py)
+        self.force_step = 0  # the step of the last force computation (checks.py)
+        self.escape_margin = 0.0  # how far the locals can move from the build inside (checks.py)
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.callbacks = []  # (every, fn, particles): add_callback
         self.thermo_extra = []  # (Column, fn, reduce): add_thermo
@@ -134,6 +135,7 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.build(p)
         nl.build(p, lo, width, nc, self.step)
+        self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
         for hook in self.on_rebuild:
             hook(self)
@@ -154,8 +156,7 @@ class Simulation:
             self.result = self.model.compute(p, nl.nbr, nl.first, self.ghosts, self.time,
                                              self.dt, energy)
         self._force_time += self.timers.t["pair"] - before
-        self.bad_force = checks.nonfinite_force(p)
-        self.force_step = self.step
+        self.force_step = self.step  # (the next step's scan checks the forces)
         if self.integrator.adaptive:
             maxima = self.result.maxima
             with self.timers.section("comm"):
@@ -173,7 +174,8 @@ class Simulation:
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
         self.rebuild_and_forces()
-        checks.raise_nonfinite(self.comm.max(self.bad_force), self.force_step, -1.0, self.step)
+        checks.raise_nonfinite(self.comm.max(checks.nonfinite_force(self.p)), self.step, -1.0,
+                               self.step)
         self._ready = True
 
     def _advance(self):

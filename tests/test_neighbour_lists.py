@@ -8,8 +8,8 @@ import pytest
 
 from dd_sph import checks
 from dd_sph.kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
-from dd_sph.kernels.verlet import (BLOCK, first_moved_beyond, max_displacement2,
-                                  single_precision_slack, verlet_list)
+from dd_sph.kernels.verlet import (BLOCK, first_moved_beyond, single_precision_slack, step_scan,
+                                  verlet_list)
 from dd_sph.simulation import Simulation
 from conftest import make_config, random_positions
 from mpirun import SCRIPTS, run_parallel
@@ -248,7 +248,26 @@ def test_rebuild_test_on_float32_build_positions_never_underestimates_a_displace
     slack = single_precision_slack(extent)
     assert np.all(seen + slack >= true)
     assert np.abs(seen - true).max() > 0.1 * slack  # the rounding is there; the bound is tight
-    assert max_displacement2(x, x32, len(x)) == pytest.approx((seen ** 2).max(), rel=1e-12)
+    assert step_scan(x, x32, x, len(x))[2] == pytest.approx((seen ** 2).max(), rel=1e-12)
+
+
+@pytest.mark.parametrize("kernel", [0, 1])
+def test_the_step_scan_finds_the_first_non_finite_rows_and_the_largest_displacement(kernel):
+    """Serial and threaded (``kernel``) scans give the same figures: the first row with a
+    non-finite force, the first with a non-finite position, max |x - x0|^2."""
+    from dd_sph.kernels.verlet import _STEP_SCAN
+    rng = np.random.default_rng(8)
+    x0 = rng.uniform(0.0, 1.0, (1000, 3))
+    x = x0 + rng.normal(0.0, 1e-3, x0.shape)
+    f = rng.normal(size=x.shape)
+    x32 = x0.astype(np.float32)
+    most = ((x - x32) ** 2).sum(axis=1).max()
+    assert _STEP_SCAN[kernel](x, x32, f, 1000) == (1000, 1000, most)
+    assert step_scan(x, x32, f, 1000) == (-1, -1, most)
+    f[[700, 300], [1, 2]] = [np.nan, -np.inf]
+    x[[900, 600], [0, 1]] = [np.inf, np.nan]
+    assert _STEP_SCAN[kernel](x, x32, f, 1000)[:2] == (300, 600)
+    assert _STEP_SCAN[kernel](x, x32, f, 500)[:2] == (300, 500)  # (n: none among the first n)
 
 
 def test_first_moved_beyond_finds_the_first_particle_past_the_limit():

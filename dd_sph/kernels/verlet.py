@@ -15,6 +15,7 @@ count, and the block is built again wider, so no pair is ever lost.
 import numpy as np
 from numba import njit, prange
 
+from .loops import pick, serial_and_threaded
 from .pairs import separation
 
 
@@ -222,16 +223,30 @@ def single_precision_slack(extent):
     return float(np.sqrt(3.0) * 2.0 ** -24 * extent)
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def max_displacement2(x, x0, n):
-    """Largest squared displacement of the first ``n`` particles since ``x0`` (a max
-    reduction: nothing is allocated per step)."""
+def _step_scan(x, x0, f, n):
+    bad_f = n
+    bad_x = n
     most = 0.0
     for i in prange(n):
-        d2 = ((x[i, 0] - x0[i, 0]) ** 2 + (x[i, 1] - x0[i, 1]) ** 2
-              + (x[i, 2] - x0[i, 2]) ** 2)
-        most = max(most, d2)
-    return most
+        if not (np.isfinite(f[i, 0]) and np.isfinite(f[i, 1]) and np.isfinite(f[i, 2])):
+            bad_f = min(bad_f, i)
+        if not (np.isfinite(x[i, 0]) and np.isfinite(x[i, 1]) and np.isfinite(x[i, 2])):
+            bad_x = min(bad_x, i)
+        most = max(most, (x[i, 0] - x0[i, 0]) ** 2 + (x[i, 1] - x0[i, 1]) ** 2
+                   + (x[i, 2] - x0[i, 2]) ** 2)
+    return bad_f, bad_x, most
+
+
+_STEP_SCAN = serial_and_threaded(_step_scan)
+
+
+def step_scan(x, x0, f, n):
+    """One pass over the first ``n`` rows, for the step's checks: ``(the first row with a
+    non-finite force f, the first with a non-finite position x, the largest squared
+    displacement |x - x0|^2 since the positions x0)``, -1 where there is no such row (a
+    max and two min reductions: nothing is allocated per step)."""
+    bad_f, bad_x, most = pick(_STEP_SCAN, n)(x, x0, f, n)
+    return (bad_f if bad_f < n else -1), (bad_x if bad_x < n else -1), most
 
 
 @njit(cache=True, error_model="numpy")
@@ -242,6 +257,35 @@ def first_moved_beyond(x, x0, n, d, limit):
         if abs(x[i, d] - x0[i, d]) > limit:
             return i
     return -1
+
+
+@njit(cache=True, error_model="numpy")
+def first_outside(x, n, lo, hi, periodic, mobile, masked):
+    """Index of the first of ``n`` rows with ``x_d < lo_d`` or ``x_d >= hi_d`` along an
+    axis ``d`` that is not ``periodic``, among those where ``mobile`` is true (all of them
+    without ``masked``), else -1."""
+    for i in range(n):
+        if masked and not mobile[i]:
+            continue
+        for d in range(3):
+            if not periodic[d] and (x[i, d] < lo[d] or x[i, d] >= hi[d]):
+                return i
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def nearest_face(x, n, lo, hi, periodic, mobile, masked):
+    """The smallest distance ``x_d - lo_d`` or ``hi_d - x_d`` of the first ``n`` rows (those
+    where ``mobile`` is true, with ``masked``) along the axes that are not ``periodic``;
+    inf without any."""
+    near = np.inf
+    for i in range(n):
+        if masked and not mobile[i]:
+            continue
+        for d in range(3):
+            if not periodic[d]:
+                near = min(near, x[i, d] - lo[d], hi[d] - x[i, d])
+    return near
 
 
 @njit(cache=True, error_model="numpy")

@@ -26,6 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..kernels.verlet import first_outside, nearest_face
+
+ALL = np.ones(0, dtype=np.bool_)  # the mobile mask of a model whose particles all move
 # units of the base elements in an SI model (a model in reduced units writes none)
 SI_BASE_UNITS = {"position": "m", "velocity": "m s-1", "mass": "kg", "time": "s", "edges": "m",
                  "offset": "m"}
@@ -232,22 +235,31 @@ class Model:
         """Mask of the locals that move (None: all of them)."""
         return None
 
+    def escape_margin(self, p, n, interior):
+        """How far every local can move from where it is without escaping: after a list
+        build the step asks :meth:`escaped` only once a local has moved that far. Here the
+        distance of the nearest mobile local to a non-periodic face of the interior, and 0
+        (asked every step) for a model with an :meth:`escaped` of its own."""
+        if type(self).escaped is not Model.escaped:
+            return 0.0
+        mobile = self.mobile(p, n)
+        return nearest_face(p.x, n, interior.lo, interior.hi, interior.periodic,
+                            ALL if mobile is None else mobile, mobile is not None)
+
     def escaped(self, p, n, interior):
         """This rank's first mobile particle outside the interior as (id, position, what),
         or None. Local: no communication."""
-        x = p.x[:n]
-        out = interior.outside(x)
         mobile = self.mobile(p, n)
-        if mobile is not None:
-            out = out[mobile[out]]
-        if not len(out):
+        k = first_outside(p.x, n, interior.lo, interior.hi, interior.periodic,
+                          ALL if mobile is None else mobile, mobile is not None)
+        if k < 0:
             return None
-        face = face_crossed(interior, x[out[0]])
+        face = face_crossed(interior, p.x[k])
         if face in self.walled(interior):
             what = f"crossed the wall at {face}"
         else:
             what = f"left the non-periodic box through {face}"
-        return (int(p.id[out[0]]), x[out[0]].tolist(), what)
+        return (int(p.id[k]), p.x[k].tolist(), what)
 
 
 def face_crossed(box, x):

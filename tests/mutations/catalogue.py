@@ -2,8 +2,8 @@
 test files that should catch it. ``run.py`` applies them one at a time to a copy of the
 repository and runs those tests there."""
 
-SKIN = ("dd_sph/neighbor.py", "return np.sqrt(d2) > 0.5 * self.skin - self._slack",
-        "return np.sqrt(d2) > self.skin - self._slack")
+SKIN = ("dd_sph/neighbor.py", "return math.sqrt(d2) > 0.5 * self.skin - self._slack",
+        "return math.sqrt(d2) > self.skin - self._slack")
 
 MUTATIONS = [
     dict(name="skin-not-half", what="rebuild when a particle moved the full skin, not skin/2",
