@@ -21,7 +21,8 @@ import traceback
 import numpy as np
 
 from .errors import UserError
-from .kernels.rows import add_rows, gather_rows
+from .kernels.rows import (add_own_rows, add_rows, copy_rows, gather_rows, pack_rows,
+                           scatter_rows)
 from .kernels.verlet import first_moved_beyond
 from .particles import NOT_GHOSTED
 
@@ -243,6 +244,20 @@ class Comm:
         self.mpi.Sendrecv(send, dest=_peer(dest), sendtag=tag,
                           recvbuf=recv, source=_peer(source), recvtag=tag)
 
+    def exchange(self, sends, recvs):
+        """Post every receive ``(buffer, source, tag)``, then every send ``(buffer, dest,
+        tag)``, and wait for all of them: the messages of one stage of the halo at once
+        (at most one each way: one Sendrecv, which costs less than requests)."""
+        if len(sends) <= 1 and len(recvs) <= 1:
+            send, dest, stag = sends[0] if sends else (None, MPI.PROC_NULL, 0)
+            recv, source, rtag = recvs[0] if recvs else (None, MPI.PROC_NULL, 0)
+            self.mpi.Sendrecv(send, dest=dest, sendtag=stag, recvbuf=recv, source=source,
+                              recvtag=rtag)
+            return
+        requests = [self.mpi.Irecv(buf, source=source, tag=tag) for buf, source, tag in recvs]
+        requests += [self.mpi.Isend(buf, dest=dest, tag=tag) for buf, dest, tag in sends]
+        MPI.Request.Waitall(requests)
+
     def sendrecv_count(self, n, dest, source, tag):
         out = np.zeros(1, dtype=np.int64)
         self.sendrecv(np.array([n], dtype=np.int64), dest, out, source, tag)
@@ -275,27 +290,58 @@ def install_abort_hook():
 
 
 class _Swap:
-    """One exchange of the plan: local rows ``src`` go to ``dest`` shifted by ``shift``;
-    ``count`` rows from ``source`` land at rows ``start:start + count``."""
+    """One exchange of the plan with another rank: local rows ``src`` go to ``dest``
+    shifted by ``shift``; ``count`` rows from ``source`` land at rows ``start:start +
+    count``."""
 
-    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buf", "back")
+    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buffers")
 
     def __init__(self, src, shift, dest, source, tag):
         self.src, self.shift, self.dest, self.source, self.tag = src, shift, dest, source, tag
         self.start = self.count = 0
-        self.buf = {}  # persistent send buffers of forward(), one per field
-        self.back = {}  # persistent receive buffers of reverse(), one per row shape
+        self.buffers = {}  # persistent message buffers of forward and reverse
+
+    def buffer(self, key, rows, width):
+        """The persistent ``(rows, width)`` buffer ``key`` (no allocation per step)."""
+        buf = self.buffers.get(key)
+        if buf is None or buf.shape != (rows, width):
+            buf = self.buffers[key] = np.empty((rows, width))
+        return buf
+
+
+class _Stage:
+    """The swaps of one dimension: those with other ranks (``remote``), or, along a
+    dimension of one region, its two swaps with this rank itself as one copy: rows
+    ``src`` to the ghost rows from ``start`` on, row ``k`` shifted by ``shift[k]``."""
+
+    __slots__ = ("remote", "src", "start", "shift")
+
+    def __init__(self, swaps, own):
+        self.remote = [s for s, mine in zip(swaps, own) if not mine]
+        copies = [s for s, mine in zip(swaps, own) if mine]
+        self.src = np.concatenate([s.src for s in copies]) if copies else None
+        self.start = copies[0].start if copies else 0
+        self.shift = (np.concatenate([np.tile(s.shift, (len(s.src), 1)) for s in copies])
+                      if copies else None)
+        # (a swap's ghost rows follow the last one's: the copies write one run of rows)
+        assert all(b.start == a.start + a.count for a, b in zip(copies, copies[1:]))
 
 
 class HaloPlan:
     """The ghost layer of width ``width`` around this rank's region, planned at a rebuild
-    from the swaps of the decomposition (:mod:`dd_sph.decomposition`)."""
+    from the swaps of the decomposition (:mod:`dd_sph.decomposition`).
+
+    ``forward`` and ``reverse`` move float64 rows and replay the plan a dimension at a
+    time: a dimension's swaps (to the lower and to the upper neighbour) select among the
+    rows there are when it starts and fill ghost rows of their own, so they are
+    independent and run at once. Each sends every field in one message (the fields' rows
+    side by side); the swaps with this rank itself are one copy of every field."""
 
     def __init__(self, comm, decomposition, width):
         self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.width = width
-        self.swaps = []
+        self.stages = []  # one per dimension that has swaps, in plan order
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -303,7 +349,7 @@ class HaloPlan:
         locals, then the ghosts of the dimensions before it too: LAMMPS' ``borders``)."""
         w, rank = self.width, self.comm.rank
         p.drop_ghosts()
-        self.swaps = []
+        self.stages = []
         lo, hi = self.decomposition.bounds(rank)
         specs = self.decomposition.swaps(rank, self.comm.neighbours)
         for d in range(3):
@@ -320,6 +366,9 @@ class HaloPlan:
                                      TAG_TO_RIGHT if spec.side else TAG_TO_LEFT))
             for s in planned:
                 self._build_swap(p, s)
+            if planned:
+                self.stages.append(_Stage(planned, [s.dest == rank and s.source == rank
+                                                    for s in planned]))
 
     def _build_swap(self, p, s):
         s.count = self.comm.sendrecv_count(len(s.src), s.dest, s.source, s.tag)
@@ -327,72 +376,85 @@ class HaloPlan:
         p.reserve(s.start + s.count)
         for name in p.fields:
             if name not in NOT_GHOSTED:
-                self._move(p, s, name, keep=False)
-        p.n_ghost += s.count
-        self.swaps.append(s)
-
-    def _move(self, p, s, name, keep=True):
-        """One field of one swap. ``keep``: forward's fields (float rows), moved by the
-        rows kernel, straight into the ghost rows on a swap with this rank itself, else
-        through a persistent send buffer (no allocation per step); the fields only a
-        build sends go through a temporary."""
-        a = getattr(p, name)
-        if keep:
-            rows = _rows(a)
-            if s.dest == self.comm.rank and s.source == self.comm.rank:
-                # (the sources all lie before the ghosts)
-                gather_rows(rows, s.src, rows[s.start:s.start + s.count])
+                a = getattr(p, name)
+                buf = np.take(a, s.src, axis=0)
                 if name == "x":
-                    a[s.start:s.start + s.count] += s.shift
-                return
-            buf = s.buf.get(name)
-            if buf is None or buf.shape[0] != len(s.src):
-                buf = s.buf[name] = np.empty((len(s.src),) + a.shape[1:], dtype=a.dtype)
-            gather_rows(rows, s.src, _rows(buf))
-        else:
-            buf = np.take(a, s.src, axis=0)
-        if name == "x":
-            buf += s.shift
-        self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
+                    buf += s.shift
+                self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
+        p.n_ghost += s.count
 
     def forward(self, p, fields=("x",)):
-        """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan.
+        """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan
+        (``x`` shifted across the periodic seam as at the build).
 
-        Swaps run in plan order, so a ghost imaged again across y or z reads its
+        Dimensions run in plan order, so a ghost imaged again across y or z reads its
         already refreshed x-ghost source. No allocation after the first call.
         """
-        for s in self.swaps:
-            for name in fields:
-                self._move(p, s, name)
+        if not fields:
+            return
+        arrays = tuple([_rows(getattr(p, name)) for name in fields])
+        xslot = fields.index("x") if "x" in fields else -1
+        for stage in self.stages:
+            if stage.src is not None:
+                copy_rows(arrays, stage.src, stage.start, stage.shift, xslot)
+            if stage.remote:
+                self._forward_remote(stage.remote, arrays, xslot)
+
+    def _forward_remote(self, swaps, arrays, xslot):
+        width = sum([a.shape[1] for a in arrays])
+        sends, recvs = [], []
+        for s in swaps:
+            if len(s.src):
+                out = s.buffer("out", len(s.src), width)
+                gather_rows(arrays, s.src, out, s.shift, xslot)
+                sends.append((out, s.dest, s.tag))
+            if s.count:
+                recvs.append((s.buffer("in", s.count, width), s.source, s.tag))
+        self.comm.exchange(sends, recvs)
+        for s in swaps:
+            if s.count:
+                scatter_rows(arrays, s.start, s.buffers["in"])
 
     def reverse(self, arrays):
         """Add each array's ghost rows to the rows they were made from, replaying the plan
         backwards (LAMMPS' ``reverse_comm``): a ghost imaged again across y or z first
         hands its sum to its x-ghost source, which then hands everything to its owner.
-        ``arrays``: per-row sums (forces, densities) that hold every row this rank has.
-        Afterwards the locals hold their whole sums (the ghost rows: partial sums, scratch).
+        ``arrays``: float64 per-row sums (forces, densities) that hold every row this rank
+        has. Afterwards the locals hold their whole sums (the ghost rows: partial sums,
+        scratch). The sums into a row are added in the plan's reverse order, whether its
+        swaps are copies or messages.
         """
-        for s in reversed(self.swaps):
-            for a in arrays:
-                rows = _rows(a)
-                ghosts = rows[s.start:s.start + s.count]
-                if s.dest == self.comm.rank and s.source == self.comm.rank:
-                    add_rows(rows, s.src, ghosts)
-                    continue
-                key = (rows.shape[1], a.dtype.str)
-                back = s.back.get(key)
-                if back is None or back.shape[0] != len(s.src):
-                    back = s.back[key] = np.empty((len(s.src), rows.shape[1]), dtype=a.dtype)
-                # the ghosts go back to where they came from; this rank's rows that another
-                # rank holds as ghosts come back from there
-                self.comm.sendrecv(ghosts, s.source, back, s.dest,
-                                   TAG_TO_LEFT + TAG_TO_RIGHT - s.tag)
-                add_rows(rows, s.src, back)
+        if not arrays:
+            return
+        rows = tuple([_rows(a) for a in arrays])
+        for stage in reversed(self.stages):
+            if stage.remote:
+                self._reverse_remote(stage.remote, rows)
+            if stage.src is not None:
+                add_own_rows(rows, stage.src, stage.start)
+
+    def _reverse_remote(self, swaps, rows):
+        width = sum([a.shape[1] for a in rows])
+        back = TAG_TO_LEFT + TAG_TO_RIGHT  # the ghosts go back to where they came from
+        sends, recvs = [], []
+        for s in swaps:
+            if s.count:
+                out = s.buffer("back out", s.count, width)
+                pack_rows(rows, s.start, out)
+                sends.append((out, s.source, back - s.tag))
+            if len(s.src):  # this rank's rows that another rank holds as ghosts
+                recvs.append((s.buffer("back in", len(s.src), width), s.dest, back - s.tag))
+        self.comm.exchange(sends, recvs)
+        for s in reversed(swaps):
+            if len(s.src):
+                add_rows(rows, s.src, s.buffers["back in"])
 
 
 def _rows(a):
-    """The 2D view (rows, values per row) of a field's contiguous array."""
-    return a.reshape(a.shape[0], math.prod(a.shape[1:]))
+    """The 2D view (rows, values per row) of a field's contiguous float64 array."""
+    if a.dtype != np.float64:
+        raise TypeError(f"the halo moves float64 rows, not {a.dtype}")
+    return a if a.ndim == 2 else a.reshape(len(a), math.prod(a.shape[1:]))
 
 
 class Migration:
