@@ -44,9 +44,10 @@ def check_escape(sim, local=None):
         raise UserError(f"particle {bad[0]} {bad[2]} at step {sim.step} (position {bad[1]})")
 
 
-def step_reduction(sim):
+def step_reduction(sim, meanwhile=None):
     """The step's one MAX reduction (the module's four numbers; none on one rank); raises
-    on a fault, else returns the largest squared displacement since the build over ranks."""
+    on a fault, else returns the largest squared displacement since the build over ranks.
+    ``meanwhile()`` (the halo's forward) is called while the reduction travels."""
     p, n = sim.p, sim.p.n_local
     k_f, k_x, d2 = step_scan(p.x, sim.neighbors.x_built, p.f, n)
     escaped = None
@@ -59,12 +60,18 @@ def step_reduction(sim):
     any_escaped = escaped is not None
     if sim.comm.size > 1:
         with sim.timers.section("comm"):
-            d2, bad_f, bad_x, any_escaped = sim.comm.max_array(
-                np.array([d2, bad_f, bad_x, float(any_escaped)]))
+            d2, bad_f, bad_x, any_escaped = sim.comm.max_array_while(
+                np.array([d2, bad_f, bad_x, float(any_escaped)]), meanwhile or _nothing)
+    elif meanwhile is not None:
+        meanwhile()
     raise_nonfinite(bad_f, sim.force_step, bad_x, sim.step)
     if any_escaped:
         check_escape(sim, escaped)
     return d2
+
+
+def _nothing():
+    pass
 
 
 def raise_stranded(sim, bad):

@@ -145,6 +145,18 @@ class Comm:
     def max_array(self, a):
         return self._reduce_array(a, MPI.MAX)
 
+    def max_array_while(self, a, work):
+        """:meth:`max_array`, with ``work()`` done while the reduction travels
+        (``MPI_Iallreduce``): its latency and ``work``'s messages overlap."""
+        if self.size == 1:
+            work()
+            return a.copy()
+        out = np.empty_like(a)
+        request = self.mpi.Iallreduce(a, out, op=MPI.MAX)
+        work()
+        request.Wait()
+        return out
+
     def _reduce_array(self, a, op):
         if self.size == 1:
             return a.copy()

@@ -124,6 +124,11 @@ class NeighborList:
         off, twice over)."""
         return math.sqrt(d2) + 2.0 * self._slack < distance
 
+    def certain(self, step):
+        """Whether ``step`` rebuilds whatever the particles did (``neighbor.check = false``,
+        ``neighbor.every`` steps since the build)."""
+        return not self.settings.check and step - self.built_step >= self.settings.every
+
     def due(self, moved, step):
         """Rebuild at ``step`` (LAMMPS' neigh_modify every N check yes/no)? A step that
         keeps a list after a particle ``moved`` skin/2 makes the next build dangerous

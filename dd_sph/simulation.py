@@ -1,10 +1,11 @@
 """``Simulation``: the state of a run and the step that advances it (docs/design.md).
 
     integrator.initial (positions to t + dt)
-    -> need rebuild? (max displacement > skin/2, MAX over ranks)
+    -> the step's checks: one pass over the locals, one MAX over ranks (checks.py), while
+       halo.forward(the model's fields) refreshes the ghosts (unless a rebuild is certain)
+    -> need rebuild? (max displacement > skin/2)
          yes: wrap periodic -> balance -> migrate -> sort locals by cell -> plan halo
               -> cells -> Verlet list -> model.rebuilt
-         no:  halo.forward(the model's fields)
     -> model.compute: forces on locals (the model forwards and reverses what it needs);
        an adaptive dt from the model's rule on the MAX over ranks of its maxima
     -> integrator.final (velocities, thermostat)
@@ -145,6 +146,9 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.forward(self.p, fields)
 
+    def _refresh_ghosts(self):
+        self._forward(self.model.forward)
+
     def _reverse(self, arrays):
         with self.timers.section("comm"):
             self.halo.reverse(arrays)
@@ -185,12 +189,15 @@ class Simulation:
         self.integrator.initial(self.p, self.dt)
         self.step += 1
         self.time += self.dt
-        moved = self.neighbors.moved(checks.step_reduction(self))
-        if self.neighbors.due(moved, self.step):
+        nl = self.neighbors
+        # the ghosts are refreshed while the step's reduction travels, unless the list is
+        # rebuilt for sure (a rebuild drops them: the few that follow from the reduction
+        # refresh them for nothing)
+        ahead = not nl.certain(self.step)
+        d2 = checks.step_reduction(self, self._refresh_ghosts if ahead else None)
+        if nl.due(nl.moved(d2), self.step):
             with self.timers.section("neigh"):
                 self._rebuild()
-        else:
-            self._forward(self.model.forward)
         self._forces(energy=self._thermo_due)
         self.integrator.final(self.p, self.dt)
 
