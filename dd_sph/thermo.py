@@ -54,10 +54,12 @@ class Timers:
     def __init__(self):
         self.t = {k: 0.0 for k in SECTIONS if k != "other"}
         self.loop = 0.0
-        self.stack = []
+        self.stack = []  # [name, start] of the open sections, innermost last
+        self._sections = {k: _Section(self, k) for k in self.t}
 
     def section(self, name):
-        return _Section(self, name)
+        """The context manager that times ``name`` (one per name, reused)."""
+        return self._sections[name]
 
     def breakdown(self):
         other = max(self.loop - sum(self.t.values()), 0.0)
@@ -65,25 +67,26 @@ class Timers:
 
 
 class _Section:
-    __slots__ = ("timers", "name", "t0")
+    __slots__ = ("timers", "name")
 
     def __init__(self, timers, name):
         self.timers, self.name = timers, name
 
     def __enter__(self):
         now = time.perf_counter()
-        if self.timers.stack:
-            outer = self.timers.stack[-1]
-            self.timers.t[outer.name] += now - outer.t0
-        self.timers.stack.append(self)
-        self.t0 = now
+        stack = self.timers.stack
+        if stack:
+            outer = stack[-1]
+            self.timers.t[outer[0]] += now - outer[1]
+        stack.append([self.name, now])
 
     def __exit__(self, *exc):
         now = time.perf_counter()
-        self.timers.t[self.name] += now - self.t0
-        self.timers.stack.pop()
-        if self.timers.stack:
-            self.timers.stack[-1].t0 = now
+        stack = self.timers.stack
+        name, start = stack.pop()
+        self.timers.t[name] += now - start
+        if stack:
+            stack[-1][1] = now
 
 
 def timing_report(loop, steps, natoms, nranks, nthreads, per_rank):
