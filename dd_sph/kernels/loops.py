@@ -2,11 +2,12 @@
 and on Numba's threads.
 
 The integrator's halves and the step's scan touch each particle once, a few ns each.
-Starting Numba's threads costs about 2 us a call even with one thread, and 10 us with
-two: more than the whole loop takes over the 1 674 grains of the granular column (3 us).
-Below ``THREADED_ROWS`` rows the serial kernel runs; the two do the same arithmetic on
-every row, so the choice changes no result (the reductions among them are maxima and
-minima, which do not depend on the order).
+Starting Numba's threads costs about 2 us a call even with one thread, and over 10 us
+with two (measured on 2 cores; more with more threads): as much as such a loop takes
+over the 1 674 grains of the granular column (3 to 7 us), and what a second thread
+saves on some 5 000 rows. Below ``THREADED_ROWS`` rows the serial kernel runs; the two
+do the same arithmetic on every row, so the choice changes no result (the reductions
+among them are maxima and minima, which do not depend on the order).
 """
 import types
 
