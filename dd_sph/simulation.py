@@ -1,10 +1,11 @@
 """``Simulation``: the state of a run and the step that advances it (docs/design.md).
 
     integrator.initial (positions to t + dt)
-    -> need rebuild? (max displacement > skin/2, MAX over ranks)
+    -> the step's checks: one pass over the locals, one MAX over ranks (checks.py), while
+       halo.forward(the model's fields) refreshes the ghosts (unless a rebuild is certain)
+    -> need rebuild? (max displacement > skin/2)
          yes: wrap periodic -> balance -> migrate -> sort locals by cell -> plan halo
               -> cells -> Verlet list -> model.rebuilt
-         no:  halo.forward(the model's fields)
     -> model.compute: forces on locals (the model forwards and reverses what it needs);
        an adaptive dt from the model's rule on the MAX over ranks of its maxima
     -> integrator.final (velocities, thermostat)
@@ -96,7 +97,8 @@ class Simulation:
         self.step, self.time, segment, self.until = made.step, made.time, 0, None
         self.timers = thermo.Timers()
         self._ready, self._thermo_due, self.result = False, True, None
-        self.bad_force, self.force_step = -1.0, 0  # a non-finite force's particle (checks.py)
+        self.force_step = 0  # the step of the last force computation (checks.py)
+        self.escape_margin = 0.0  # how far the locals can move from the build inside (checks.py)
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.callbacks = []  # (every, fn, particles): add_callback
         self.thermo_extra = []  # (Column, fn, reduce): add_thermo
@@ -136,6 +138,7 @@ class Simulation:
         with self.timers.section("comm"):
             self.halo.build(p)
         nl.build(p, lo, width, nc, self.step)
+        self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
         for hook in self.on_rebuild:
             hook(self)
@@ -144,6 +147,9 @@ class Simulation:
     def _forward(self, fields):
         with self.timers.section("comm"):
             self.halo.forward(self.p, fields)
+
+    def _refresh_ghosts(self):
+        self._forward(self.model.forward)
 
     def _reverse(self, arrays):
         with self.timers.section("comm"):
@@ -156,8 +162,7 @@ class Simulation:
             self.result = self.model.compute(p, nl.nbr, nl.first, self.ghosts, self.time,
                                              self.dt, energy)
         self._force_time += self.timers.t["pair"] - before
-        self.bad_force = checks.nonfinite_force(p)
-        self.force_step = self.step
+        self.force_step = self.step  # (the next step's scan checks the forces)
         if self.integrator.adaptive:
             maxima = self.result.maxima
             with self.timers.section("comm"):
@@ -175,7 +180,8 @@ class Simulation:
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
         self.rebuild_and_forces()
-        checks.raise_nonfinite(self.comm.max(self.bad_force), self.force_step, -1.0, self.step)
+        checks.raise_nonfinite(self.comm.max(checks.nonfinite_force(self.p)), self.step, -1.0,
+                               self.step)
         self._ready = True
 
     def _advance(self):
@@ -185,12 +191,15 @@ class Simulation:
         self.integrator.initial(self.p, self.dt)
         self.step += 1
         self.time += self.dt
-        moved = self.neighbors.moved(checks.step_reduction(self))
-        if self.neighbors.due(moved, self.step):
+        nl = self.neighbors
+        # the ghosts are refreshed while the step's reduction travels, unless the list is
+        # rebuilt for sure (a rebuild drops them: the few that follow from the reduction
+        # refresh them for nothing)
+        ahead = not nl.certain(self.step)
+        d2 = checks.step_reduction(self, self._refresh_ghosts if ahead else None)
+        if nl.due(nl.moved(d2), self.step):
             with self.timers.section("neigh"):
                 self._rebuild()
-        else:
-            self._forward(self.model.forward)
         self._forces(energy=self._thermo_due)
         self.integrator.final(self.p, self.dt)
 

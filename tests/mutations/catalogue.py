@@ -2,8 +2,8 @@
 test files that should catch it. ``run.py`` applies them one at a time to a copy of the
 repository and runs those tests there."""
 
-SKIN = ("dd_sph/neighbor.py", "return np.sqrt(d2) > 0.5 * self.skin - self._slack",
-        "return np.sqrt(d2) > self.skin - self._slack")
+SKIN = ("dd_sph/neighbor.py", "return math.sqrt(d2) > 0.5 * self.skin - self._slack",
+        "return math.sqrt(d2) > self.skin - self._slack")
 
 MUTATIONS = [
     dict(name="skin-not-half", what="rebuild when a particle moved the full skin, not skin/2",
@@ -33,15 +33,15 @@ MUTATIONS = [
                  "s = float(ndof - 1)")],
          tests=["tests/test_lj.py"]),
     dict(name="halo-no-periodic-shift", what="the halo forward does not shift periodic images",
-         edits=[("dd_sph/comm.py", "                if name == \"x\":\n"
-                 "                    a[s.start:s.start + s.count] += s.shift\n"
-                 "                return", "                return"),
-                ("dd_sph/comm.py", "        if name == \"x\":\n            buf += s.shift",
-                 "        if name == \"x\" and not keep:\n            buf += s.shift")],
+         edits=[("dd_sph/kernels/rows.py",
+                 "out[k, at + c] = a[r, c] + shift[c] if f == xslot else a[r, c]",
+                 "out[k, at + c] = a[r, c]"),
+                ("dd_sph/kernels/rows.py",
+                 "a[start + k, c] = a[r, c] + shift[k, c] if f == xslot else a[r, c]",
+                 "a[start + k, c] = a[r, c]")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="halo-reverse-drops", what="the reverse halo pass does not add the ghosts' sums",
-         edits=[("dd_sph/comm.py", "                add_rows(rows, s.src, back)",
-                 "                pass")],
+         edits=[("dd_sph/comm.py", "add_rows(rows, s.src, s.buffers[\"back in\"])", "pass")],
          tests=["tests/test_halo.py", "tests/test_sph_kernels.py"]),
     dict(name="migration-wrong-way", what="leavers to the lower neighbour are sent upwards",
          edits=[("dd_sph/comm.py", "go_lower = target == lower_c", "go_lower = target == upper_c")],
