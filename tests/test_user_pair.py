@@ -95,7 +95,7 @@ def test_one_compiled_kernel_serves_every_law(tmp_path):
     for function, params in ((":lj", [1.0, 1.0]), (":yukawa", [50.0, 2.0])):
         forces({"pair": {"function": laws + function,
                          "pairs": [{"types": [0, 0], "params": params, "cutoff": 2.5}]}})
-    assert len(pair_law.law_forces.signatures) == 1
+    assert len(pair_law.law_kernel().signatures) == 1
 
 
 JOB = {"system": {"lattice": "fcc", "density": 0.8442, "cells": [8, 5, 5], "temperature": 1.44,

@@ -29,6 +29,7 @@ instead would be compiled again for every law, and its ``cache=True`` misses in 
 process (the dispatcher's type differs each time) while adding an entry to the cache.
 A law from a file is cached on disk too; a registered one is compiled in every process.
 """
+import functools
 import hashlib
 import importlib.util
 import math
@@ -129,11 +130,20 @@ def check_law(law, spec, cfg):
                                   "0 < r <= cutoff")
 
 
-@njit(types.UniTuple(types.float64, 2)(
+KERNEL_SIGNATURE = types.UniTuple(types.float64, 2)(
     LAW, types.float64[:, ::1], types.int32[::1], types.int64, types.uint32[::1],
     types.uint32[::1], types.float64[:, :, ::1], types.float64[:, ::1], types.float64[:, ::1],
-    types.boolean, types.int64[::1], types.float64[:, :, ::1], types.float64[:, ::1]),
-    parallel=True, cache=True, error_model="numpy")
+    types.boolean, types.int64[::1], types.float64[:, :, ::1], types.float64[:, ::1])
+
+
+@functools.cache
+def law_kernel():
+    """:func:`law_forces` compiled for every law (a first-class function argument), or
+    loaded from Numba's cache, on first use: a job without ``[pair]`` does not load it at
+    import (0.12 s a process)."""
+    return njit(KERNEL_SIGNATURE, parallel=True, cache=True, error_model="numpy")(law_forces)
+
+
 def law_forces(law, x, typ, nlocal, nbr, first, params, cutsq, offset, energy, bounds, fbuf, f):
     """Forces on the first ``nlocal`` particles from a half Verlet list under ``law``, as
     ``lj.lj_forces`` (local pairs act on both, a local-ghost pair on the local with half
@@ -216,8 +226,9 @@ class PairLaw(ThreadedPairs):
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         bounds, fbuf = self.chunks(p, first)
         try:
-            epot, virial = law_forces(self.law, p.x, p.type, p.n_local, nbr, first, self.params,
-                                      self.cutsq, self.offset, energy, bounds, fbuf, p.f)
+            epot, virial = law_kernel()(self.law, p.x, p.type, p.n_local, nbr, first,
+                                        self.params, self.cutsq, self.offset, energy, bounds,
+                                        fbuf, p.f)
         except SystemError as e:  # (an exception raised by the law inside the kernel)
             cause = e.__cause__ or e
             raise UserError(f"pair.function = {self.function!r} raised "
