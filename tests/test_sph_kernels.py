@@ -82,9 +82,10 @@ class Pairs(tuple):
 def chunked(bounds, *outputs):
     """``bounds`` and the per-chunk buffers of each output of a threaded pair loop, each
     (chunks, *output.shape) (:mod:`dd_sph.kernels.chunks`; for one chunk the output itself,
-    as the SPH stage passes them)."""
+    as the SPH stage passes them). The buffers start as NaN: a row a chunk leaves
+    unzeroed and then reads or sums shows in the result."""
     nc = len(bounds) - 1
-    return (bounds, *(np.empty((nc,) + a.shape) if nc > 1 else a.reshape((1,) + a.shape)
+    return (bounds, *(np.full((nc,) + a.shape, np.nan) if nc > 1 else a.reshape((1,) + a.shape)
                       for a in outputs))
 
 

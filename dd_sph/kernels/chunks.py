@@ -8,9 +8,9 @@ A threaded pair loop over half-list rows reads::
 
     initialise out (the start values of every row)
     for c in prange(nchunks):
-        target = chunk_target(buf, c, nchunks)   # buf[0] is out itself for one chunk
+        target = chunk_target(buf, c, bounds)   # buf[0] is out itself for one chunk
         for i in rows bounds[c] .. bounds[c + 1]: add row i's and its pairs' terms to target
-    add_chunks(buf, out, nchunks)                # nothing for one chunk
+    add_chunks(buf, out, bounds)                # nothing for one chunk
 
 so that one chunk gives the bits of the serial loop.
 """
@@ -38,29 +38,37 @@ def row_chunks(first, nlocal, nchunks):
 
 
 @njit(inline="always")
-def chunk_target(buf, c, nchunks):
-    """Where chunk ``c`` adds its terms: ``buf[c]``, zeroed when there are several chunks
-    (``buf``: one C-contiguous array per chunk, each shaped as the output; for one chunk
-    the output itself, as ``out.reshape((1,) + out.shape)``). Always the one array
-    ``buf[c]``: a loop that takes either the output or a buffer (``out if nchunks == 1 else
-    buf[c]``) ran 35 % slower in the SPH density pass (parallel=True)."""
+def chunk_target(buf, c, bounds):
+    """Where chunk ``c`` of the chunks ``bounds`` adds its terms: ``buf[c]`` (``buf``: one
+    C-contiguous array per chunk, each shaped as the output; for one chunk the output
+    itself, as ``out.reshape((1,) + out.shape)``), zeroed from row ``bounds[c]`` on when
+    there are several chunks. A half list holds a local pair in the row of the smaller
+    index (j > i, both list builders) and ghosts after the locals, so chunk c writes no
+    row before its first. Always the one array ``buf[c]``: a loop that takes either the
+    output or a buffer (``out if nchunks == 1 else buf[c]``) ran 35 % slower in the SPH
+    density pass (parallel=True)."""
     b = buf[c]
-    if nchunks > 1:
-        b[:] = 0.0
+    if len(bounds) > 2:
+        b[bounds[c]:] = 0.0
     return b
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def add_chunks(buf, out, nchunks):
-    """out += buf[0] + buf[1] + ... in chunk order, element by element (rows in parallel);
-    nothing for one chunk (whose buffer is ``out``). ``out`` and each ``buf[c]`` are
-    C-contiguous and alike."""
-    if nchunks == 1:
+def add_chunks(buf, out, bounds):
+    """out += buf[0] + buf[1] + ... in chunk order, row by row (rows in parallel), each
+    buffer from its chunk's first row on (:func:`chunk_target`); nothing for one chunk
+    (whose buffer is ``out``). ``out`` and each ``buf[c]`` are C-contiguous and alike."""
+    nchunks = len(bounds) - 1
+    rows = out.shape[0]
+    if nchunks == 1 or rows == 0:
         return
-    flat = out.reshape(out.size)
-    parts = buf.reshape((nchunks, out.size))
-    for e in prange(out.size):
-        acc = flat[e]
-        for c in range(nchunks):
-            acc += parts[c, e]
-        flat[e] = acc
+    width = out.size // rows
+    flat = out.reshape((rows, width))
+    parts = buf.reshape((nchunks, rows, width))
+    for i in prange(rows):
+        for d in range(width):
+            acc = flat[i, d]
+            for c in range(nchunks):
+                if bounds[c] <= i:
+                    acc += parts[c, i, d]
+            flat[i, d] = acc

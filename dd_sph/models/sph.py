@@ -165,8 +165,8 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
         if continuity:
             drho[i] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(rbuf, chunk, nchunks)
-        rates = chunk_target(dbuf, chunk, nchunks if continuity else 1)  # (else unused)
+        out = chunk_target(rbuf, chunk, bounds)
+        rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2])  # (else unused)
         m = np.int64(first[bounds[chunk]])
         for i in range(bounds[chunk], bounds[chunk + 1]):
             near_first[i] = m
@@ -209,9 +209,9 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
             if continuity:
                 rates[i] += rate
             near_end[i] = m
-    add_chunks(rbuf, rho, nchunks)
+    add_chunks(rbuf, rho, bounds)
     if continuity:
-        add_chunks(dbuf, drho, nchunks)
+        add_chunks(dbuf, drho, bounds)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -262,7 +262,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
         for m in range(6):
             A[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, nchunks)
+        out = chunk_target(buf, chunk, bounds)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             vi = vol[i]
@@ -294,7 +294,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
             out[i, 3] += a3
             out[i, 4] += a4
             out[i, 5] += a5
-    add_chunks(buf, A, nchunks)
+    add_chunks(buf, A, bounds)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
@@ -310,7 +310,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, g
         for m in range(3):
             G[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, nchunks)
+        out = chunk_target(buf, chunk, bounds)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
             g0 = g1 = g2 = 0.0
@@ -328,7 +328,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, g
             out[i, 0] += g0
             out[i, 1] += g1
             out[i, 2] += g2
-    add_chunks(buf, G, nchunks)
+    add_chunks(buf, G, bounds)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -412,8 +412,8 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
         if dcoef > 0.0:
             ddelta[i] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(fbuf, chunk, nchunks)
-        dout = chunk_target(dbuf, chunk, nchunks if dcoef > 0.0 else 1)  # (else unused)
+        out = chunk_target(fbuf, chunk, bounds)
+        dout = chunk_target(dbuf, chunk, bounds if dcoef > 0.0 else bounds[:2])  # (else unused)
         l0 = l1 = l2 = l4 = l5 = l8 = 0.0
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -487,9 +487,9 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
             out[i, 2] += fz
             if dcoef > 0.0:
                 dout[i] += rate
-    add_chunks(fbuf, f, nchunks)
+    add_chunks(fbuf, f, bounds)
     if dcoef > 0.0:
-        add_chunks(dbuf, ddelta, nchunks)
+        add_chunks(dbuf, ddelta, bounds)
 
 
 @njit(cache=True, error_model="numpy")

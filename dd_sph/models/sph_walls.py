@@ -43,7 +43,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
         for m in range(SUMS):
             S[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, nchunks)
+        out = chunk_target(buf, chunk, bounds)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             wall_i = fixed[i] != 0
             for k in range(mixed_first[i], mixed_first[i + 1]):
@@ -68,7 +68,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
                 out[wall, 5] += v[fl, 0] * w
                 out[wall, 6] += v[fl, 1] * w
                 out[wall, 7] += v[fl, 2] * w
-    add_chunks(buf, S, nchunks)
+    add_chunks(buf, S, bounds)
 
 
 @njit(cache=True, error_model="numpy")
