@@ -29,16 +29,13 @@ class ChunkBuffers:
     equal pair count per thread, and a force buffer per chunk, grown on demand."""
 
     def __init__(self):
-        self.fbuf = np.empty((1, 0, 3))
         self._stores = {}
 
     def chunks(self, p, first):
-        """``(bounds, fbuf)`` for the particles ``p`` and their list's row offsets."""
+        """``(bounds, fbuf)`` for the particles ``p`` and their list's row offsets: the
+        force buffers :meth:`buffer` gives for ``p.f``."""
         nchunks = numba.get_num_threads()
-        bounds = row_chunks(first, p.n_local, nchunks)
-        if nchunks > 1 and self.fbuf.shape[:2] != (nchunks, len(p.f)):
-            self.fbuf = np.empty((nchunks, len(p.f), 3))
-        return bounds, self.fbuf
+        return row_chunks(first, p.n_local, nchunks), self.buffer("f", nchunks, p.f)
 
     def buffer(self, key, nchunks, out):
         """The per-chunk buffers of the output ``out`` of the pair loop ``key``: a

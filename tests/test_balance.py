@@ -132,20 +132,26 @@ BY_HAND = {3: ([0.0, 1.70, 3.40, 12.0], [0.0, 2.40, 5.40, 12.0], 8.0 * 3 / 10, 4
            2: ([0.0, 6.75, 10.0], [0.0, 6.875, 10.0], 3.0 * 2 / 4, 40 * 2 / 50)}
 
 
-@pytest.mark.parametrize("nranks", [2, 3])
-def test_time_weighted_cuts_follow_the_force_times_not_the_counts(tmp_path, nranks):
-    """The Balancer on ranks with unequal per-particle costs (force time over count)
-    against the cuts worked out by hand above and by ``cumulative_cuts``."""
+def balancer_calls(tmp_path, cases, nranks):
+    """One Balancer call per case on ``nranks`` ranks (tests/mpi_scripts/bal_time_weights.py):
+    the bounds after it, whether they moved, and the imbalance it measured."""
     from mpirun import run_parallel
 
-    case = THREE if nranks == 3 else TWO
-    idle = {**case, "force_time": [0.0] * nranks}  # nothing timed yet: counts stand in
-    cases = [{**case, "mode": "time"}, {**case, "mode": "count"}, {**idle, "mode": "time"}]
     job = tmp_path / "cases.json"
     job.write_text(json.dumps(cases))
     r = run_parallel("bal_time_weights.py", [job], nranks, timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
-    timed, counted, untimed = json.loads(r.stdout.split("RESULT", 1)[1])
+    return json.loads(r.stdout.split("RESULT", 1)[1])
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_time_weighted_cuts_follow_the_force_times_not_the_counts(tmp_path, nranks):
+    """The Balancer on ranks with unequal per-particle costs (force time over count)
+    against the cuts worked out by hand above and by ``cumulative_cuts``."""
+    case = THREE if nranks == 3 else TWO
+    idle = {**case, "force_time": [0.0] * nranks}  # nothing timed yet: counts stand in
+    cases = [{**case, "mode": "time"}, {**case, "mode": "count"}, {**idle, "mode": "time"}]
+    timed, counted, untimed = balancer_calls(tmp_path, cases, nranks)
     xs = np.concatenate(case["x"])
     per = [np.full(len(x), t / len(x)) for x, t in zip(case["x"], case["force_time"])]
     by_time, by_count, imb_time, imb_count = BY_HAND[nranks]
@@ -166,8 +172,6 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
     rank's sum of (1 + pairs), against ``cumulative_cuts`` of those weights (numpy only);
     particles with no pairs (walls among walls) weigh little, so the cuts differ from the
     time-weighted ones; before any time is measured the weights are 1 + pairs."""
-    from mpirun import run_parallel
-
     case = THREE if nranks == 3 else TWO
     rng = np.random.default_rng(7)
     pairs = [np.where(rng.random(len(x)) < 0.3, 0, rng.integers(20, 60, len(x))).tolist()
@@ -175,11 +179,7 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
     cases = [{**case, "mode": "cost", "pairs": pairs},
              {**case, "mode": "cost", "pairs": pairs, "force_time": [0.0] * nranks},
              {**case, "mode": "time"}]
-    job = tmp_path / "cases.json"
-    job.write_text(json.dumps(cases))
-    r = run_parallel("bal_time_weights.py", [job], nranks, timeout=120)
-    assert r.returncode == 0, r.stderr[-3000:]
-    cost, untimed, timed = json.loads(r.stdout.split("RESULT", 1)[1])
+    cost, untimed, timed = balancer_calls(tmp_path, cases, nranks)
     xs = np.concatenate(case["x"])
     share = [1.0 + np.array(n, float) for n in pairs]
     w = np.concatenate([t * s / s.sum() for s, t in zip(share, case["force_time"])])
