@@ -17,6 +17,9 @@ MUTATIONS = [
          edits=[("dd_sph/models/lj.py", "fpair = r6inv * (a1 * r6inv - a2) * r2inv",
                  "fpair = -r6inv * (a1 * r6inv - a2) * r2inv")],
          tests=["tests/test_lj.py"]),
+    dict(name="lj-skin-pairs-act", what="the LJ pairs in the list's skin (r > r_c) exert forces",
+         edits=[("dd_sph/models/lj.py", "* r2inv if r2 < rc2 else 0.0", "* r2inv")],
+         tests=["tests/test_lj.py"]),
     dict(name="lj-no-shift", what="lj.shift is ignored (U(r_c) is not subtracted)",
          edits=[("dd_sph/models/lj.py",
                  "offset = 4.0 * eps * ((sig / rc) ** 12 - (sig / rc) ** 6) if cfg.shift else "
