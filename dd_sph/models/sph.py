@@ -51,6 +51,7 @@ et al. 2010), ``delta``;
 ``background_pressure``, a constant added to the equation of state for flows without a
 free surface; ``fluid.hydrostatic``, a start in hydrostatic equilibrium.
 """
+import functools
 import math
 
 import numba
@@ -126,7 +127,6 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
         mixed_first[nlocal] = mm
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
 def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, near,
                 near_first, near_end, grad, lap, continuity, drho, bounds, rbuf, dbuf):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
@@ -154,64 +154,82 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     ``near`` at the running count ``m``, which only a kept pair advances (m never passes
     the pair's own place in the list).
     As in every pair loop here, row i's values are read into locals once: the stores
-    to row j could alias them, so the compiler would otherwise reload them per pair."""
-    h2 = h * h
-    c = density_norm(h, wendland)
-    cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
-    inv_h = 1.0 / h
-    nchunks = len(bounds) - 1
-    for i in prange(len(rho)):
-        rho[i] = rho_start[i] if i < nlocal else 0.0
-        if continuity:
-            drho[i] = 0.0
-    for chunk in prange(nchunks):
-        out = chunk_target(rbuf, chunk, bounds)
-        rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2])  # (else unused)
-        m = np.int64(first[bounds[chunk]])
-        for i in range(bounds[chunk], bounds[chunk + 1]):
-            near_first[i] = m
-            xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
-            ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
-            acc = 0.0
-            rate = 0.0
-            for k in range(first[i], first[i + 1]):
-                j = nbr[k]
-                dx = xi - x[j, 0]
-                dy = yi - x[j, 1]
-                dz = zi - x[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
-                r = math.sqrt(r2)
-                if wendland:
-                    e = max(1.0 - r * inv_h, 0.0)
-                    e3 = e * e * e
-                    w = c * e3 * e * (1.0 + 4.0 * r * inv_h)
-                    s = cg * e3
-                    visc = 0.0
-                else:
-                    e = max(h2 - r2, 0.0)
-                    w = c * e * e * e
-                    u = h - r
-                    s = cg * u * u / r
-                    visc = cg * u
-                acc += mass[j] * w
-                out[j] += mi * w
-                kept = (r2 < h2) & (r2 > 0.0)
-                if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
-                    cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
-                                                  + (wi - v[j, 2]) * dz)
-                    rate += mass[j] * cr
-                    rates[j] += mi * cr
-                near[m] = j
-                grad[m] = s
-                lap[m] = visc
-                m += kept
-            out[i] += acc
+    to row j could alias them, so the compiler would otherwise reload them per pair.
+
+    Each set of the switches ``wendland`` and ``continuity`` runs its own compiled loop
+    (:func:`density_loop`)."""
+    loop = density_loop(bool(wendland), bool(continuity))
+    loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, near_end,
+         grad, lap, drho, bounds, rbuf, dbuf)
+
+
+@functools.cache
+def density_loop(wendland, continuity):
+    """The pair loop of :func:`sph_density` compiled for one set of its switches, held as
+    constants of the closure (as :func:`forces_loop`)."""
+
+    @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+    def loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first,
+             near_end, grad, lap, drho, bounds, rbuf, dbuf):
+        h2 = h * h
+        c = density_norm(h, wendland)
+        cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
+        inv_h = 1.0 / h
+        nchunks = len(bounds) - 1
+        for i in prange(len(rho)):
+            rho[i] = rho_start[i] if i < nlocal else 0.0
             if continuity:
-                rates[i] += rate
-            near_end[i] = m
-    add_chunks(rbuf, rho, bounds)
-    if continuity:
-        add_chunks(dbuf, drho, bounds)
+                drho[i] = 0.0
+        for chunk in prange(nchunks):
+            out = chunk_target(rbuf, chunk, bounds)
+            rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2])  # (else unused)
+            m = np.int64(first[bounds[chunk]])
+            for i in range(bounds[chunk], bounds[chunk + 1]):
+                near_first[i] = m
+                xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
+                ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
+                acc = 0.0
+                rate = 0.0
+                for k in range(first[i], first[i + 1]):
+                    j = nbr[k]
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    dz = zi - x[j, 2]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    r = math.sqrt(r2)
+                    if wendland:
+                        e = max(1.0 - r * inv_h, 0.0)
+                        e3 = e * e * e
+                        w = c * e3 * e * (1.0 + 4.0 * r * inv_h)
+                        s = cg * e3
+                        visc = 0.0
+                    else:
+                        e = max(h2 - r2, 0.0)
+                        w = c * e * e * e
+                        u = h - r
+                        s = cg * u * u / r
+                        visc = cg * u
+                    acc += mass[j] * w
+                    out[j] += mi * w
+                    kept = (r2 < h2) & (r2 > 0.0)
+                    if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
+                        cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
+                                                      + (wi - v[j, 2]) * dz)
+                        rate += mass[j] * cr
+                        rates[j] += mi * cr
+                    near[m] = j
+                    grad[m] = s
+                    lap[m] = visc
+                    m += kept
+                out[i] += acc
+                if continuity:
+                    rates[i] += rate
+                near_end[i] = m
+        add_chunks(rbuf, rho, bounds)
+        if continuity:
+            add_chunks(dbuf, drho, bounds)
+
+    return loop
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -367,7 +385,6 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         L[i, 8] = c8 / det
 
 
-@njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end,
                grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta,
                grad_rho, ddelta, wall_velocities, bounds, fbuf, dbuf):
@@ -399,97 +416,125 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
 
     The rows run in the chunks ``bounds`` with the buffers ``fbuf`` and ``dbuf`` (of ``f``
     and ``ddelta``; :mod:`dd_sph.kernels.chunks`).
+
+    Each set of the switches ``muller``, ``morris``, ``alpha > 0``, ``correct``,
+    ``delta > 0`` and ``wall_velocities`` runs its own compiled loop
+    (:func:`forces_loop`).
     """
-    hs = 0.5 * h  # smoothing length: half the support
-    eps2 = 0.01 * hs * hs
-    avc = 2.0 * alpha * c * hs
-    nchunks = len(bounds) - 1
-    half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
-    dcoef = delta * hs * c
-    for i in prange(len(f)):
-        for d in range(3):
-            f[i, d] = mass[i] * gravity[d] if i < nlocal and not fixed[i] else 0.0
-        if dcoef > 0.0:
-            ddelta[i] = 0.0
-    for chunk in prange(nchunks):
-        out = chunk_target(fbuf, chunk, bounds)
-        dout = chunk_target(dbuf, chunk, bounds if dcoef > 0.0 else bounds[:2])  # (else unused)
-        l0 = l1 = l2 = l4 = l5 = l8 = 0.0
-        for i in range(bounds[chunk], bounds[chunk + 1]):
-            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-            ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
-            mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
-            mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
-            ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
-            mobile_i = fixed[i] == 0
-            gi0 = gi1 = gi2 = 0.0
-            if dcoef > 0.0:
-                gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
-            rate = 0.0
-            if correct:
-                l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for k in range(near_first[i], near_end[i]):
-                j = near[k]
-                dx = xi - x[j, 0]
-                dy = yi - x[j, 1]
-                dz = zi - x[j, 2]
-                du = ui - v[j, 0]
-                dv = vi - v[j, 1]
-                dw = wi - v[j, 2]
-                mm = mi * mass[j]
-                if muller:
-                    pterm = hv_i * vol[j] * (pi_ + p[j])
-                else:
-                    pterm = mm * (qi + q[j])
-                if alpha > 0.0:
-                    # m_i m_j Pi_ij, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992), with
-                    # mu_ij = h_s v_ij . x_ij / (r^2 + eps^2) and rho_bar = (rho_i + rho_j) / 2,
-                    # in one division; for approaching pairs only: min(vr, 0), not a branch
-                    # that half the pairs miss
-                    vr = du * dx + dv * dy + dw * dz
-                    r2 = dx * dx + dy * dy + dz * dz
-                    pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
-                fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
-                if morris:
-                    r2 = dx * dx + dy * dy + dz * dz
-                    visc = 2.0 * grad[k] * r2 / (r2 + eps2)
-                else:
-                    visc = lap[k]
-                if dcoef > 0.0 and mobile_i and fixed[j] == 0:
-                    dd = dcoef * grad[k] * (2.0 * (rho[j] - ri) + (gi0 + grad_rho[j, 0]) * dx
-                                            + (gi1 + grad_rho[j, 1]) * dy + (gi2 + grad_rho[j, 2]) * dz)
-                    rate += dd * vol[j]
-                    dout[j] -= dd * vol[i]
-                fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
-                ex, ey, ez = dx, dy, dz
-                if correct:  # L is symmetric: six of its nine entries
-                    sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
-                    syy, syz, szz = l4 + L[j, 4], l5 + L[j, 5], l8 + L[j, 8]
-                    ex = sxx * dx + sxy * dy + sxz * dz
-                    ey = sxy * dx + syy * dy + syz * dz
-                    ez = sxz * dx + syz * dy + szz * dz
-                if wall_velocities:
-                    du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
-                gx = fp * ex - fv * du
-                gy = fp * ey - fv * dv
-                gz = fp * ez - fv * dw
-                fx += gx
-                fy += gy
-                fz += gz
-                out[j, 0] -= gx
-                out[j, 1] -= gy
-                out[j, 2] -= gz
-            out[i, 0] += fx
-            out[i, 1] += fy
-            out[i, 2] += fz
-            if dcoef > 0.0:
-                dout[i] += rate
-    add_chunks(fbuf, f, bounds)
-    if dcoef > 0.0:
-        add_chunks(dbuf, ddelta, bounds)
+    loop = forces_loop(bool(muller), bool(morris), alpha > 0.0, bool(correct), delta > 0.0,
+                       bool(wall_velocities))
+    loop(
+        x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first,
+        near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
+        ddelta, bounds, fbuf, dbuf)
+
+
+@functools.cache
+def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
+    """The pair loop of :func:`sph_forces` compiled for one set of its switches, held as
+    constants of the closure: the compiler leaves the code of the others out of the loop.
+    With one loop for all, a branch per switch and pair kept LLVM from scheduling the
+    arithmetic: the dam break at h = 2.6 dx (35 252 particles, one thread) took 14.6 ms a
+    pass against 10.9 ms."""
+
+    @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
+    def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first,
+             near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
+             ddelta, bounds, fbuf, dbuf):
+        hs = 0.5 * h  # smoothing length: half the support
+        eps2 = 0.01 * hs * hs
+        avc = 2.0 * alpha * c * hs
+        nchunks = len(bounds) - 1
+        half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
+        dcoef = delta * hs * c
+        for i in prange(len(f)):
+            for d in range(3):
+                f[i, d] = mass[i] * gravity[d] if i < nlocal and not fixed[i] else 0.0
+            if diffusive:
+                ddelta[i] = 0.0
+        for chunk in prange(nchunks):
+            out = chunk_target(fbuf, chunk, bounds)
+            dout = chunk_target(dbuf, chunk, bounds if diffusive else bounds[:2])  # (else unused)
+            l0 = l1 = l2 = l4 = l5 = l8 = 0.0
+            for i in range(bounds[chunk], bounds[chunk + 1]):
+                xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+                ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
+                mi, ri, pi_, qi = mass[i], rho[i], p[i], q[i]
+                mu_vi, hv_i = mu * vvol[i], 0.5 * vol[i]
+                ai, bi, ci = vw[i, 0], vw[i, 1], vw[i, 2]
+                mobile_i = fixed[i] == 0
+                gi0 = gi1 = gi2 = 0.0
+                if diffusive:
+                    gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
+                rate = 0.0
+                if correct:
+                    l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
+                fx = 0.0
+                fy = 0.0
+                fz = 0.0
+                for k in range(near_first[i], near_end[i]):
+                    j = near[k]
+                    dx = xi - x[j, 0]
+                    dy = yi - x[j, 1]
+                    dz = zi - x[j, 2]
+                    du = ui - v[j, 0]
+                    dv = vi - v[j, 1]
+                    dw = wi - v[j, 2]
+                    mm = mi * mass[j]
+                    if muller:
+                        pterm = hv_i * vol[j] * (pi_ + p[j])
+                    else:
+                        pterm = mm * (qi + q[j])
+                    if viscous:
+                        # m_i m_j Pi_ij, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992), with
+                        # mu_ij = h_s v_ij . x_ij / (r^2 + eps^2) and rho_bar = (rho_i + rho_j) / 2,
+                        # in one division; for approaching pairs only: min(vr, 0), not a branch
+                        # that half the pairs miss
+                        vr = du * dx + dv * dy + dw * dz
+                        r2 = dx * dx + dy * dy + dz * dz
+                        pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
+                    fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
+                    if morris:
+                        r2 = dx * dx + dy * dy + dz * dz
+                        visc = 2.0 * grad[k] * r2 / (r2 + eps2)
+                    else:
+                        visc = lap[k]
+                    if diffusive and mobile_i and fixed[j] == 0:
+                        dd = dcoef * grad[k] * (2.0 * (rho[j] - ri)
+                                                + (gi0 + grad_rho[j, 0]) * dx
+                                                + (gi1 + grad_rho[j, 1]) * dy
+                                                + (gi2 + grad_rho[j, 2]) * dz)
+                        rate += dd * vol[j]
+                        dout[j] -= dd * vol[i]
+                    fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
+                    ex, ey, ez = dx, dy, dz
+                    if correct:  # L is symmetric: six of its nine entries
+                        sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
+                        syy, syz, szz = l4 + L[j, 4], l5 + L[j, 5], l8 + L[j, 8]
+                        ex = sxx * dx + sxy * dy + sxz * dz
+                        ey = sxy * dx + syy * dy + syz * dz
+                        ez = sxz * dx + syz * dy + szz * dz
+                    if wall_velocities:
+                        du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
+                    gx = fp * ex - fv * du
+                    gy = fp * ey - fv * dv
+                    gz = fp * ez - fv * dw
+                    fx += gx
+                    fy += gy
+                    fz += gz
+                    out[j, 0] -= gx
+                    out[j, 1] -= gy
+                    out[j, 2] -= gz
+                out[i, 0] += fx
+                out[i, 1] += fy
+                out[i, 2] += fz
+                if diffusive:
+                    dout[i] += rate
+        add_chunks(fbuf, f, bounds)
+        if diffusive:
+            add_chunks(dbuf, ddelta, bounds)
+
+    return loop
 
 
 @njit(cache=True, error_model="numpy")
