@@ -3,9 +3,10 @@
 At a neighbour-list rebuild, before migration, the work of every brick under the current
 cuts is counted from the particles' positions: each particle carries a weight, 1
 (``balance.mode = "count"``), its rank's force time since the last rebuild over the rank's
-particle count (``"time"``, LAMMPS' ``weight time``), or that time shared out over the
-rank's particles in proportion to one plus their pairs in the last list (``"cost"``,
-LAMMPS' ``weight time`` with ``weight neigh``),
+particle count (``"time"``, LAMMPS' ``weight time``), one plus its pairs in the last list
+(``"pairs"``, LAMMPS' ``weight neigh``: ``w_i = 1 + n_i``, a function of the state alone,
+so that a run repeats its bits), or the rank's time shared out over its particles in
+proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
 
     w_i = T_r (1 + n_i) / sum_{k of rank r} (1 + n_k),
 
@@ -59,15 +60,21 @@ class Balancer:
     def rebalance(self, x, force_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
         positions, ``force_time`` its force computation since the last rebuild, ``pairs``
-        (with ``cost``) the pairs in each one's row of the last list. Each particle weighs
-        1, or with ``time`` its rank's force time over its count, or with ``cost`` that
-        time shared out by 1 + pairs; while no rank has timed a force computation (set-up)
-        counts stand in (with ``cost``, 1 + pairs, where there is a list), except at a
-        restart's replayed build, which keeps the time-balanced cuts of its checkpoint.
+        (with ``pairs`` and ``cost``) the pairs in each one's row of the last list. Each
+        particle weighs 1, or with ``pairs`` 1 + its pairs, or with ``time`` its rank's
+        force time over its count, or with ``cost`` that time shared out by 1 + pairs;
+        while no rank has timed a force computation (set-up) counts stand in (with
+        ``cost``, 1 + pairs, where there is a list), and without a list ``pairs`` counts,
+        except at a restart's replayed build, which keeps the cuts of its checkpoint.
         Collective; returns whether the cuts moved."""
         restored, self.restored = self.restored, False
         w = 1.0
-        if self.mode in ("time", "cost"):
+        if self.mode == "pairs":
+            if pairs is not None:
+                w = 1.0 + pairs
+            elif restored:
+                return False
+        elif self.mode in ("time", "cost"):
             timed = self.comm.sum(force_time) > 0.0
             share = 1.0 + pairs if pairs is not None else None
             if self.mode == "cost" and share is not None and (timed or not restored):

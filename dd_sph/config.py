@@ -582,12 +582,12 @@ class DecompositionConfig:
 class BalanceConfig:
     """Cut planes that follow the work (LAMMPS fix balance shift xyz), moved at a neighbour-list rebuild; the imbalance is the largest brick's work over the mean."""
 
-    mode: str = _f("off", "`off`, `count` (equal particle counts), `time` (equal measured force time per rank) or `cost` (the force time shared out over each rank's particles by their pairs: walls weigh less than fluid)")
+    mode: str = _f("off", "`off`, `count` (equal particle counts), `pairs` (each particle weighs 1 + its pairs in the last list: walls weigh less than fluid; reproducible), `time` (equal measured force time per rank) or `cost` (the force time shared out over each rank's particles by their pairs: walls weigh less than fluid)")
     threshold: float = _f(1.1, "rebalance at a rebuild where the imbalance exceeds this (>= 1)")
     every: int = _f(0, "also rebalance at every N-th rebuild, whatever the imbalance (0: only past the threshold)")
 
     def validate(self):
-        _choice("balance.mode", self.mode, ("off", "count", "time", "cost"))
+        _choice("balance.mode", self.mode, ("off", "count", "pairs", "time", "cost"))
         if not self.threshold >= 1.0:
             raise ConfigError(f"balance.threshold = {self.threshold!r}: must be >= 1 (the "
                               "imbalance is max/mean, 1 when every rank has an equal share)")

@@ -122,7 +122,8 @@ class Simulation:
         if self.balancer is not None:
             with self.timers.section("comm"):
                 pairs = (self.model.pair_counts(p.n_local, nl.first)
-                         if nl.first is not None and self.balancer.mode == "cost" else None)
+                         if nl.first is not None and self.balancer.mode in ("pairs", "cost")
+                         else None)
                 if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
                                            self.builds_total, pairs):
                     hops = self.decomposition.max_hops  # owners may be several away
@@ -180,6 +181,9 @@ class Simulation:
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
         self.rebuild_and_forces()
+        if (self.balancer is not None and self.balancer.mode in ("pairs", "cost")
+                and not self.restarted):
+            self.rebuild_and_forces()  # the first build's cuts were by count: no list then
         checks.raise_nonfinite(self.comm.max(checks.nonfinite_force(self.p)), self.step, -1.0,
                                self.step)
         self._ready = True

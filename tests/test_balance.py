@@ -171,15 +171,16 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
     """``cost``: each particle weighs its rank's force time times (1 + its pairs) over the
     rank's sum of (1 + pairs), against ``cumulative_cuts`` of those weights (numpy only);
     particles with no pairs (walls among walls) weigh little, so the cuts differ from the
-    time-weighted ones; before any time is measured the weights are 1 + pairs."""
+    time-weighted ones; before any time is measured the weights are 1 + pairs, which
+    ``pairs`` takes always."""
     case = THREE if nranks == 3 else TWO
     rng = np.random.default_rng(7)
     pairs = [np.where(rng.random(len(x)) < 0.3, 0, rng.integers(20, 60, len(x))).tolist()
              for x in case["x"]]
     cases = [{**case, "mode": "cost", "pairs": pairs},
              {**case, "mode": "cost", "pairs": pairs, "force_time": [0.0] * nranks},
-             {**case, "mode": "time"}]
-    cost, untimed, timed = balancer_calls(tmp_path, cases, nranks)
+             {**case, "mode": "time"}, {**case, "mode": "pairs", "pairs": pairs}]
+    cost, untimed, timed, by_pairs = balancer_calls(tmp_path, cases, nranks)
     xs = np.concatenate(case["x"])
     share = [1.0 + np.array(n, float) for n in pairs]
     w = np.concatenate([t * s / s.sum() for s, t in zip(share, case["force_time"])])
@@ -192,6 +193,10 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
                                               / sum(case["force_time"]), rel=1e-12)
     want = cumulative_cuts(xs, np.concatenate(share), nranks, lo, hi)
     assert untimed["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
+    # ``pairs``: 1 + pairs whatever the times (LAMMPS' weight neigh)
+    assert by_pairs["moved"] and by_pairs["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
+    n = [np.sum(s) for s in share]
+    assert by_pairs["imbalance"] == pytest.approx(max(n) * nranks / sum(n), rel=1e-12)
 
 
 def test_weighted_work_histogram_sums_each_particles_weight_into_its_bin():
@@ -326,17 +331,18 @@ def test_dam_break_on_2x2x1_bricks_stays_balanced_with_cuts_along_x_and_y(tmp_pa
     # not the same to round-off however it is cut: tests/test_grids.py compares 150 steps)
 
 
-@pytest.mark.parametrize("mode", ["time", "cost"])
+@pytest.mark.parametrize("mode", ["time", "cost", "pairs"])
 def test_time_weights_balance_and_keep_the_id_set(tmp_path, mode):
     got = run(tmp_path, {**DAM, "balance": {"mode": mode, "threshold": 1.05}}, 2, 200)
     assert got["rebalances"] >= 1  # at set-up by count, then by the measured force time
     assert np.array_equal(np.sort(got["id"]), np.arange(got["natoms"]))
 
 
-def test_restart_of_a_balanced_run_is_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("mode", ["count", "pairs"])
+def test_restart_of_a_balanced_run_is_bit_for_bit(tmp_path, mode):
     from test_output import dd_sph, final_state
 
-    sets = ['balance.mode="count"', "balance.threshold=1.0", "balance.every=3"]
+    sets = [f'balance.mode="{mode}"', "balance.threshold=1.0", "balance.every=3"]
     dd_sph(tmp_path / "straight", 2, sets)
     dd_sph(tmp_path / "split", 2, [*sets, "run.steps=100"])
     dd_sph(tmp_path / "split", 2, sets, restart=tmp_path / "split" / "checkpoint.h5")

@@ -72,7 +72,7 @@ def test_good_job_runs(tmp_path, capsys):
     (EXPLICIT, [], ["box.edges is missing"]),
     (GOOD, ["lj.pairs=[{types=[0, 1]}]"], ["no entry for types = [0, 0]"]),
     (GOOD, ["runn.steps=3"], ["unknown key 'runn'", "did you mean 'run'"]),
-    (GOOD, ["balance.mode=\"counts\""], ["balance.mode = 'counts'", "'off', 'count', 'time'"]),
+    (GOOD, ["balance.mode=\"counts\""], ["balance.mode = 'counts'", "'off', 'count', 'pairs', 'time'"]),
     (GOOD, ["balance.threshold=0.9"], ["balance.threshold = 0.9", "must be >= 1"]),
     (GOOD, ["balance.every=-2"], ["balance.every = -2", "must be >= 0"]),
     (GOOD, ["balance.treshold=1.2"], ["unknown key 'balance.treshold'", "did you mean 'threshold'"]),
