@@ -10,17 +10,62 @@ arrays: its ghosts lie after every row it reads.
 from numba import njit
 
 
+@njit(inline="always")
+def _put(dst, i, d0, src, r, s0, w, add):
+    """``dst[i, d0:d0 + w] = src[r, s0:s0 + w]`` (``+=`` with ``add``), written out for the
+    widths the models move (1: rho, p; 3: x, v, f; 6, 9: the SPH correction's A and L): a
+    loop of a run-time width per row cost three times as much for a 1D field."""
+    if w == 1:
+        if add:
+            dst[i, d0] += src[r, s0]
+        else:
+            dst[i, d0] = src[r, s0]
+    elif w == 3:
+        if add:
+            dst[i, d0] += src[r, s0]
+            dst[i, d0 + 1] += src[r, s0 + 1]
+            dst[i, d0 + 2] += src[r, s0 + 2]
+        else:
+            dst[i, d0] = src[r, s0]
+            dst[i, d0 + 1] = src[r, s0 + 1]
+            dst[i, d0 + 2] = src[r, s0 + 2]
+    elif w == 6:  # the correction sums A (symmetric 3 x 3)
+        for c in range(6):
+            if add:
+                dst[i, d0 + c] += src[r, s0 + c]
+            else:
+                dst[i, d0 + c] = src[r, s0 + c]
+    elif w == 9:  # the correction matrices L
+        for c in range(9):
+            if add:
+                dst[i, d0 + c] += src[r, s0 + c]
+            else:
+                dst[i, d0 + c] = src[r, s0 + c]
+    else:
+        for c in range(w):
+            if add:
+                dst[i, d0 + c] += src[r, s0 + c]
+            else:
+                dst[i, d0 + c] = src[r, s0 + c]
+
+
 @njit(cache=True)
 def gather_rows(arrays, rows, out, shift, xslot):
     """``out[k] = [a[rows[k]] for a in arrays]``, the field ``xslot`` plus ``shift``."""
     at = 0
     for f in range(len(arrays)):
         a = arrays[f]
-        for k in range(len(rows)):
-            r = rows[k]
-            for c in range(a.shape[1]):
-                out[k, at + c] = a[r, c] + shift[c] if f == xslot else a[r, c]
-        at += a.shape[1]
+        w = a.shape[1]
+        if f == xslot:  # the positions: three columns
+            for k in range(len(rows)):
+                r = rows[k]
+                out[k, at] = a[r, 0] + shift[0]
+                out[k, at + 1] = a[r, 1] + shift[1]
+                out[k, at + 2] = a[r, 2] + shift[2]
+        else:
+            for k in range(len(rows)):
+                _put(out, k, at, a, rows[k], 0, w, False)
+        at += w
 
 
 @njit(cache=True)
@@ -29,10 +74,10 @@ def scatter_rows(arrays, start, buf):
     at = 0
     for f in range(len(arrays)):
         a = arrays[f]
+        w = a.shape[1]
         for k in range(buf.shape[0]):
-            for c in range(a.shape[1]):
-                a[start + k, c] = buf[k, at + c]
-        at += a.shape[1]
+            _put(a, start + k, 0, buf, k, at, w, False)
+        at += w
 
 
 @njit(cache=True)
@@ -40,10 +85,16 @@ def copy_rows(arrays, rows, start, shift, xslot):
     """``a[start + k] = a[rows[k]]`` (the field ``xslot`` plus ``shift[k]``), every ``a``."""
     for f in range(len(arrays)):
         a = arrays[f]
-        for k in range(len(rows)):
-            r = rows[k]
-            for c in range(a.shape[1]):
-                a[start + k, c] = a[r, c] + shift[k, c] if f == xslot else a[r, c]
+        w = a.shape[1]
+        if f == xslot:  # the positions: three columns
+            for k in range(len(rows)):
+                r = rows[k]
+                a[start + k, 0] = a[r, 0] + shift[k, 0]
+                a[start + k, 1] = a[r, 1] + shift[k, 1]
+                a[start + k, 2] = a[r, 2] + shift[k, 2]
+        else:
+            for k in range(len(rows)):
+                _put(a, start + k, 0, a, rows[k], 0, w, False)
 
 
 @njit(cache=True)
@@ -52,10 +103,10 @@ def pack_rows(arrays, start, out):
     at = 0
     for f in range(len(arrays)):
         a = arrays[f]
+        w = a.shape[1]
         for k in range(out.shape[0]):
-            for c in range(a.shape[1]):
-                out[k, at + c] = a[start + k, c]
-        at += a.shape[1]
+            _put(out, k, at, a, start + k, 0, w, False)
+        at += w
 
 
 @njit(cache=True)
@@ -65,11 +116,10 @@ def add_rows(arrays, rows, buf):
     at = 0
     for f in range(len(arrays)):
         a = arrays[f]
+        w = a.shape[1]
         for k in range(len(rows)):
-            r = rows[k]
-            for c in range(a.shape[1]):
-                a[r, c] += buf[k, at + c]
-        at += a.shape[1]
+            _put(a, rows[k], 0, buf, k, at, w, True)
+        at += w
 
 
 @njit(cache=True)
@@ -79,7 +129,6 @@ def add_own_rows(arrays, rows, start):
     takes the later swap's sum first, as the plan replayed backwards adds them."""
     for f in range(len(arrays)):
         a = arrays[f]
+        w = a.shape[1]
         for k in range(len(rows) - 1, -1, -1):
-            r = rows[k]
-            for c in range(a.shape[1]):
-                a[r, c] += a[start + k, c]
+            _put(a, rows[k], 0, a, start + k, 0, w, True)
