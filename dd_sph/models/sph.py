@@ -423,10 +423,8 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     """
     loop = forces_loop(bool(muller), bool(morris), alpha > 0.0, bool(correct), delta > 0.0,
                        bool(wall_velocities))
-    loop(
-        x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first,
-        near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
-        ddelta, bounds, fbuf, dbuf)
+    loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end, grad,
+         lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, fbuf, dbuf)
 
 
 @functools.cache
