@@ -180,10 +180,11 @@ class Simulation:
     def setup(self):
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
-        self.rebuild_and_forces()
         if (self.balancer is not None and self.balancer.mode in ("pairs", "cost")
                 and not self.restarted):
-            self.rebuild_and_forces()  # the first build's cuts were by count: no list then
+            with self.timers.section("neigh"):  # cuts by count (no list yet), then by its pairs
+                self._rebuild()
+        self.rebuild_and_forces()
         checks.raise_nonfinite(self.comm.max(checks.nonfinite_force(self.p)), self.step, -1.0,
                                self.step)
         self._ready = True
