@@ -1,7 +1,8 @@
 """The faults a step can meet, found where they happen and reported on every rank.
 
-Every step makes one pass over the locals (:func:`dd_sph.kernels.verlet.step_scan`) and
-one MAX reduction of four numbers: the largest displacement since the list build (for
+Every step scans the locals in the integrator's pass that moves them (the ``initial``
+half, :func:`dd_sph.integrate.verlet_first_half`) and makes one MAX reduction of four
+numbers: the largest displacement since the list build (for
 the rebuild decision), the id of a particle with a non-finite force (from the last force
 computation), the id of one with a non-finite position, and whether a particle escaped
 (left the box, crossed a wall, entered an obstacle, as the model says). A fault raises a
@@ -16,7 +17,7 @@ with escapes of its own (SPH's obstacles) is asked at every step.
 import numpy as np
 
 from .errors import UserError
-from .kernels.verlet import first_nonfinite, step_scan
+from .kernels.verlet import first_nonfinite
 
 BLEW_UP = "(the run blew up: reduce integrator.dt or check for overlapping particles)"
 
@@ -44,12 +45,14 @@ def check_escape(sim, local=None):
         raise UserError(f"particle {bad[0]} {bad[2]} at step {sim.step} (position {bad[1]})")
 
 
-def step_reduction(sim, meanwhile=None):
-    """The step's one MAX reduction (the module's four numbers; none on one rank); raises
-    on a fault, else returns the largest squared displacement since the build over ranks.
-    ``meanwhile()`` (the halo's forward) is called while the reduction travels."""
+def step_reduction(sim, scan, meanwhile=None):
+    """The step's one MAX reduction (the module's four numbers; none on one rank) of this
+    rank's ``scan`` (the integrator's: the first local with a non-finite force and
+    position, -1 for none, the largest squared displacement since the build); raises on a
+    fault, else returns the largest squared displacement over ranks. ``meanwhile()`` (the
+    halo's forward) is called while the reduction travels."""
     p, n = sim.p, sim.p.n_local
-    k_f, k_x, d2 = step_scan(p.x, sim.neighbors.x_built, p.f, n)
+    k_f, k_x, d2 = scan
     escaped = None
     if k_x >= 0:  # (a non-finite position: no displacement or escape to speak of)
         d2 = np.inf

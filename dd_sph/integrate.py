@@ -17,8 +17,10 @@ scheme second order overall. Plain velocity Verlet hands the dashpots the half-s
 velocity v(t + dt/2), which is O(dt) off, and is first order in the damping;
 tests/test_granular.py measures the error of both against the analytic collisions.
 
-The first half updates each particle's v, x (and vt) in one pass; every component is
-the same arithmetic as in three separate loops, so the results are the same to the bit.
+The first half updates each particle's v, x (and vt) in one pass, and makes the step's
+scan in it (the finite forces and positions and the displacement since the list build,
+dd_sph/checks.py); every component is the same arithmetic as in separate loops, so the
+results are the same to the bit.
 """
 import math
 
@@ -28,14 +30,32 @@ from numba import njit, prange
 from .kernels.loops import pick, serial_and_threaded
 
 
-def _first_half(x, v, vt, f, mass, n, dt, predict):
+def _first_half(x, v, vt, f, mass, x0, n, dt, predict):
+    bad_f = n
+    bad_x = n
+    most = 0.0
     for i in prange(n):
         s = 0.5 * dt / mass[i]
+        finite_f = True
+        finite_x = True
+        d2 = 0.0
         for d in range(3):
-            v[i, d] += s * f[i, d]
-            x[i, d] += dt * v[i, d]
+            fd = f[i, d]
+            vd = v[i, d] + s * fd
+            xd = x[i, d] + dt * vd
+            v[i, d] = vd
+            x[i, d] = xd
             if predict:
-                vt[i, d] = v[i, d] + s * f[i, d]
+                vt[i, d] = vd + s * fd
+            finite_f = finite_f and np.isfinite(fd)
+            finite_x = finite_x and np.isfinite(xd)
+            d2 += (xd - x0[i, d]) ** 2
+        if not finite_f:
+            bad_f = min(bad_f, i)
+        if not finite_x:
+            bad_x = min(bad_x, i)
+        most = max(most, d2)
+    return bad_f, bad_x, most
 
 
 def _kick(v, f, mass, n, dt):
@@ -45,24 +65,53 @@ def _kick(v, f, mass, n, dt):
             v[i, d] += s * f[i, d]
 
 
-def _euler(x, v, f, mass, fixed, n, dt):
+def _euler(x, v, f, mass, fixed, x0, n, dt):
+    bad_f = n
+    bad_x = n
+    most = 0.0
     for i in prange(n):
-        if fixed[i]:
-            continue
         s = dt / mass[i]
+        moves = not fixed[i]
+        finite_f = True
+        finite_x = True
+        d2 = 0.0
         for d in range(3):
-            v[i, d] += s * f[i, d]
-            x[i, d] += dt * v[i, d]
+            fd = f[i, d]
+            xd = x[i, d]
+            if moves:
+                vd = v[i, d] + s * fd
+                xd = xd + dt * vd
+                v[i, d] = vd
+                x[i, d] = xd
+            finite_f = finite_f and np.isfinite(fd)
+            finite_x = finite_x and np.isfinite(xd)
+            d2 += (xd - x0[i, d]) ** 2
+        if not finite_f:
+            bad_f = min(bad_f, i)
+        if not finite_x:
+            bad_x = min(bad_x, i)
+        most = max(most, d2)
+    return bad_f, bad_x, most
 
 
 _FIRST_HALF, _KICK, _EULER = (serial_and_threaded(k) for k in (_first_half, _kick, _euler))
 
 
-def verlet_first_half(x, v, vt, f, mass, n, dt, predict):
+def _scan(found, n):
+    bad_f, bad_x, most = found
+    return (bad_f if bad_f < n else -1), (bad_x if bad_x < n else -1), most
+
+
+def verlet_first_half(x, v, vt, f, mass, x0, n, dt, predict):
     """The first half of a velocity Verlet step for the first ``n`` particles, in one
     pass: ``v += dt/2 f / m`` (half-kick), ``x += dt v`` (drift) and, with ``predict``,
-    ``vt = v + dt/2 f / m`` (the predicted velocity; ``vt`` is not touched without it)."""
-    pick(_FIRST_HALF, n)(x, v, vt, f, mass, n, dt, predict)
+    ``vt = v + dt/2 f / m`` (the predicted velocity; ``vt`` is not touched without it).
+
+    The same pass makes the step's scan (dd_sph/checks.py) and returns it: ``(the first
+    row with a non-finite force f, the first with a non-finite new position, the largest
+    squared displacement |x - x0|^2 since the positions x0)``, -1 where there is no such
+    row (a max and two min reductions: nothing is allocated per step)."""
+    return _scan(pick(_FIRST_HALF, n)(x, v, vt, f, mass, x0, n, dt, predict), n)
 
 
 def half_kick(v, f, mass, n, dt):
@@ -70,9 +119,10 @@ def half_kick(v, f, mass, n, dt):
     pick(_KICK, n)(v, f, mass, n, dt)
 
 
-def euler_step(x, v, f, mass, fixed, n, dt):
-    """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles."""
-    pick(_EULER, n)(x, v, f, mass, fixed, n, dt)
+def euler_step(x, v, f, mass, fixed, x0, n, dt):
+    """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles;
+    returns the step's scan of every row as :func:`verlet_first_half` does."""
+    return _scan(pick(_EULER, n)(x, v, f, mass, fixed, x0, n, dt), n)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")

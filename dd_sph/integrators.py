@@ -1,7 +1,10 @@
 """Time integrators as objects with two halves around the force computation, as LAMMPS'
 fixes have ``initial_integrate`` and ``final_integrate``:
 
-    initial(p, dt)   positions (and the first half of the velocities) to t + dt
+    initial(p, dt, x0)  positions (and the first half of the velocities) to t + dt; returns
+                     the step's scan made in the same pass (dd_sph/checks.py): the first
+                     row with a non-finite force, with a non-finite position (-1: none),
+                     the largest squared displacement since the positions ``x0``
     -- the engine rebuilds or refreshes the lists and computes the forces at t + dt --
     final(p, dt)     the rest of the velocity update, the thermostat
 
@@ -29,9 +32,9 @@ class VelocityVerlet:
         self.thermostat = thermostat
         self.ndof = ndof
 
-    def initial(self, p, dt):
-        verlet_first_half(p.x, p.v, p.vt if self.predict else p.v, p.f, p.mass, p.n_local,
-                          dt, self.predict)
+    def initial(self, p, dt, x0):
+        return verlet_first_half(p.x, p.v, p.vt if self.predict else p.v, p.f, p.mass, x0,
+                                 p.n_local, dt, self.predict)
 
     def final(self, p, dt):
         half_kick(p.v, p.f, p.mass, p.n_local, dt)
@@ -62,8 +65,8 @@ class SymplecticEuler:
         self.frozen = frozen
         self.adaptive = adaptive
 
-    def initial(self, p, dt):
-        euler_step(p.x, p.v, p.f, p.mass, getattr(p, self.frozen), p.n_local, dt)
+    def initial(self, p, dt, x0):
+        return euler_step(p.x, p.v, p.f, p.mass, getattr(p, self.frozen), x0, p.n_local, dt)
 
     def final(self, p, dt):
         pass

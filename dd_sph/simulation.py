@@ -1,7 +1,7 @@
 """``Simulation``: the state of a run and the step that advances it (docs/design.md).
 
-    integrator.initial (positions to t + dt)
-    -> the step's checks: one pass over the locals, one MAX over ranks (checks.py), while
+    integrator.initial (positions to t + dt, and the step's scan in the same pass)
+    -> the step's checks: one MAX over ranks of the scan (checks.py), while
        halo.forward(the model's fields) refreshes the ghosts (unless a rebuild is certain)
     -> need rebuild? (max displacement > skin/2)
          yes: wrap periodic -> balance -> migrate -> sort locals by cell -> plan halo
@@ -193,15 +193,15 @@ class Simulation:
         """One step: the integrator's halves around the lists and the forces."""
         if self.integrator.lands_on_time and self.until is not None:
             self.dt = min(self.dt, max(self.until - self.time, 1e-300))  # land on run.time
-        self.integrator.initial(self.p, self.dt)
+        nl = self.neighbors
+        scan = self.integrator.initial(self.p, self.dt, nl.x_built)
         self.step += 1
         self.time += self.dt
-        nl = self.neighbors
         # the ghosts are refreshed while the step's reduction travels, unless the list is
         # rebuilt for sure (a rebuild drops them: the few that follow from the reduction
         # refresh them for nothing)
         ahead = not nl.certain(self.step)
-        d2 = checks.step_reduction(self, self._refresh_ghosts if ahead else None)
+        d2 = checks.step_reduction(self, scan, self._refresh_ghosts if ahead else None)
         if nl.due(nl.moved(d2), self.step):
             with self.timers.section("neigh"):
                 self._rebuild()

@@ -90,7 +90,8 @@ def plain_verlet_restitution(K, gamma, v0, dt, gap=0.2e-3):
 @pytest.mark.parametrize("kernel", [0, 1])
 def test_the_first_half_step_in_one_pass_is_the_three_updates_to_the_bit(kernel):
     """Half-kick, drift and predicted velocity in one loop, serial or threaded (``kernel``):
-    the same numbers as the three updates one after the other."""
+    the same numbers as the three updates one after the other, and the step's scan of
+    the new positions."""
     from dd_sph.integrate import _FIRST_HALF
     rng = np.random.default_rng(11)
     x, v, f = (rng.normal(size=(500, 3)) for _ in range(3))
@@ -98,8 +99,9 @@ def test_the_first_half_step_in_one_pass_is_the_three_updates_to_the_bit(kernel)
     s = (0.5 * dt / mass)[:, None]
     v_want = v + s * f
     x_want, vt_want = x + dt * v_want, v_want + s * f
-    vt = np.zeros_like(v)
-    _FIRST_HALF[kernel](x, v, vt, f, mass, 400, dt, True)
+    vt, x0 = np.zeros_like(v), x.astype(np.float32)
+    most = ((x_want[:400] - x0[:400]) ** 2).sum(axis=1).max()
+    assert _FIRST_HALF[kernel](x, v, vt, f, mass, x0, 400, dt, True) == (400, 400, most)
     assert np.array_equal(v[:400], v_want[:400]) and np.array_equal(x[:400], x_want[:400])
     assert np.array_equal(vt[:400], vt_want[:400]) and not vt[400:].any()
 

@@ -8,8 +8,8 @@ import pytest
 
 from dd_sph import checks
 from dd_sph.kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
-from dd_sph.kernels.verlet import (BLOCK, first_moved_beyond, single_precision_slack, step_scan,
-                                  verlet_list)
+from dd_sph.integrate import verlet_first_half
+from dd_sph.kernels.verlet import BLOCK, first_moved_beyond, single_precision_slack, verlet_list
 from dd_sph.simulation import Simulation
 from conftest import make_config, random_positions
 from mpirun import SCRIPTS, run_parallel
@@ -248,26 +248,56 @@ def test_rebuild_test_on_float32_build_positions_never_underestimates_a_displace
     slack = single_precision_slack(extent)
     assert np.all(seen + slack >= true)
     assert np.abs(seen - true).max() > 0.1 * slack  # the rounding is there; the bound is tight
-    assert step_scan(x, x32, x, len(x))[2] == pytest.approx((seen ** 2).max(), rel=1e-12)
+    still = np.zeros_like(x)  # (the scan of a step that moves nothing)
+    d2 = verlet_first_half(x, still, still, still, np.ones(len(x)), x32, len(x), 0.0, False)[2]
+    assert d2 == pytest.approx((seen ** 2).max(), rel=1e-12)
 
 
 @pytest.mark.parametrize("kernel", [0, 1])
-def test_the_step_scan_finds_the_first_non_finite_rows_and_the_largest_displacement(kernel):
-    """Serial and threaded (``kernel``) scans give the same figures: the first row with a
-    non-finite force, the first with a non-finite position, max |x - x0|^2."""
-    from dd_sph.kernels.verlet import _STEP_SCAN
+@pytest.mark.parametrize("integrator", ["verlet", "euler"])
+def test_the_step_scan_finds_the_first_non_finite_rows_and_the_largest_displacement(
+        integrator, kernel):
+    """The scan made in the integrator's first pass, serial and threaded (``kernel``):
+    the first row with a non-finite force, the first with a non-finite new position,
+    max |x - x0|^2 over the new positions (numpy's figures); fixed rows of the Euler step
+    do not move but are scanned."""
+    from dd_sph.integrate import _EULER, _FIRST_HALF
     rng = np.random.default_rng(8)
     x0 = rng.uniform(0.0, 1.0, (1000, 3))
-    x = x0 + rng.normal(0.0, 1e-3, x0.shape)
-    f = rng.normal(size=x.shape)
     x32 = x0.astype(np.float32)
-    most = ((x - x32) ** 2).sum(axis=1).max()
-    assert _STEP_SCAN[kernel](x, x32, f, 1000) == (1000, 1000, most)
-    assert step_scan(x, x32, f, 1000) == (-1, -1, most)
-    f[[700, 300], [1, 2]] = [np.nan, -np.inf]
+    mass, dt = rng.uniform(0.5, 2.0, 1000), 1e-3
+    fixed = (np.arange(1000) % 7 == 0).astype(np.int8)
+
+    def scan(f, n):
+        x, v = x0.copy(), rng.normal(size=x0.shape)
+        if integrator == "verlet":
+            found = _FIRST_HALF[kernel](x, v, v, f, mass, x32, n, dt, False)
+        else:
+            found = _EULER[kernel](x, v, f, mass, fixed, x32, n, dt)
+            assert np.array_equal(x[fixed != 0], x0[fixed != 0])
+        return found, ((x[:n] - x32[:n]) ** 2).sum(axis=1).max()
+
+    f = rng.normal(size=x0.shape)
+    found, most = scan(f, 1000)
+    assert found == (1000, 1000, most) and most > 0.0
+    f[[701, 300], [1, 2]] = [np.nan, -np.inf]
+    f[[900, 600], [0, 1]] = [np.inf, np.nan]  # (and the positions these move to)
+    assert scan(f, 1000)[0][:2] == (300, 300)
+    f[300] = 0.0
+    assert scan(f, 1000)[0][:2] == (600, 600)
+    f[:] = 0.0
+    found = _FIRST_HALF[kernel](x0.copy(), np.zeros_like(x0), x0, f, mass, x32, 1000, dt, False)
+    assert found[:2] == (1000, 1000)
+    x = x0.copy()
     x[[900, 600], [0, 1]] = [np.inf, np.nan]
-    assert _STEP_SCAN[kernel](x, x32, f, 1000)[:2] == (300, 600)
-    assert _STEP_SCAN[kernel](x, x32, f, 500)[:2] == (300, 500)  # (n: none among the first n)
+    found = _FIRST_HALF[kernel](x, np.zeros_like(x0), x0, f, mass, x32, 1000, dt, False)
+    assert found[:2] == (1000, 600)
+    x = x0.copy()
+    x[[900, 600], [0, 1]] = [np.inf, np.nan]
+    assert _FIRST_HALF[kernel](x, np.zeros_like(x0), x0, f, mass, x32, 500, dt,
+                               False)[:2] == (500, 500)  # (n: none among the first n)
+    assert verlet_first_half(x0.copy(), np.zeros_like(x0), x0, f, mass, x32, 1000, dt,
+                             False)[:2] == (-1, -1)
 
 
 def test_first_moved_beyond_finds_the_first_particle_past_the_limit():
@@ -363,7 +393,8 @@ def test_a_move_just_below_half_the_skin_keeps_the_list_and_just_above_rebuilds(
         k = int(np.argmax(sim.p.x[:sim.p.n_local].sum(axis=1)))
         sim.p.x[k] += distance * direction
         if how == "decide":
-            assert bool(sim.neighbors.moved(checks.step_reduction(sim))) is rebuilds, distance
+            scan = sim.integrator.initial(sim.p, 0.0, sim.neighbors.x_built)  # (moves nothing)
+            assert bool(sim.neighbors.moved(checks.step_reduction(sim, scan))) is rebuilds, distance
         else:
             sim.run(1)
             assert sim.step == 1

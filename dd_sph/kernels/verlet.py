@@ -15,7 +15,6 @@ count, and the block is built again wider, so no pair is ever lost.
 import numpy as np
 from numba import njit, prange
 
-from .loops import pick, serial_and_threaded
 from .pairs import separation
 
 
@@ -221,32 +220,6 @@ def single_precision_slack(extent):
     them: at most ``extent 2^-24`` a component, ``sqrt(3) extent 2^-24`` in all. The
     rebuild test takes it off ``skin / 2`` when the built positions are kept in float32."""
     return float(np.sqrt(3.0) * 2.0 ** -24 * extent)
-
-
-def _step_scan(x, x0, f, n):
-    bad_f = n
-    bad_x = n
-    most = 0.0
-    for i in prange(n):
-        if not (np.isfinite(f[i, 0]) and np.isfinite(f[i, 1]) and np.isfinite(f[i, 2])):
-            bad_f = min(bad_f, i)
-        if not (np.isfinite(x[i, 0]) and np.isfinite(x[i, 1]) and np.isfinite(x[i, 2])):
-            bad_x = min(bad_x, i)
-        most = max(most, (x[i, 0] - x0[i, 0]) ** 2 + (x[i, 1] - x0[i, 1]) ** 2
-                   + (x[i, 2] - x0[i, 2]) ** 2)
-    return bad_f, bad_x, most
-
-
-_STEP_SCAN = serial_and_threaded(_step_scan)
-
-
-def step_scan(x, x0, f, n):
-    """One pass over the first ``n`` rows, for the step's checks: ``(the first row with a
-    non-finite force f, the first with a non-finite position x, the largest squared
-    displacement |x - x0|^2 since the positions x0)``, -1 where there is no such row (a
-    max and two min reductions: nothing is allocated per step)."""
-    bad_f, bad_x, most = pick(_STEP_SCAN, n)(x, x0, f, n)
-    return (bad_f if bad_f < n else -1), (bad_x if bad_x < n else -1), most
 
 
 @njit(cache=True, error_model="numpy")
