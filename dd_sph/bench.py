@@ -16,6 +16,10 @@ Prints one table and writes it as JSON. The cases:
 * the JIT compile time: the wall time of a small LJ, SPH and granular run with an empty
   Numba cache, then again with the cache it filled.
 
+Every run may write Python's bytecode cache (``PYTHONDONTWRITEBYTECODE`` is dropped from
+its environment): with it set, as on some hosts, every start compiles dd_sph's modules
+from source again (0.1-0.2 s), which no installed package does.
+
 A row gives seconds per atom-step (per particle and force evaluation: dd_sph's symplectic
 Euler evaluates the forces once a step), atom-steps/s, the parallel efficiency against
 1 x 1 of the same case, peak resident memory per atom (the RSS of all ranks over atoms, and
@@ -121,7 +125,8 @@ def worker(spec):
 
 
 def _env(threads):
-    return dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return dict(env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                 OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS=str(max(threads, 1)),
                 OMP_NUM_THREADS=str(max(threads, 1)))
 
