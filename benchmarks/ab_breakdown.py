@@ -1,5 +1,5 @@
 """Loop time per step and its breakdown under two code trees, alternated: ``python
-benchmarks/ab_breakdown.py OLD_TREE NEW_TREE [--repeats 5] [--cases granular lj]``.
+benchmarks/ab_breakdown.py OLD_TREE NEW_TREE [--repeats 5] [--cases granular lj sph]``.
 
 Each run is the harness' own (``dd_sph.bench.run_case``: a fresh process, or ``mpiexec``
 for 2 ranks, one thread, no files), with the old tree's dd_sph (run from that tree), then
@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dd_sph.bench import run_case  # noqa: E402
+from dd_sph.bench import pysph_neighbours, run_case  # noqa: E402
 
 IN_LJ = ["system.cells=[20, 20, 20]"]
 CASES = {  # name: [(label, job, overrides, steps, ranks)]
@@ -26,6 +26,8 @@ CASES = {  # name: [(label, job, overrides, steps, ranks)]
             IN_LJ + ["neighbor.every=20", "neighbor.check=false"], 200, 1),
            ("in.lj check 32000", "lj_melt.toml",
             IN_LJ + ["neighbor.every=1", "neighbor.check=true"], 200, 1)],
+    "sph": [("sph dam break", "dam_break.toml", ["run.time=0.0"], 300, 2),
+            ("sph h=2.6dx", "dam_break.toml", ["run.time=0.0"] + pysph_neighbours(False), 300, 2)],
 }
 
 

@@ -6,9 +6,11 @@
 ``Comm::borders`` / ``forward_comm`` and Cabana's ``Halo`` / ``Gather``: dimension by
 dimension, one swap per face with the lower and upper neighbour (the sender applies
 the periodic shift, ``pbc[iswap]`` in LAMMPS); a dimension's swaps also image the
-ghosts of the dimensions before it, so that edge and corner images exist. ``reverse``
-replays the plan backwards and adds what the ghost rows gathered to their sources
-(``reverse_comm``), for models that hold each local-ghost pair once (``newton``).
+ghosts of the dimensions before it, so that edge and corner images exist. For models
+that hold a pair of a local and a ghost once (``newton``), ``reverse`` replays the
+plan's copies backwards and adds what a periodic image of this rank's own particle
+gathered to it (``reverse_comm`` without messages): a pair with another rank's particle
+is held by both ranks (``newton_keys``), each adding to its own row.
 ``Migration`` hands particles that left the rank's region to the rank that owns them.
 On one rank every swap is with itself and a send is a copy.
 """
@@ -21,8 +23,7 @@ import traceback
 import numpy as np
 
 from .errors import UserError
-from .kernels.rows import (add_own_rows, add_rows, copy_rows, gather_rows, pack_rows,
-                           scatter_rows)
+from .kernels.rows import add_own_rows, copy_rows, gather_rows, scatter_rows
 from .kernels.verlet import first_moved_beyond
 from .particles import NOT_GHOSTED
 
@@ -311,7 +312,7 @@ class _Swap:
     def __init__(self, src, shift, dest, source, tag):
         self.src, self.shift, self.dest, self.source, self.tag = src, shift, dest, source, tag
         self.start = self.count = 0
-        self.buffers = {}  # persistent message buffers of forward and reverse
+        self.buffers = {}  # persistent message buffers of forward
 
     def buffer(self, key, rows, width):
         """The persistent ``(rows, width)`` buffer ``key`` (no allocation per step)."""
@@ -343,8 +344,8 @@ class HaloPlan:
     """The ghost layer of width ``width`` around this rank's region, planned at a rebuild
     from the swaps of the decomposition (:mod:`dd_sph.decomposition`).
 
-    ``forward`` and ``reverse`` move float64 rows and replay the plan a dimension at a
-    time: a dimension's swaps (to the lower and to the upper neighbour) select among the
+    ``forward`` (and, within the rank, ``reverse``) move float64 rows and replay the plan
+    a dimension at a time: a dimension's swaps (to the lower and to the upper neighbour) select among the
     rows there are when it starts and fill ghost rows of their own, so they are
     independent and run at once. Each sends every field in one message (the fields' rows
     side by side); the swaps with this rank itself are one copy of every field."""
@@ -428,38 +429,40 @@ class HaloPlan:
                 scatter_rows(arrays, s.start, s.buffers["in"])
 
     def reverse(self, arrays):
-        """Add each array's ghost rows to the rows they were made from, replaying the plan
-        backwards (LAMMPS' ``reverse_comm``): a ghost imaged again across y or z first
-        hands its sum to its x-ghost source, which then hands everything to its owner.
-        ``arrays``: float64 per-row sums (forces, densities) that hold every row this rank
-        has. Afterwards the locals hold their whole sums (the ghost rows: partial sums,
-        scratch). The sums into a row are added in the plan's reverse order, whether its
-        swaps are copies or messages.
+        """Add each array's ghost rows that image this rank's own particles to the rows
+        they were copied from, replaying the plan's copies backwards (LAMMPS'
+        ``reverse_comm``, with no message): a ghost imaged again across y or z first hands
+        its sum to the ghost it was copied from. ``arrays``: float64 per-row sums (forces,
+        densities) that hold every row this rank has. Afterwards the locals hold their
+        whole sums, since a pair with another rank's particle is held by both ranks (see
+        :meth:`newton_keys`); the ghost rows hold partial sums (scratch). The sums into a
+        row are added in the plan's reverse order.
         """
         if not arrays:
             return
         rows = tuple([_rows(a) for a in arrays])
         for stage in reversed(self.stages):
-            if stage.remote:
-                self._reverse_remote(stage.remote, rows)
             if stage.src is not None:
                 add_own_rows(rows, stage.src, stage.start)
 
-    def _reverse_remote(self, swaps, rows):
-        width = sum([a.shape[1] for a in rows])
-        back = TAG_TO_LEFT + TAG_TO_RIGHT  # the ghosts go back to where they came from
-        sends, recvs = [], []
-        for s in swaps:
-            if s.count:
-                out = s.buffer("back out", s.count, width)
-                pack_rows(rows, s.start, out)
-                sends.append((out, s.source, back - s.tag))
-            if len(s.src):  # this rank's rows that another rank holds as ghosts
-                recvs.append((s.buffer("back in", len(s.src), width), s.dest, back - s.tag))
-        self.comm.exchange(sends, recvs)
-        for s in reversed(swaps):
-            if len(s.src):
-                add_rows(rows, s.src, s.buffers["back in"])
+    def newton_keys(self, p):
+        """The ids a ``newton`` list compares (``kernels/verlet.py``: a pair of a local
+        and a ghost is kept in the row whose key is the smaller): each row's id, and the
+        largest int64 for a ghost that images another rank's particle (received, or
+        copied from such a ghost). A pair of two ranks' particles is so held by both,
+        each adding to its own row; a pair with a periodic image of this rank's own
+        particle once, and ``reverse`` adds the image's share to it. The pairs across
+        the cut faces are computed twice, but no sum travels back to another rank:
+        three messages fewer a step for SPH (densities, correction sums, forces)."""
+        keys = p.id[:p.n_total].copy()
+        remote = np.zeros(p.n_total, dtype=np.bool_)
+        for stage in self.stages:
+            if stage.src is not None:
+                remote[stage.start:stage.start + len(stage.src)] = remote[stage.src]
+            for s in stage.remote:
+                remote[s.start:s.start + s.count] = True
+        keys[remote] = np.iinfo(np.int64).max
+        return keys
 
 
 def _rows(a):

@@ -74,9 +74,11 @@ class NeighborList:
         sorted_cells(cell, 0, n, ncells, start, order)
         p.permute_locals(by_id[order])
 
-    def build(self, p, lo, width, nc, step):
+    def build(self, p, lo, width, nc, step, keys):
         """Cell list of locals and ghosts, then the half Verlet list from it (the cell
-        arrays are dropped at the end: between builds only the list is kept)."""
+        arrays are dropped at the end: between builds only the list is kept). ``keys``:
+        what a ``newton`` list compares a local's and a ghost's pair by
+        (``HaloPlan.newton_keys``)."""
         n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
         self._check_index_range(nt, ncells)
         cell = np.empty(nt, dtype=CELL_INT)
@@ -96,7 +98,7 @@ class NeighborList:
             sorted_cells(cell, n, nt, ncells, gstart, gorder)
         self.nbr, self.first, self._maxn = verlet_list(
             p.x, n, cell, nc, CELL_REACH, linked, head, nxt, start, order, gstart, gorder,
-            self.rlist ** 2, self._maxn, self.nbr, p.id, self.newton)
+            self.rlist ** 2, self._maxn, self.nbr, keys, self.newton)
         if self.comm.max(self.nbr is None):  # every rank stops with the same message
             raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "
                             "list's 32-bit offsets hold; use more ranks")

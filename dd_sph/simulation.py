@@ -138,7 +138,7 @@ class Simulation:
         nl.order_locals(p, lo, width, nc)
         with self.timers.section("comm"):
             self.halo.build(p)
-        nl.build(p, lo, width, nc, self.step)
+        nl.build(p, lo, width, nc, self.step, self.halo.newton_keys(p) if nl.newton else p.id)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
         for hook in self.on_rebuild:

@@ -95,23 +95,29 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     assert x[corner].tolist() == [0.0, 0.0, 0.0]
     count = comm.sum(int(np.sum(p.id[p.n_local:p.n_total] == corner)))
     assert count == 2 ** sum(periodic) - 1
-    # reverse adds what the ghost rows hold to their owners, through the same images:
-    # every particle receives the sum, over all ranks, of the values of its ghosts
+    # a newton list keys a ghost by its id where it images a particle of this rank, by
+    # the largest int64 where it images another rank's (the pair is held by both ranks)
+    keys = halo.newton_keys(p)
+    mine = dict(zip(p.id[:p.n_local].tolist(), range(p.n_local)))
+    own = np.array([i in mine for i in p.id[g].tolist()], dtype=bool)
+    assert np.array_equal(keys[:p.n_local], p.id[:p.n_local])
+    assert np.array_equal(keys[g][own], p.id[g][own])
+    assert np.all(keys[g][~own] == np.iinfo(np.int64).max)
+    # reverse adds what the ghost rows hold to their particles, through the same images,
+    # where the ghosts image this rank's own: every particle receives the sum of the
+    # values of its images on its rank, and nothing travels to another rank
     vals = np.random.default_rng(4 + comm.rank).normal(size=(p.n_total, 3))
     vals[:p.n_local] = 0.0
     scalar = vals[:, 0].copy()
-    mine = dict(zip(p.id[:p.n_local].tolist(), range(p.n_local)))
-    sent = comm.mpi.allgather((p.id[g].copy(), vals[g].copy()))
+    images = (p.id[g][own], vals[g][own].copy())
     halo.reverse((vals, scalar))
     expect = np.zeros((p.n_local, 3))
-    for ids, v in sent:
-        for i, row in zip(ids.tolist(), v):
-            if i in mine:
-                expect[mine[i]] += row
+    for i, row in zip(images[0].tolist(), images[1]):
+        expect[mine[i]] += row
     assert np.abs(vals[:p.n_local] - expect).max() < 1e-12
     assert np.abs(scalar[:p.n_local] - expect[:, 0]).max() < 1e-12
-    imaged = set(np.concatenate([ids for ids, _ in sent]).tolist())
-    assert comm.sum(int(np.count_nonzero(expect[:, 0]))) == len(imaged) > 0
+    assert np.count_nonzero(expect[:, 0]) == len(set(images[0].tolist()))
+    assert len(images[0]) > 0 if comm.size == 1 else (~own).any()
 
 
 def check_migration(mpi_comm, grid=None):

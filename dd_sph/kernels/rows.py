@@ -98,31 +98,6 @@ def copy_rows(arrays, rows, start, shift, xslot):
 
 
 @njit(cache=True)
-def pack_rows(arrays, start, out):
-    """``out[k] = [a[start + k] for a in arrays]``: ghost rows into one message."""
-    at = 0
-    for f in range(len(arrays)):
-        a = arrays[f]
-        w = a.shape[1]
-        for k in range(out.shape[0]):
-            _put(out, k, at, a, start + k, 0, w, False)
-        at += w
-
-
-@njit(cache=True)
-def add_rows(arrays, rows, buf):
-    """``a[rows[k]] += `` the columns of ``a`` in ``buf[k]``; ``rows`` has no repeats (one
-    ghost per source and swap)."""
-    at = 0
-    for f in range(len(arrays)):
-        a = arrays[f]
-        w = a.shape[1]
-        for k in range(len(rows)):
-            _put(a, rows[k], 0, buf, k, at, w, True)
-        at += w
-
-
-@njit(cache=True)
 def add_own_rows(arrays, rows, start):
     """``a[rows[k]] += a[start + k]`` for every ``a`` in ``arrays``, from the last ``k`` to
     the first: a row that two swaps copied (the lower and the upper one, in that order)

@@ -3,10 +3,12 @@
 The list holds, for each local ``i``, every ``j`` with ``|x_i - x_j| < r_c + skin``
 (Verlet 1967): each local pair once (``j > i``, Newton's third law) and every
 local-ghost pair (the ghost's owner computes its own copy of the pair). With
-``newton`` (LAMMPS' ``newton_pair on``) a local-ghost pair is held once over all
-ranks and images instead, in the row of the particle with the smaller id, and the
-law adds the ghost's share back to its owner (``HaloPlan.reverse``). It stays valid
-while no particle has moved more than ``skin / 2`` since the build.
+``newton`` (LAMMPS' ``newton_pair on`` for the periodic images of the rank's own
+particles) a local-ghost pair is kept only in the row of the smaller key
+(``HaloPlan.newton_keys``): a pair with such an image once, and the law adds the
+image's share back to its particle (``HaloPlan.reverse``); a pair with another rank's
+particle on both ranks, as without ``newton``. It stays valid while no particle has
+moved more than ``skin / 2`` since the build.
 
 It is stored compressed (CSR): ``nbr[first[i]:first[i + 1]]``. Rows are built a
 block at a time into a scratch of fixed width; a row that overflows reports its true
@@ -50,9 +52,9 @@ def verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head, nx
     along each axis: a (2 reach + 1)^3 stencil. Half-width cells (``reach = 2``) look
     at 125/8 = 15.6 instead of 27 cell volumes of candidates. Rows longer than the
     scratch are truncated but counted in ``counts``; returns the largest count.
-    ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the other copy of the pair,
-    ghost ``i`` in row ``j``, is dropped on ``j``'s rank; a periodic axis holds twice the
-    range, so a particle never meets its own image).
+    ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the keys of the module: the
+    other copy of a pair with an image, ghost ``i`` in row ``j``, is dropped; a periodic
+    axis holds twice the range, so a particle never meets its own image).
     """
     ny, nz = nc[1], nc[2]
     for i in prange(r0, r1):
@@ -160,7 +162,7 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
 
     Every local pair once (``j > i``, Newton's third law) and every local-ghost pair
     (the ghost's owner computes its own copy; with ``newton``, only the copy in the row
-    of the smaller of the ``ids``: see the module). Rows are built ``BLOCK`` at a time into a
+    of the smaller of the ``ids``, the keys of the module). Rows are built ``BLOCK`` at a time into a
     scratch of ``width`` columns, which grows (and the block is built again) when a row
     overflows, then packed: the list costs 4 bytes per pair, where a padded table would
     cost its longest row (twice the mean: rows at a brick face hold all their ghost

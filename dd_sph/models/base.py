@@ -10,9 +10,11 @@ class states
                   whether checkpoints hold it
     forward       the fields the halo refreshes at every step between list builds
                   (at a build every field is copied to the ghosts)
-    newton        the list holds each local-ghost pair once over all ranks, in the row
-                  of the smaller id (LAMMPS' ``newton_pair on``); the model adds what it
-                  scattered to ghost rows back to their owners with ``ghosts.reverse``
+    newton        the list holds a pair of a local and a periodic image of the rank's
+                  own particle once, in the row of the smaller id (LAMMPS' ``newton_pair
+                  on``), a pair with another rank's particle on both ranks; the model
+                  adds what it scattered to ghost rows back to their particles with
+                  ``ghosts.reverse`` (HaloPlan.newton_keys)
     si            SI units (written into the H5MD file) or reduced units (none written)
     columns       the thermo row as printed and in thermo.csv: key, header, format
     observables   the H5MD observables: name, key of the row, unit
@@ -216,7 +218,8 @@ class Model:
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """Forces ``p.f`` on the locals at time ``t``; returns a :class:`ForceResult`.
         ``ghosts.forward(fields)`` refreshes the ghosts' fields, ``ghosts.reverse(arrays)``
-        adds the ghost rows of per-row sums to their owners."""
+        adds the ghost rows of per-row sums that image this rank's own particles to them
+        (a ``newton`` list holds a pair with another rank's particle on both ranks)."""
         raise NotImplementedError
 
     def time_step(self, maxima):

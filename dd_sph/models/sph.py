@@ -91,8 +91,9 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
     A wall thus costs its density, forces and gradient sums only where fluid is near
     (the pairs of two fixed particles would only move what never moves).
     ``rho_start`` has a row for every ``j``: the ghost rows gather the ghosts' share,
-    which the caller adds to their owners (``reverse``; the list holds each local-ghost
-    pair once)."""
+    which the caller adds to their particles where they are periodic images of this
+    rank's own (``reverse``: the list holds a pair with such an image once, a pair with
+    another rank's particle on both ranks)."""
     c = density_norm(h, wendland)
     for i in range(nlocal):
         rho_start[i] = mass[i] * kernel_value(0.0, h, c, wendland)
@@ -143,7 +144,8 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     (every row; a ghost row gathers the ghost's share),
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
     ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
-    ghost row gathers the ghost's share, which the caller adds to its owner (``reverse``).
+    ghost row gathers the ghost's share, which the caller adds to its particle
+    (``reverse``, for the periodic images of this rank's own).
 
     The rows run in the chunks ``bounds`` (:mod:`dd_sph.kernels.chunks`), a thread each,
     with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``): a chunk keeps its
@@ -925,10 +927,11 @@ class SPH(Model):
 
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
-        ``first`` are the Verlet list it was made from). Each local-ghost pair is in the
-        list once over all ranks (``newton``): what the pair loops add to ghost rows (rho,
-        the correction's A, F) is added to the owners with ``ghosts.reverse`` before it
-        is used. Returns this rank's largest |a| and |v| (mobile particles)."""
+        ``first`` are the Verlet list it was made from). A pair of a local and an
+        image of this rank's own particle is in the list once (``newton``): what the pair
+        loops add to ghost rows (rho, the correction's A, F) is added to the particles
+        with ``ghosts.reverse`` before it is used; a pair with another rank's particle
+        is held by both ranks. Returns this rank's largest |a| and |v| (mobile particles)."""
         n, nt = p.n_local, p.n_total
         pairs = (self._near, self._near_first, self._near_end, self._grad)
         lap, bounds, nchunks = self._lap, self._bounds, len(self._bounds) - 1

@@ -42,8 +42,12 @@ MUTATIONS = [
                  "a[start + k, 0] = a[r, 0]")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="halo-reverse-drops", what="the reverse halo pass does not add the ghosts' sums",
-         edits=[("dd_sph/comm.py", "add_rows(rows, s.src, s.buffers[\"back in\"])", "pass")],
+         edits=[("dd_sph/comm.py", "add_own_rows(rows, stage.src, stage.start)", "pass")],
          tests=["tests/test_halo.py", "tests/test_sph_kernels.py"]),
+    dict(name="newton-keys-once", what="a newton list holds a pair with another rank's "
+         "particle once (no rank adds the other's share)",
+         edits=[("dd_sph/comm.py", "keys[remote] = np.iinfo(np.int64).max", "pass")],
+         tests=["tests/test_halo.py", "tests/test_grids.py"]),
     dict(name="migration-wrong-way", what="leavers to the lower neighbour are sent upwards",
          edits=[("dd_sph/comm.py", "go_lower = target == lower_c", "go_lower = target == upper_c")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
