@@ -8,7 +8,8 @@ Checked at set-up and after the neighbour stage of every step (the positions the
 of that step see), by particle id over all ranks:
 - every pair closer than the interaction range (``law.cutoff``), minimum image along the
   periodic axes, is in a list: each direction in the row of its particle (or as a local
-  pair j > i, which serves both), or, for a ``newton`` law (SPH), once in either row;
+  pair j > i, which serves both), or, for a ``newton`` law (SPH), in either row (a pair
+  with a periodic image of the rank's own particle once, one across ranks in both);
 - no particle has moved more than skin/2 since the last build (positions recorded at
   every build, in double precision), the condition that makes the list exact.
 """
@@ -80,7 +81,7 @@ class Checker:
         src = np.concatenate([s for s, _ in parts])
         dst = np.concatenate([d for _, d in parts])
         i, j = brute_pairs(g["x"], sim.box, sim.model.cutoff)
-        if sim.model.newton:  # once over all ranks, in either row
+        if sim.model.newton:  # in either row (across ranks: in both)
             have = np.minimum(src, dst) * n + np.maximum(src, dst)
             need = np.minimum(i, j) * n + np.maximum(i, j)
         else:
