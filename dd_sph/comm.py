@@ -345,10 +345,11 @@ class HaloPlan:
     from the swaps of the decomposition (:mod:`dd_sph.decomposition`).
 
     ``forward`` (and, within the rank, ``reverse``) move float64 rows and replay the plan
-    a dimension at a time: a dimension's swaps (to the lower and to the upper neighbour) select among the
-    rows there are when it starts and fill ghost rows of their own, so they are
-    independent and run at once. Each sends every field in one message (the fields' rows
-    side by side); the swaps with this rank itself are one copy of every field."""
+    a dimension at a time: a dimension's swaps (to the lower and to the upper neighbour)
+    select among the rows there are when it starts and fill ghost rows of their own, so
+    they are independent and run at once. Each sends every field in one message (the
+    fields' rows side by side); the swaps with this rank itself are one copy of every
+    field."""
 
     def __init__(self, comm, decomposition, width):
         self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
