@@ -325,17 +325,18 @@ class _Swap:
 class _Stage:
     """The swaps of one dimension: those with other ranks (``remote``), or, along a
     dimension of one region, its two swaps with this rank itself as one copy: rows
-    ``src`` to the ghost rows from ``start`` on, row ``k`` shifted by ``shift[k]``."""
+    ``src`` to the ghost rows from ``start`` on, the rows of copy ``s`` (up to
+    ``ends[s]``) shifted by ``shifts[s]``."""
 
-    __slots__ = ("remote", "src", "start", "shift")
+    __slots__ = ("remote", "src", "start", "shifts", "ends")
 
     def __init__(self, swaps, own):
         self.remote = [s for s, mine in zip(swaps, own) if not mine]
         copies = [s for s, mine in zip(swaps, own) if mine]
         self.src = np.concatenate([s.src for s in copies]) if copies else None
         self.start = copies[0].start if copies else 0
-        self.shift = (np.concatenate([np.tile(s.shift, (len(s.src), 1)) for s in copies])
-                      if copies else None)
+        self.shifts = np.array([s.shift for s in copies], dtype=np.float64).reshape(-1, 3)
+        self.ends = np.cumsum([len(s.src) for s in copies], dtype=np.int64)
         # (a swap's ghost rows follow the last one's: the copies write one run of rows)
         assert all(b.start == a.start + a.count for a, b in zip(copies, copies[1:]))
 
@@ -410,7 +411,7 @@ class HaloPlan:
         xslot = fields.index("x") if "x" in fields else -1
         for stage in self.stages:
             if stage.src is not None:
-                copy_rows(arrays, stage.src, stage.start, stage.shift, xslot)
+                copy_rows(arrays, stage.src, stage.start, stage.shifts, stage.ends, xslot)
             if stage.remote:
                 self._forward_remote(stage.remote, arrays, xslot)
 

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import UserError
+from .kernels.periodic import wrap_periodic
 
 
 @dataclass(frozen=True)
@@ -31,18 +32,9 @@ class Box:
     def wrap(self, x, image):
         """Map positions into ``[lo, hi)`` along the periodic axes, in place, and count the
         images crossed in ``image`` (so ``x + image * edges`` is unchanged)."""
-        for d in range(3):
-            if self.periodic[d]:
-                L = self.edges[d]
-                k = np.floor((x[:, d] - self.lo[d]) / L)
-                x[:, d] -= k * L
-                # round-off can leave hi exactly (one image on) or a hair below lo: fold
-                # onto lo
-                c = x[:, d]
-                up = c >= self.hi[d]
-                k[up] += 1.0
-                c[up | (c < self.lo[d])] = self.lo[d]
-                image[:, d] += k.astype(np.int32)
+        if any(self.periodic):
+            wrap_periodic(x, image, self.lo, self.hi, self.edges,
+                          np.array(self.periodic, dtype=np.bool_))
 
     def check_range(self, rng, what):
         """Refuse an interaction range that a periodic axis cannot hold twice."""

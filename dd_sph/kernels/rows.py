@@ -81,17 +81,22 @@ def scatter_rows(arrays, start, buf):
 
 
 @njit(cache=True)
-def copy_rows(arrays, rows, start, shift, xslot):
-    """``a[start + k] = a[rows[k]]`` (the field ``xslot`` plus ``shift[k]``), every ``a``."""
+def copy_rows(arrays, rows, start, shifts, ends, xslot):
+    """``a[start + k] = a[rows[k]]`` for every ``a``, the field ``xslot`` plus
+    ``shifts[s]`` for the rows ``k`` of swap ``s``: ``ends[s - 1] <= k < ends[s]``."""
     for f in range(len(arrays)):
         a = arrays[f]
         w = a.shape[1]
         if f == xslot:  # the positions: three columns
-            for k in range(len(rows)):
-                r = rows[k]
-                a[start + k, 0] = a[r, 0] + shift[k, 0]
-                a[start + k, 1] = a[r, 1] + shift[k, 1]
-                a[start + k, 2] = a[r, 2] + shift[k, 2]
+            k0 = 0
+            for s in range(len(ends)):
+                s0, s1, s2 = shifts[s, 0], shifts[s, 1], shifts[s, 2]
+                for k in range(k0, ends[s]):
+                    r = rows[k]
+                    a[start + k, 0] = a[r, 0] + s0
+                    a[start + k, 1] = a[r, 1] + s1
+                    a[start + k, 2] = a[r, 2] + s2
+                k0 = ends[s]
         else:
             for k in range(len(rows)):
                 _put(a, start + k, 0, a, rows[k], 0, w, False)

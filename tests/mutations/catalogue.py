@@ -38,7 +38,7 @@ MUTATIONS = [
     dict(name="halo-no-periodic-shift", what="the halo forward does not shift periodic images",
          edits=[("dd_sph/kernels/rows.py", "out[k, at] = a[r, 0] + shift[0]",
                  "out[k, at] = a[r, 0]"),
-                ("dd_sph/kernels/rows.py", "a[start + k, 0] = a[r, 0] + shift[k, 0]",
+                ("dd_sph/kernels/rows.py", "a[start + k, 0] = a[r, 0] + s0",
                  "a[start + k, 0] = a[r, 0]")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="halo-reverse-drops", what="the reverse halo pass does not add the ghosts' sums",
