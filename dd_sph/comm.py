@@ -576,41 +576,60 @@ def id_blocks(natoms, nranks):
                     dtype=np.int64)
 
 
-def to_id_blocks(comm, fields, natoms):
-    """Redistribute particles so that rank r holds the id block r, sorted by id.
+class IdBlocks:
+    """Particles redistributed so that rank r holds the id block r, sorted by id
+    (:func:`id_blocks`), one field at a time: ``blocks[name]`` (collective: every rank asks
+    for the same fields in the same order) is the block's array of that field, made when
+    asked, so that a frame written field by field holds one redistributed field at a time.
 
     ``fields`` maps names to local arrays (``"id"`` among them). One all-to-all of
-    counts, then one Alltoallv per field; the received rows are scattered to their
-    place in the block by id (no sort). Returns the block's arrays and its first id.
+    counts, then one Alltoallv per field; the received rows are scattered to their place
+    in the block by id (no sort). ``first`` is the block's first id.
     """
-    bounds = id_blocks(natoms, comm.size)
-    dest = (fields["id"] * comm.size // max(natoms, 1)).astype(np.int32)
-    order = np.argsort(dest, kind="stable")
-    send_counts = np.bincount(dest, minlength=comm.size).astype(np.int64)
-    recv_counts = np.empty(comm.size, dtype=np.int64)
-    comm.mpi.Alltoall(send_counts, recv_counts)
-    first, nrecv = int(bounds[comm.rank]), int(recv_counts.sum())
-    out, place = {}, None
-    for name in ["id"] + [k for k in fields if k != "id"]:
-        a = np.ascontiguousarray(fields[name][order])
+
+    def __init__(self, comm, fields, natoms):
+        self.comm, self.fields = comm, fields
+        bounds = id_blocks(natoms, comm.size)
+        dest = (fields["id"] * comm.size // max(natoms, 1)).astype(np.int32)
+        self.order = np.argsort(dest, kind="stable")
+        self.send_counts = np.bincount(dest, minlength=comm.size).astype(np.int64)
+        self.recv_counts = np.empty(comm.size, dtype=np.int64)
+        comm.mpi.Alltoall(self.send_counts, self.recv_counts)
+        self.first = int(bounds[comm.rank])
+        self.place = self._received("id") - self.first  # the block's ids, each once
+
+    def _received(self, name):
+        a = np.ascontiguousarray(self.fields[name][self.order])
+        if self.comm.size == 1:
+            return a
         width = int(np.prod(a.shape[1:]))
-        recv = np.empty((nrecv,) + a.shape[1:], dtype=a.dtype)
-        sc, rc = send_counts * width, recv_counts * width
-        comm.mpi.Alltoallv([a, (sc, _displs(sc))], [recv, (rc, _displs(rc))])
-        if place is None:
-            place = recv - first  # the ids of the block, each exactly once
+        recv = np.empty((int(self.recv_counts.sum()),) + a.shape[1:], dtype=a.dtype)
+        sc, rc = self.send_counts * width, self.recv_counts * width
+        self.comm.mpi.Alltoallv([a, (sc, _displs(sc))], [recv, (rc, _displs(rc))])
+        return recv
+
+    def __getitem__(self, name):
+        recv = self._received(name)
         block = np.empty_like(recv)
-        block[place] = recv
-        out[name] = block
-    return out, first
+        block[self.place] = recv
+        return block
+
+
+def to_id_blocks(comm, fields, natoms):
+    """Every field of :class:`IdBlocks` at once: ``(the block's arrays, its first id)``."""
+    blocks = IdBlocks(comm, fields, natoms)
+    return {name: blocks[name] for name in ["id"] + [k for k in fields if k != "id"]}, blocks.first
 
 
 def gather_by_id(comm, fields):
     """Every rank's particles on rank 0, sorted by id (a dict of arrays); None elsewhere."""
-    parts = comm.gather(fields)
-    if comm.rank != 0:
-        return None
-    merged = {k: np.concatenate([d[k] for d in parts]) for k in fields}
+    if comm.size == 1:  # (no pickled copy of the rows, no concatenated one)
+        merged = fields
+    else:
+        parts = comm.gather(fields)
+        if comm.rank != 0:
+            return None
+        merged = {k: np.concatenate([d[k] for d in parts]) for k in fields}
     order = np.argsort(merged["id"], kind="stable")
     return {k: a[order] for k, a in merged.items()}
 

@@ -30,7 +30,7 @@ import os
 import h5py
 import numpy as np
 
-from ..comm import gather_by_id, to_id_blocks
+from ..comm import IdBlocks, gather_by_id
 from ..errors import output_error
 from .folder import check_space
 
@@ -217,8 +217,9 @@ class TrajectoryWriter:
         if opening:
             self._open(local_fields)
             self._opened = True
-        if self.parallel:
-            block, first = to_id_blocks(self.comm, local_fields, self.natoms)
+        if self.parallel or self.comm.size == 1:
+            block = IdBlocks(self.comm, local_fields, self.natoms)  # (a field when written)
+            first = block.first
         else:
             block, first = gather_by_id(self.comm, local_fields), 0
         if self.file is None:
