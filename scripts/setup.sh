@@ -77,6 +77,17 @@ fi
 # ---- 4. the package itself --------------------------------------------------------------------
 "$PY" -m pip install -q -e ".[test]"
 
+# ---- 4b. MDAnalysis for the H5MD reader tests, in a venv of its own --------------------------
+# (MDAnalysis needs scipy, and with scipy installed Numba loads scipy's BLAS whenever its
+# compiler starts: 0.24 s on every start of dd_sph; tests/readers_venv.py runs it from here)
+READERS=.venv-readers
+if ! "$READERS/bin/python" -c 'import MDAnalysis, h5py' 2>/dev/null; then
+    say "installing MDAnalysis (the tests' H5MD reader) into $READERS"
+    "$PYTHON" -m venv "$READERS"
+    "$READERS/bin/python" -m pip install -q --upgrade pip
+    "$READERS/bin/python" -m pip install -q "MDAnalysis>=2.7" h5py
+fi
+
 # ---- 5. verify ---------------------------------------------------------------------------------
 "$PY" - <<'PYEOF'
 import h5py, mpi4py

@@ -1,5 +1,6 @@
-"""dd_sph's files opened by the readers people use: MDAnalysis (H5MD), OVITO (GSD) and
-VTK's XDMF reader (ParaView's), each against what h5py reads from the same file."""
+"""dd_sph's files opened by the readers people use: MDAnalysis (H5MD, run from its own
+venv: tests/readers_venv.py), OVITO (GSD) and VTK's XDMF reader (ParaView's), each
+against what h5py reads from the same file."""
 from pathlib import Path
 
 import h5py
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from mpirun import run_python
+from readers_venv import mdanalysis_frames
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 # the LJ melt (in.lj) at 256 atoms: two trajectory segments (a checkpoint at step 300)
@@ -45,38 +47,34 @@ def melt(tmp_path_factory):
     return folder, run(folder, "lj_melt.toml", MELT)
 
 
-def test_mdanalysis_reads_every_frame_of_an_lj_trajectory(melt):
-    mda = pytest.importorskip("MDAnalysis")
+def test_mdanalysis_reads_every_frame_of_an_lj_trajectory(melt, tmp_path):
     folder, segments = melt
     assert len(segments) == 2
     expected = h5md_frames(segments)
-    u = mda.Universe.empty(256, trajectory=True)
     # (reduced LJ units: the file declares none, so MDAnalysis converts nothing)
-    u.load_new([str(s) for s in segments], format="H5MD", convert_units=False)
-    assert len(u.trajectory) == len(expected) == 13
-    for ts, (step, time, x, v, edges) in zip(u.trajectory, expected):
-        assert ts.data["step"] == step and ts.time == pytest.approx(time)
-        assert np.allclose(ts.positions, x, rtol=2e-7, atol=1e-6)
-        assert np.allclose(ts.velocities, v, rtol=2e-7, atol=1e-6)
-        assert np.allclose(ts.dimensions, [*edges, 90.0, 90.0, 90.0], rtol=2e-7)
-        assert ts.data["temperature"] > 0
+    got = mdanalysis_frames(segments, 256, tmp_path)
+    assert len(got["step"]) == len(expected) == 13
+    for k, (step, time, x, v, edges) in enumerate(expected):
+        assert got["step"][k] == step and got["time"][k] == pytest.approx(time)
+        assert np.allclose(got["positions"][k], x, rtol=2e-7, atol=1e-6)
+        assert np.allclose(got["velocities"][k], v, rtol=2e-7, atol=1e-6)
+        assert np.allclose(got["dimensions"][k], [*edges, 90.0, 90.0, 90.0], rtol=2e-7)
+        assert got["temperature"][k] > 0
 
 
 def test_mdanalysis_reads_an_sph_trajectory_written_without_units(tmp_path):
-    mda = pytest.importorskip("MDAnalysis")
     segments = run(tmp_path, "dam_break.toml", DAM)
     expected = h5md_frames(segments)
     with h5py.File(segments[0], "r") as f:
         n = len(f["particles/all/id"])
         assert "modules" not in f["h5md"] and "unit" not in f["particles/all/position/value"].attrs
-    u = mda.Universe.empty(n, trajectory=True)
-    u.load_new(str(segments[0]), format="H5MD", convert_units=False)
-    assert len(u.trajectory) == len(expected) == 3
-    for ts, (step, time, x, v, edges) in zip(u.trajectory, expected):
-        assert ts.data["step"] == step
-        assert np.allclose(ts.positions, x, rtol=2e-7, atol=1e-9)
-        assert np.allclose(ts.velocities, v, rtol=2e-7, atol=1e-9)
-        assert np.allclose(ts.dimensions[:3], edges, rtol=2e-7)
+    got = mdanalysis_frames(segments[:1], n, tmp_path)
+    assert len(got["step"]) == len(expected) == 3
+    for k, (step, time, x, v, edges) in enumerate(expected):
+        assert got["step"][k] == step
+        assert np.allclose(got["positions"][k], x, rtol=2e-7, atol=1e-9)
+        assert np.allclose(got["velocities"][k], v, rtol=2e-7, atol=1e-9)
+        assert np.allclose(got["dimensions"][k][:3], edges, rtol=2e-7)
     # the GSD frames carry the SPH fields under log/particles, species as types
     gsd_hoomd = pytest.importorskip("gsd.hoomd")
     with gsd_hoomd.open(tmp_path / "trajectory.0000.gsd", "r") as f, \
