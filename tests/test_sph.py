@@ -15,7 +15,7 @@ from conftest import NO_FILES
 from mpirun import run_parallel, run_python
 from test_neighbour_lists import build
 from test_sph_kernels import (brute_force_correction, brute_force_forces, correction, density,
-                              volumes)
+                              matrices, volumes)
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 COARSE_DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
@@ -39,7 +39,7 @@ def test_corrected_gradient_of_a_linear_field_is_exact_on_disordered_particles()
         js = np.flatnonzero((r[i] < h) & (r[i] > 0))
         gW = np.array([spiky_gradient_factor(r[i, j], h) * d[i, j] for j in js])
         plain = ((mass[js] / rho[js] * (fval[js] - fval[i]))[:, None] * gW).sum(0)
-        corrected = L[i].reshape(3, 3) @ plain
+        corrected = matrices(L)[i] @ plain
         assert np.allclose(corrected, grad, rtol=1e-10)
         assert not np.allclose(plain, grad, rtol=0.02)  # uncorrected it is off by several %
 
@@ -88,7 +88,7 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
     n, nt = p.n_local, p.n_total
     assert np.count_nonzero(sim.neighbors.nbr[:sim.neighbors.first[n]] >= n) > n  # pairs with ghosts are in it
     x, mass, fixed, rho = p.x[:nt], p.mass[:nt], p.fixed[:nt], p.rho[:nt]
-    L = p.L[:nt].reshape(nt, 3, 3)  # the ghosts' are their owners' (forwarded)
+    L = matrices(p.L[:nt])  # the ghosts' are their owners' (forwarded)
     wet = np.zeros(n, bool)
     for rows in np.array_split(np.arange(0, n, 7), 16):  # every 7th local (walls among them)
         r2 = ((x[rows, None, :] - x[None, :, :]) ** 2).sum(-1)

@@ -124,9 +124,15 @@ def near_pairs(pairs, n):
     return i, near[k], k
 
 
+def matrices(L):
+    """The (n, 3, 3) matrices of the symmetric L the SPH stage keeps as six entries (xx, xy,
+    xz, yy, yz, zz)."""
+    return L[:, [[0, 1, 2], [1, 3, 4], [2, 4, 5]]]
+
+
 def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
-    A, L = np.empty((len(x), 6)), np.empty((len(x), 9))
+    A, L = np.empty((len(x), 6)), np.empty((len(x), 6))
     sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
     sph_correction_inverse(A, fixed, len(x), L)
     return L
@@ -320,7 +326,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     p = 30.0 * (rho - rho.mean())
     vol, q, vvol = volumes(mass, rho, p, slip.astype(np.int8))
     L = correction(x, vol, fixed, pairs)
-    assert (L[fixed == 0] != np.eye(3).ravel()).any()  # the correction is at work
+    assert (matrices(L)[fixed == 0] != np.eye(3)).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
                alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.bounds, f, NO_DELTA[2]))
@@ -346,7 +352,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
                 1000.0 + x @ np.array([3.0, -20.0, 7.0])):  # random, then linear
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
-        A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 9)), np.empty((len(x), 3)), np.empty((len(x), 3))
+        A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 6)), np.empty((len(x), 3)), np.empty((len(x), 3))
         sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
         sph_correction_inverse(A, fixed, len(x), L)
         sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:4], G,
@@ -361,7 +367,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
         listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))
         gradW = -(s * listed)[..., None] * d
         G_bf = np.einsum("j,ij,ija->ia", vol, rho[None, :] - rho[:, None], gradW)
-        g = np.einsum("iab,ib->ia", L.reshape(-1, 3, 3), G_bf)
+        g = np.einsum("iab,ib->ia", matrices(L), G_bf)
         assert np.allclose(gr, g, rtol=1e-9, atol=1e-9 * np.abs(g).max())
         vij = v[:, None, :] - v[None, :, :]
         rate = np.einsum("j,ija,ija->i", mass, vij, gradW)
@@ -371,7 +377,7 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
         rate += delta * h / 2 * c * np.einsum("ij,ija,ija,j->i", mobile, psi, gradW, vol)
         m = fixed == 0
         assert np.allclose(drho[m], rate[m], rtol=1e-9, atol=1e-9 * np.abs(rate[m]).max())
-        corrected = (L != np.eye(3).ravel()).any(axis=1)
+        corrected = (matrices(L) != np.eye(3)).any(axis=(1, 2))
         assert corrected[m].mean() > 0.5
     # where i and its mobile neighbours have their gradient corrected (full enough support)
     interior = m & corrected & ~(inside & mobile & ~corrected[None, :]).any(axis=1)

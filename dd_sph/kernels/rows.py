@@ -13,7 +13,7 @@ from numba import njit
 @njit(inline="always")
 def _put(dst, i, d0, src, r, s0, w, add):
     """``dst[i, d0:d0 + w] = src[r, s0:s0 + w]`` (``+=`` with ``add``), written out for the
-    widths the models move (1: rho, p; 3: x, v, f; 6, 9: the SPH correction's A and L): a
+    widths the models move (1: rho, p; 3: x, v, f; 6: the SPH correction's A and L): a
     loop of a run-time width per row cost three times as much for a 1D field."""
     if w == 1:
         if add:
@@ -29,14 +29,8 @@ def _put(dst, i, d0, src, r, s0, w, add):
             dst[i, d0] = src[r, s0]
             dst[i, d0 + 1] = src[r, s0 + 1]
             dst[i, d0 + 2] = src[r, s0 + 2]
-    elif w == 6:  # the correction sums A (symmetric 3 x 3)
+    elif w == 6:  # the correction sums A and matrices L (symmetric 3 x 3)
         for c in range(6):
-            if add:
-                dst[i, d0 + c] += src[r, s0 + c]
-            else:
-                dst[i, d0 + c] = src[r, s0 + c]
-    elif w == 9:  # the correction matrices L
-        for c in range(9):
             if add:
                 dst[i, d0 + c] += src[r, s0 + c]
             else:

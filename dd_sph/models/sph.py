@@ -356,15 +356,18 @@ def sph_renormalized_gradient(L, G, nlocal, out):
     """out_i = L_i G_i (L from :func:`sph_correction_inverse`, G from
     :func:`sph_density_gradient_sums`) for the first ``nlocal`` rows."""
     for i in prange(nlocal):
-        for a in range(3):
-            out[i, a] = L[i, 3 * a] * G[i, 0] + L[i, 3 * a + 1] * G[i, 1] + L[i, 3 * a + 2] * G[i, 2]
+        g0, g1, g2 = G[i, 0], G[i, 1], G[i, 2]
+        out[i, 0] = L[i, 0] * g0 + L[i, 1] * g1 + L[i, 2] * g2
+        out[i, 1] = L[i, 1] * g0 + L[i, 3] * g1 + L[i, 4] * g2
+        out[i, 2] = L[i, 2] * g0 + L[i, 4] * g1 + L[i, 5] * g2
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def sph_correction_inverse(A, fixed, nlocal, L):
     """L_i = A_i^-1 (from :func:`sph_correction_sums`), so that
     sum_j V_j (f_j - f_i) L_i grad W_ij is exact for linear f. Where A_i is nearly
-    singular (det < 0.1: the free surface) and for fixed particles, L_i = I."""
+    singular (det < 0.1: the free surface) and for fixed particles, L_i = I. L is
+    symmetric and kept as A is, six entries: xx, xy, xz, yy, yz, zz."""
     for i in prange(nlocal):
         xx, xy, xz, yy, yz, zz = A[i, 0], A[i, 1], A[i, 2], A[i, 3], A[i, 4], A[i, 5]
         c0 = yy * zz - yz * yz  # cofactors of the symmetric matrix
@@ -372,19 +375,19 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         c2 = xy * yz - xz * yy
         det = xx * c0 + xy * c1 + xz * c2
         if fixed[i] or det < 0.1:
-            for m in range(9):
-                L[i, m] = 1.0 if m % 4 == 0 else 0.0
+            L[i, 0] = L[i, 3] = L[i, 5] = 1.0
+            L[i, 1] = L[i, 2] = L[i, 4] = 0.0
             continue
         # inverse by cofactors: L = adj(A) / det(A), symmetric
         c4 = xx * zz - xz * xz
         c5 = xy * xz - xx * yz
         c8 = xx * yy - xy * xy
         L[i, 0] = c0 / det
-        L[i, 1] = L[i, 3] = c1 / det
-        L[i, 2] = L[i, 6] = c2 / det
-        L[i, 4] = c4 / det
-        L[i, 5] = L[i, 7] = c5 / det
-        L[i, 8] = c8 / det
+        L[i, 1] = c1 / det
+        L[i, 2] = c2 / det
+        L[i, 3] = c4 / det
+        L[i, 4] = c5 / det
+        L[i, 5] = c8 / det
 
 
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end,
@@ -468,7 +471,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                     gi0, gi1, gi2 = grad_rho[i, 0], grad_rho[i, 1], grad_rho[i, 2]
                 rate = 0.0
                 if correct:
-                    l0, l1, l2, l4, l5, l8 = L[i, 0], L[i, 1], L[i, 2], L[i, 4], L[i, 5], L[i, 8]
+                    l0, l1, l2, l3, l4, l5 = L[i, 0], L[i, 1], L[i, 2], L[i, 3], L[i, 4], L[i, 5]
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
@@ -508,9 +511,9 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                         dout[j] -= dd * vol[i]
                     fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
                     ex, ey, ez = dx, dy, dz
-                    if correct:  # L is symmetric: six of its nine entries
+                    if correct:  # L_i + L_j, symmetric (xx, xy, xz, yy, yz, zz)
                         sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
-                        syy, syz, szz = l4 + L[j, 4], l5 + L[j, 5], l8 + L[j, 8]
+                        syy, syz, szz = l3 + L[j, 3], l4 + L[j, 4], l5 + L[j, 5]
                         ex = sxx * dx + sxy * dy + sxz * dz
                         ey = sxy * dx + syy * dy + syz * dz
                         ez = sxz * dx + syz * dy + szz * dz
@@ -638,7 +641,7 @@ class SPH(Model):
     wall_species = 1
     fields = {"rho": Field(np.float64, (), "density", "kg m-3"),
               "p": Field(np.float64, (), "pressure", "Pa"),
-              "fixed": Field(np.int8, ()), "L": Field(np.float64, (9,)),
+              "fixed": Field(np.int8, ()), "L": Field(np.float64, (6,), saved=False),
               # a free-slip wall particle; the velocity a particle shows the viscous term
               "slip": Field(np.int8, (), saved=False), "vw": Field(np.float64, (3,), saved=False),
               # the continuity equation's rate, the δ-SPH diffusion of the last force
