@@ -458,7 +458,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
         for chunk in prange(nchunks):
             out = chunk_target(fbuf, chunk, bounds)
             dout = chunk_target(dbuf, chunk, bounds if diffusive else bounds[:2])  # (else unused)
-            l0 = l1 = l2 = l4 = l5 = l8 = 0.0
+            l0 = l1 = l2 = l3 = l4 = l5 = 0.0
             for i in range(bounds[chunk], bounds[chunk + 1]):
                 xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
                 ui, vi, wi = v[i, 0], v[i, 1], v[i, 2]
