@@ -357,6 +357,7 @@ class HaloPlan:
         self.decomposition = decomposition
         self.width = width
         self.stages = []  # one per dimension that has swaps, in plan order
+        self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -407,13 +408,24 @@ class HaloPlan:
         """
         if not fields:
             return
-        arrays = tuple([_rows(getattr(p, name)) for name in fields])
-        xslot = fields.index("x") if "x" in fields else -1
+        arrays, xslot = self._views(p, fields)
         for stage in self.stages:
             if stage.src is not None:
                 copy_rows(arrays, stage.src, stage.start, stage.shifts, stage.ends, xslot)
             if stage.remote:
                 self._forward_remote(stage.remote, arrays, xslot)
+
+    def _views(self, p, fields):
+        """The 2D row views of ``p``'s ``fields`` and the slot of ``x`` among them (-1:
+        none), made once per set of fields and again after ``p`` grows its arrays (a
+        small system's step forwards in a few microseconds; making them took as long)."""
+        fields = tuple(fields)  # (a model may name them in a list)
+        kept = self._kept.get(fields)
+        if kept is None or kept[0] is not p or kept[1] != p.capacity:
+            views = tuple([_rows(getattr(p, name)) for name in fields])
+            kept = self._kept[fields] = (p, p.capacity, views,
+                                         fields.index("x") if "x" in fields else -1)
+        return kept[2], kept[3]
 
     def _forward_remote(self, swaps, arrays, xslot):
         width = sum([a.shape[1] for a in arrays])

@@ -55,6 +55,11 @@ class Particles:
     def n_total(self):
         return self.n_local + self.n_ghost
 
+    @property
+    def capacity(self):
+        """Rows the arrays hold; it changes exactly when :meth:`reserve` makes new ones."""
+        return self._cap
+
     def reserve(self, n):
         """Make room for ``n`` rows, keeping the content; grows by 1.25x at least."""
         if n <= self._cap:

@@ -89,6 +89,13 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     g = slice(p.n_local, p.n_total)
     assert np.abs(p.x[g] - (moved[p.id[g]] + shift)).max() < 1e-13
     assert np.array_equal(p.v[g], -2.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0]))
+    # and into the new arrays once the particles' arrays grew (the plan keeps row views)
+    p.reserve(2 * p.capacity)
+    p.x[:p.n_local] = x[p.id[:p.n_local]]
+    p.v[:p.n_local] *= 3.0
+    halo.forward(p, ["x", "v"])
+    assert np.abs(p.x[g] - (x[p.id[g]] + shift)).max() < 1e-13
+    assert np.array_equal(p.v[g], -6.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0]))
     # the corner particle has all 7 images on one rank; with more ranks, the x images sit
     # on the neighbours: count them over all ranks
     corner = 0  # (at the origin: the first of the sorted rows)

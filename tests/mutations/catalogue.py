@@ -48,6 +48,11 @@ MUTATIONS = [
          "particle once (no rank adds the other's share)",
          edits=[("dd_sph/comm.py", "keys[remote] = np.iinfo(np.int64).max", "pass")],
          tests=["tests/test_halo.py", "tests/test_grids.py"]),
+    dict(name="halo-stale-views", what="the forward keeps writing the particles' old arrays "
+         "after they grew",
+         edits=[("dd_sph/comm.py", "if kept is None or kept[0] is not p or kept[1] != p.capacity:",
+                 "if kept is None:")],
+         tests=["tests/test_halo.py"]),
     dict(name="migration-wrong-way", what="leavers to the lower neighbour are sent upwards",
          edits=[("dd_sph/comm.py", "go_lower = target == lower_c", "go_lower = target == upper_c")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
