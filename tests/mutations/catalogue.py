@@ -75,8 +75,9 @@ MUTATIONS = [
          edits=[("dd_sph/integrators.py",
                  "self.thermostat.rng.bit_generator.state = state", "pass")],
          tests=["tests/test_output.py", "-k", "restart"]),
-    dict(name="h5md-rows-unsorted", what="parallel frames keep rows in arrival order, not by id",
-         edits=[("dd_sph/comm.py", "block[place] = recv", "block[:] = recv")],
+    dict(name="h5md-rows-unsorted", what="frames and parallel checkpoints keep rows in arrival "
+         "order, not by id",
+         edits=[("dd_sph/comm.py", "block[self.place] = recv", "block[:] = recv")],
          tests=["tests/test_output.py", "tests/test_checkpoint.py"]),
     dict(name="xdmf-first-frame", what="every XDMF grid points at frame 0",
          edits=[("dd_sph/io/xdmf.py", "start = \" \".join([str(k)] + [\"0\"] * (rank - 1))",
