@@ -611,9 +611,9 @@ class IdBlocks:
         self.place = self._received("id") - self.first  # the block's ids, each once
 
     def _received(self, name):
+        if self.comm.size == 1:  # (every row stays: the order is the identity, no copy)
+            return self.fields[name]
         a = np.ascontiguousarray(self.fields[name][self.order])
-        if self.comm.size == 1:
-            return a
         width = int(np.prod(a.shape[1:]))
         recv = np.empty((int(self.recv_counts.sum()),) + a.shape[1:], dtype=a.dtype)
         sc, rc = self.send_counts * width, self.recv_counts * width
