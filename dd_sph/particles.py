@@ -8,6 +8,8 @@ are dropped before locals are reordered, migrated or compacted.
 """
 import numpy as np
 
+from .heap import release_freed
+
 # name -> (dtype, trailing shape)
 BASE_FIELDS = {
     "id": (np.int64, ()),
@@ -38,9 +40,11 @@ class Particles:
 
     @classmethod
     def from_arrays(cls, ids, types, x, v, mass, extra_fields=None, **extra):
-        """Locals from arrays; ``extra`` gives initial values of extra fields (else zero)."""
+        """Locals from arrays; ``extra`` gives initial values of extra fields (else zero).
+        The arrays get the room of one growth at once (:meth:`reserve`), for the ghosts and
+        the arrivals the first build brings: no copy of every field then."""
         n = len(ids)
-        p = cls(n, extra_fields)
+        p = cls(_grown(n), extra_fields)
         p.n_local = n
         p.id[:n] = ids
         p.type[:n] = types
@@ -61,16 +65,19 @@ class Particles:
         return self._cap
 
     def reserve(self, n):
-        """Make room for ``n`` rows, keeping the content; grows by 1.25x at least."""
+        """Make room for ``n`` rows, keeping the content; grows by 1.25x at least (and
+        hands the old rows' memory back to the system: :mod:`dd_sph.heap`)."""
         if n <= self._cap:
             return
-        cap = max(n, int(1.25 * self._cap) + 16)
+        cap = max(n, _grown(self._cap))
         for name, (dtype, shape) in self.fields.items():
             old = getattr(self, name)
             new = np.zeros((cap,) + shape, dtype=dtype)
             new[: self.n_total] = old[: self.n_total]
             setattr(self, name, new)
+            del old
         self._cap = cap
+        release_freed()
 
     def drop_ghosts(self):
         self.n_ghost = 0
@@ -112,3 +119,8 @@ class Particles:
         for name in self.fields:
             getattr(self, name)[self.n_local:self.n_local + n] = fields[name]
         self.n_local += n
+
+
+def _grown(rows):
+    """The capacity one growth gives ``rows``: 1.25 times, and 16 rows more."""
+    return int(1.25 * rows) + 16

@@ -25,6 +25,7 @@ from .comm import (Comm, HaloPlan, Migration, gather_by_id, install_abort_hook, 
                    orphaned_exit)
 from .decomposition import choose_grid
 from .errors import UserError
+from .heap import release_freed
 from .models import make_model
 from .models.base import Column
 from .neighbor import NeighborList
@@ -45,6 +46,7 @@ class Simulation:
         except UserError as e:  # (an error that only some ranks met must not hang the others)
             self.comm.agree_or_abort(str(e))
             raise
+        release_freed()  # the set-up's arrays, now gone (the lattice, the ids, the file read)
 
     def _set_up(self, cfg, threads, out, restart):
         self.cfg = cfg
