@@ -467,14 +467,18 @@ class HaloPlan:
         each adding to its own row; a pair with a periodic image of this rank's own
         particle once, and ``reverse`` adds the image's share to it. The pairs across
         the cut faces are computed twice, but no sum travels back to another rank:
-        three messages fewer a step for SPH (densities, correction sums, forces)."""
-        keys = p.id[:p.n_total].copy()
+        three messages fewer a step for SPH (densities, correction sums, forces).
+        Where no ghost images another rank's particle (one rank), the keys are the ids
+        themselves: a view, read only, and no copy of n_total int64."""
         remote = np.zeros(p.n_total, dtype=np.bool_)
         for stage in self.stages:
             if stage.src is not None:
                 remote[stage.start:stage.start + len(stage.src)] = remote[stage.src]
             for s in stage.remote:
                 remote[s.start:s.start + s.count] = True
+        if not remote.any():
+            return p.id[:p.n_total]
+        keys = p.id[:p.n_total].copy()
         keys[remote] = np.iinfo(np.int64).max
         return keys
 
