@@ -27,9 +27,11 @@ the same above a 4 000-atom run, which is the interpreter and the compiled code)
 time breakdown.
 
 Each case runs ``--repeats`` times (default 3), alternated with its anchors: dd_sph,
-anchor 1, anchor 2, dd_sph, ... A row shows the median over the repeats and their min-max;
-under it, each anchor's median with its min-max, and the median and min-max of the ratios
-dd_sph / anchor taken repeat by repeat. The breakdown and memory are those of the median
+anchor 1, anchor 2, dd_sph, ... and with the other layouts of the same case (1 x 1, 1 x 2,
+2 x 1, 1 x 1, ...). A row shows the median over the repeats and their min-max; under it,
+each anchor's median with its min-max, and the median and min-max of the ratios
+dd_sph / anchor taken repeat by repeat; the efficiency is likewise the median and min-max
+of the efficiencies taken repeat by repeat. The breakdown and memory are those of the median
 run (the lower middle one for an even count). The JSON keeps every run's numbers.
 
 Anchors:
@@ -353,15 +355,25 @@ def select(keys, only, hint=""):
 # ---------------------------------------------------------------------------- measure
 def measure(selected, repeats):
     """The rows of the cases ``selected``: each run ``repeats`` times, alternated with its
-    anchors, and summed up by :func:`summarize`."""
+    anchors and with the other layouts of its case (1 x 1, 1 x 2, 2 x 1, 1 x 1, ...: the
+    efficiency is a ratio of two of them), and summed up by :func:`summarize`."""
+    groups = {}
+    for case in selected:
+        groups.setdefault(case.name, []).append(case)
+    done = {}
+    for group in groups.values():
+        for case in group:
+            done[id(case)] = ([], [[] for _ in case.anchors])
+        for _ in range(repeats):
+            for case in group:
+                runs, anchor_runs = done[id(case)]
+                runs.append(case.run())
+                for (_, run, _), out in zip(case.anchors, anchor_runs):
+                    if run:  # right after: the same load on the machine
+                        out.append(run())
     rows = []
     for case in selected:
-        runs, anchor_runs = [], [[] for _ in case.anchors]
-        for _ in range(repeats):
-            runs.append(case.run())
-            for (_, run, _), out in zip(case.anchors, anchor_runs):
-                if run:  # right after: the same load on the machine
-                    out.append(run())
+        runs, anchor_runs = done[id(case)]
         rows.append(summarize(case.name, case.ranks, case.threads, runs,
                               [(label, recs, why)
                                for (label, _, why), recs in zip(case.anchors, anchor_runs)]))
@@ -435,13 +447,20 @@ def _rates(rec):
 
 
 def _efficiencies(rows):
-    """Parallel efficiency t(1 x 1) / (P t(P)) against the 1 x 1 row of the same case."""
+    """Parallel efficiency t(1 x 1) / (P t(P)) against the 1 x 1 row of the same case: the
+    median (and min-max) of the efficiencies of the alternated repeats taken in turn
+    (:func:`measure`), or of the two medians for rows without as many repeats."""
     for row in rows:
         ref = next((r for r in rows if r["case"] == row["case"] and r["ranks"] == 1
                     and r["threads"] == 1), None)
         workers = row["ranks"] * row["threads"]
-        if ref is not None:
-            row["efficiency"] = ref["s_per_step"] / (workers * row["s_per_step"])
+        if ref is None:
+            continue
+        mine, theirs = row.get("repeats", []), ref.get("repeats", [])
+        pairs = (list(zip(theirs, mine)) if mine and len(mine) == len(theirs) else
+                 [(ref, row)])
+        row["efficiency"], row["efficiency_spread"] = _stats(
+            [a["s_per_step"] / (workers * b["s_per_step"]) for a, b in pairs])
 
 
 # ---------------------------------------------------------------------------- table
@@ -452,17 +471,23 @@ def _spread(value, spread):
     return f"{text} ({spread[0] / scale:.2f}-{spread[1] / scale:.2f})"
 
 
+def _percent(value, spread):
+    """``71% (68-75)``: an efficiency and its min-max, in per cent."""
+    return f"{100 * value:.0f}% ({100 * spread[0]:.0f}-{100 * spread[1]:.0f})"
+
+
 def _ratio(value, spread):
     return f"{value:.2f} ({spread[0]:.2f}-{spread[1]:.2f})"
 
 
 def table(result):
     lines = [f"{'case':<24}{'PxT':>5}{'grid':>7}{'atoms':>9}{'s/atom-step (min-max)':>23}"
-             f"{'atom-steps/s':>13}{'eff':>6}{'B/atom':>8}{'above':>7}{'pair%':>7}"
+             f"{'atom-steps/s':>13}{'eff (min-max)':>15}{'B/atom':>8}{'above':>7}{'pair%':>7}"
              f"{'neigh%':>7}{'comm%':>7}{'other%':>7}{'ratio (min-max)':>19}"]
     for r in result["rows"]:
         b = r["breakdown"]
-        eff = f"{100 * r['efficiency']:5.0f}%" if "efficiency" in r else f"{'':>6}"
+        eff = (f"{_percent(r['efficiency'], r['efficiency_spread']):>15}" if "efficiency" in r
+               else f"{'':>15}")
         above = r.get("rss_above_small_per_atom", float("nan"))
         lines.append(f"{r['case']:<24}{r['ranks']:>3}x{r['threads']:<1}"
                      f"{','.join(map(str, r['grid'])):>7}{r['natoms']:>9}"
@@ -475,10 +500,11 @@ def table(result):
                 continue
             lines.append(f"  {a['label']:<34}{a['natoms']:>9}"
                          f"{_spread(a['s_per_step'], a['spread']):>23}"
-                         f"{1.0 / a['s_per_step']:13.4g}{'':>49}"
+                         f"{1.0 / a['s_per_step']:13.4g}{'':>58}"
                          f"{_ratio(a['ratio'], a['ratio_spread']):>19}")
     lines.append(f"medians of {result['repeats']} runs (min-max); under a row, its anchors run "
-                 "alternately with it; ratio: dd_sph's time over the anchor's, run by run")
+                 "alternately with it; ratio: dd_sph's time over the anchor's, run by run; "
+                 "eff: against 1x1, the layouts of a case alternated, run by run")
     c = result["compile"]
     if c:
         lines.append(f"JIT compile (small LJ + SPH + granular runs, wall): cold cache "

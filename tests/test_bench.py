@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from dd_sph import bench
-from dd_sph.bench import (UserError, _efficiencies, _ratio, _spread, cases, lammps_packages,
+from dd_sph.bench import (UserError, _efficiencies, _percent, _ratio, _spread, cases, lammps_packages,
                           lammps_variants, main, run_pysph, select, summarize)
 
 
@@ -107,6 +107,36 @@ def test_efficiency_is_the_one_worker_time_over_workers_times_the_time():
             {"case": "b", "ranks": 2, "threads": 1, "s_per_step": 1.0}]  # no 1 x 1 row
     _efficiencies(rows)
     assert [r.get("efficiency") for r in rows] == [1.0, 0.8, 1.0, None]
+    # with repeats taken in turn: the efficiency of each pair of repeats, then their median
+    one, two = [{"s_per_step": s} for s in (4.0, 6.0, 5.0)], [{"s_per_step": s}
+                                                             for s in (2.5, 2.5, 5.0)]
+    rows = [{"case": "a", "ranks": 1, "threads": 1, "s_per_step": 5.0, "repeats": one},
+            {"case": "a", "ranks": 1, "threads": 2, "s_per_step": 2.5, "repeats": two}]
+    _efficiencies(rows)
+    assert (rows[1]["efficiency"], rows[1]["efficiency_spread"]) == (0.8, [0.5, 1.2])
+    assert _percent(0.8, [0.5, 1.2]) == "80% (50-120)"
+
+
+def test_the_layouts_of_a_case_run_in_turn(monkeypatch):
+    """Repeat k of every layout of a case (each with its anchors right after) before
+    repeat k + 1 of any: a change of load on the machine falls on all of them alike."""
+    order = []
+
+    def case(name, ranks, threads, anchors=()):
+        def run():
+            order.append(f"{name} {ranks}x{threads}")
+            return _record(1.0, 50.0)
+        anchors = [(label, lambda label=label: order.append(label) or {"s_per_step": 1.0,
+                                                                      "natoms": 10}, None)
+                   for label in anchors]
+        return bench.Case(name, ranks, threads, run, anchors)
+
+    selected = [case("sph", 1, 1), case("sph", 1, 2, ["PySPH"]), case("grains", 1, 1)]
+    rows = bench.measure(selected, 2)
+    assert order == ["sph 1x1", "sph 1x2", "PySPH", "sph 1x1", "sph 1x2", "PySPH",
+                     "grains 1x1", "grains 1x1"]
+    assert [(r["case"], r["threads"]) for r in rows] == [("sph", 1), ("sph", 2), ("grains", 1)]
+    assert rows[1]["efficiency"] == 0.5 and len(rows[1]["anchors"][0]["repeats"]) == 2
 
 
 def test_lammps_variants_follow_the_layout_and_the_installed_packages(tmp_path):
