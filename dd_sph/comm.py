@@ -358,6 +358,7 @@ class HaloPlan:
         self.width = width
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
+        self._copies = {}  # fields -> the plan's own copies laid end to end (own_copies)
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -366,6 +367,7 @@ class HaloPlan:
         w, rank = self.width, self.comm.rank
         p.drop_ghosts()
         self.stages = []
+        self._copies = {}
         lo, hi = self.decomposition.bounds(rank)
         specs = self.decomposition.swaps(rank, self.comm.neighbours)
         for d in range(3):
@@ -414,6 +416,26 @@ class HaloPlan:
                 copy_rows(arrays, stage.src, stage.start, stage.shifts, stage.ends, xslot)
             if stage.remote:
                 self._forward_remote(stage.remote, arrays, xslot)
+
+    def own_copies(self, p, fields):
+        """The plan as one compiled call takes it (``kernels.rows.replay_copies``), where
+        every swap is with this rank itself (one rank; else None): ``(arrays, xslot, src,
+        src_bounds, starts, shifts, ends, copy_bounds)``, the row views of ``fields`` and
+        the stages' copies laid end to end. Made once per build and fields."""
+        if any(stage.remote for stage in self.stages):
+            return None
+        arrays, xslot = self._views(p, fields)
+        kept = self._copies.get(tuple(fields))
+        if kept is None:
+            stages = [s for s in self.stages if s.src is not None]
+            kept = self._copies[tuple(fields)] = (
+                np.concatenate([s.src for s in stages] + [np.zeros(0, dtype=np.int64)]),
+                np.cumsum([0] + [len(s.src) for s in stages], dtype=np.int64),
+                np.array([s.start for s in stages], dtype=np.int64),
+                np.concatenate([s.shifts for s in stages] + [np.zeros((0, 3))]),
+                np.concatenate([s.ends for s in stages] + [np.zeros(0, dtype=np.int64)]),
+                np.cumsum([0] + [len(s.ends) for s in stages], dtype=np.int64))
+        return (arrays, xslot) + kept
 
     def _views(self, p, fields):
         """The 2D row views of ``p``'s ``fields`` and the slot of ``x`` among them (-1:

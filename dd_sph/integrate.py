@@ -95,9 +95,14 @@ def _euler(x, v, f, mass, fixed, x0, n, dt):
 
 
 _FIRST_HALF, _KICK, _EULER = (serial_and_threaded(k) for k in (_first_half, _kick, _euler))
+# the serial kernels, which the compiled multi-step loops of small systems call
+# (``Model.fused_steps``): the rows below ``THREADED_ROWS`` that a step runs them on
+first_half_rows, kick_rows = _FIRST_HALF[0], _KICK[0]
 
 
-def _scan(found, n):
+def scan_of(found, n):
+    """The step's scan from a first half's ``(first bad force row, first bad position
+    row, largest squared displacement)``, ``n`` meaning none: -1 where there is none."""
     bad_f, bad_x, most = found
     return (bad_f if bad_f < n else -1), (bad_x if bad_x < n else -1), most
 
@@ -111,7 +116,7 @@ def verlet_first_half(x, v, vt, f, mass, x0, n, dt, predict):
     row with a non-finite force f, the first with a non-finite new position, the largest
     squared displacement |x - x0|^2 since the positions x0)``, -1 where there is no such
     row (a max and two min reductions: nothing is allocated per step)."""
-    return _scan(pick(_FIRST_HALF, n)(x, v, vt, f, mass, x0, n, dt, predict), n)
+    return scan_of(pick(_FIRST_HALF, n)(x, v, vt, f, mass, x0, n, dt, predict), n)
 
 
 def half_kick(v, f, mass, n, dt):
@@ -122,7 +127,7 @@ def half_kick(v, f, mass, n, dt):
 def euler_step(x, v, f, mass, fixed, x0, n, dt):
     """Symplectic Euler: ``v += dt f / m`` then ``x += dt v``, skipping fixed particles;
     returns the step's scan of every row as :func:`verlet_first_half` does."""
-    return _scan(pick(_EULER, n)(x, v, f, mass, fixed, x0, n, dt), n)
+    return scan_of(pick(_EULER, n)(x, v, f, mass, fixed, x0, n, dt), n)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")

@@ -126,6 +126,12 @@ class NeighborList:
         off, twice over)."""
         return math.sqrt(d2) + 2.0 * self._slack < distance
 
+    def limits(self, distance):
+        """:meth:`moved` and :meth:`within` ``distance`` as a compiled loop tests them:
+        ``(skin/2 less the slack, twice the slack, distance)``; sqrt(d2) beyond the first,
+        or sqrt(d2) + the second not below the third, leaves the step to the engine."""
+        return 0.5 * self.skin - self._slack, 2.0 * self._slack, distance
+
     def certain(self, step):
         """Whether ``step`` rebuilds whatever the particles did (``neighbor.check = false``,
         ``neighbor.every`` steps since the build)."""

@@ -105,6 +105,21 @@ class Output:
         every = self.sim.cfg.run.thermo_every
         return bool(every and step % every == 0) or last
 
+    def quiet_steps(self, step):
+        """How many steps after ``step`` have nothing due here: no thermo row, no
+        trajectory frame, no checkpoint (a run's last step is the caller's to count)."""
+        gaps = []
+        every = self.sim.cfg.run.thermo_every
+        if every:
+            gaps.append(every - step % every - 1)
+        if self.folder is not None:
+            fe, ce = self.cfg.every, self.sim.cfg.checkpoint.every
+            if self.trajectory is not None and fe:
+                gaps.append(fe - step % fe - 1)
+            if ce:
+                gaps.append(ce - step % ce - 1)
+        return min(gaps, default=sys.maxsize)
+
     def thermo_row(self, rate):
         """A thermo row (collective): kept in ``history`` and appended to thermo.csv once
         per step, printed with the steps/s ``rate`` since the last one (at the start of

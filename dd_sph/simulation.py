@@ -26,12 +26,16 @@ from .comm import (Comm, HaloPlan, Migration, gather_by_id, install_abort_hook, 
 from .decomposition import choose_grid
 from .errors import UserError
 from .heap import release_freed
+from .kernels.loops import THREADED_ROWS
 from .models import make_model
 from .models.base import Column
 from .neighbor import NeighborList
 from .output import Output, output_folder
 from .particles import Particles
 from .threads import set_threads
+
+
+FUSED_STEPS = 1000  # the most steps of one compiled call (the progress bar moves between)
 
 
 class Simulation:
@@ -195,10 +199,15 @@ class Simulation:
         """One step: the integrator's halves around the lists and the forces."""
         if self.integrator.lands_on_time and self.until is not None:
             self.dt = min(self.dt, max(self.until - self.time, 1e-300))  # land on run.time
-        nl = self.neighbors
-        scan = self.integrator.initial(self.p, self.dt, nl.x_built)
+        scan = self.integrator.initial(self.p, self.dt, self.neighbors.x_built)
         self.step += 1
         self.time += self.dt
+        self._finish_step(scan)
+
+    def _finish_step(self, scan):
+        """The rest of a step after the first half that made ``scan``: the step's
+        reduction and checks, the lists when due, the forces, the last half."""
+        nl = self.neighbors
         # the ghosts are refreshed while the step's reduction travels, unless the list is
         # rebuilt for sure (a rebuild drops them: the few that follow from the reduction
         # refresh them for nothing)
@@ -209,6 +218,49 @@ class Simulation:
                 self._rebuild()
         self._forces(energy=self._thermo_due)
         self.integrator.final(self.p, self.dt)
+
+    def _fusable_steps(self, first, steps, until):
+        """How many of the next steps may run in one compiled call (``Model.fused_steps``):
+        on one rank, where the model fuses its steps and has fewer locals than a threaded
+        loop takes, the steps after which nothing is due (a thermo row, a frame, a
+        checkpoint, a callback, a rebuild for certain, the run's last step); 0 elsewhere."""
+        if (not self.model.fuses or self.comm.size > 1 or self.p.n_local >= THREADED_ROWS
+                or self.halo.own_copies(self.p, self.model.forward) is None):
+            return 0
+        s, nb = self.step, self.neighbors.settings
+        gaps = [FUSED_STEPS, self.output.quiet_steps(s)]
+        gaps += [every - s % every - 1 for every, _, _ in self.callbacks]
+        if not nb.check:
+            gaps.append(self.neighbors.built_step + nb.every - s - 1)
+        if until is None:
+            gaps.append(steps - (s - first) - 1)
+        else:  # the steps the loop makes before the time reaches ``until``, less the last
+            t, n = self.time, 0
+            while n < FUSED_STEPS and t < until * (1 - 1e-12):
+                t += self.dt
+                n += 1
+            gaps.append(n - 1)
+        return max(min(gaps), 0)
+
+    def _advance_fused(self, k):
+        """Up to ``k`` whole steps in one compiled call; returns the scan of the step it
+        stopped in after its first half (for :meth:`_finish_step`), or None. The step and
+        the time advance as step by step."""
+        p, nl = self.p, self.neighbors
+        copies = self.halo.own_copies(p, self.model.forward)
+        with self.timers.section("steps"):
+            done, scan, result = self.model.fused_steps(
+                p, nl.nbr, nl.first, nl.x_built, copies, self.dt, k,
+                nl.limits(self.escape_margin))
+        for _ in range(done):
+            self.step += 1
+            self.time += self.dt
+        if result is not None:
+            self.result, self.force_step = result, self.step
+        if scan is not None:
+            self.step += 1
+            self.time += self.dt
+        return scan
 
     def run_job(self):
         """Run as the job file says, to ``run.time`` of simulated time or to step ``run.steps``
@@ -242,11 +294,21 @@ class Simulation:
 
         try:
             while not finished():
+                k = self._fusable_steps(first, steps, until)
+                scan = self._advance_fused(k) if k > 1 else None
+                if k > 1 and scan is None:  # k whole steps, after which nothing was due
+                    self.output.progress.advance(self.step, self.time)
+                    if self.watch_launcher():
+                        orphaned_exit(self.comm.rank, self.step)
+                    continue
                 # energies only where a thermo row will want them (observe() computes
                 # them itself on any other step that asks)
-                self._thermo_due = self.output.row_due(
-                    self.step + 1, until is None and self.step + 1 - first >= steps)
-                self._advance()
+                at = self.step + (scan is None)
+                self._thermo_due = self.output.row_due(at, until is None and at - first >= steps)
+                if scan is None:
+                    self._advance()
+                else:  # the step the compiled call left after its first half
+                    self._finish_step(scan)
                 self.output.after_step(finished())
                 for every, fn, particles in self.callbacks:
                     if self.step % every == 0:

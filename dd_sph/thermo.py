@@ -41,7 +41,9 @@ def row(t, steps_per_s, eta="-"):
             + f" {rate} {eta:>10}")
 
 
-SECTIONS = ("pair", "neigh", "comm", "output", "other")
+# "steps": whole steps in one compiled call (Model.fused_steps: the integrator, the ghost
+# copies and the forces together, on one rank)
+SECTIONS = ("pair", "neigh", "comm", "output", "steps", "other")
 
 
 class Timers:

@@ -258,6 +258,75 @@ def test_column_restart_is_bit_for_bit(mid_collapse):
     assert np.array_equal(straight["v"], restarted["v"])
 
 
+def _fused_or_not(ckpt, fuses, sets, run):
+    """The collapsing column restarted from ``ckpt`` on one rank, its steps made in
+    compiled calls of many steps (``Model.fused_steps``) or one by one; ``run(sim)`` runs
+    it. Returns what is compared, by id, and the time spent in the compiled calls."""
+    cfg = config.load(JOBS / "granular_column.toml",
+                      ["run.time=0.0", "run.thermo_every=170", *sets])
+    sim = Simulation(cfg, out=None, restart=ckpt)
+    sim.model.fuses = fuses
+    called = []
+    sim.add_callback(lambda s, p, row: called.append((s.step, row.values["ke"])), every=333,
+                     particles=None)
+    run(sim)
+    p, order = sim.p, np.argsort(sim.p.id[:sim.p.n_local])
+    state = {k: getattr(p, k)[:p.n_local][order] for k in ("x", "v", "vt", "f")}
+    rows = [(t.step, t.time, t.values["ke"], t.values["pe"], t.values["contacts"],
+             t.values["overlap"]) for t in sim.history]
+    return state, rows, called, sim.builds_total, sim.step, sim.time, sim.timers.t["steps"]
+
+
+@pytest.mark.parametrize("sets, run", [
+    ((), lambda sim: sim.run(1500).run(700)),
+    (("neighbor.every=9", "neighbor.check=false"), lambda sim: sim.run(1200)),
+    ((), lambda sim: sim.run(None, until=sim.time + 900.5 * sim.dt)),
+])
+def test_steps_in_one_compiled_call_are_the_steps_one_by_one(mid_collapse, sets, run):
+    """Many steps in one compiled call are the engine's steps to the bit: positions,
+    velocities, predicted velocities and forces by id, every thermo row, the callbacks
+    and the rebuilds (a call leaves the step that moved a grain skin/2 to the engine
+    after its first half), with rebuilds on a period, and to a time."""
+    ckpt = mid_collapse / "start" / "checkpoint.h5"
+    one = _fused_or_not(ckpt, False, sets, run)
+    many = _fused_or_not(ckpt, True, sets, run)
+    assert one[-1] == 0.0 < many[-1]  # (the compiled calls ran, and only when asked)
+    for k in one[0]:
+        assert np.array_equal(one[0][k], many[0][k]), k
+    assert one[1:-1] == many[1:-1]
+    assert one[3] > 5 and len(one[2]) >= 2  # rebuilds and callbacks in between
+
+
+def _spoil(field, value):
+    """A callback (every 400 steps) that puts ``value`` into grain 5's ``field``."""
+    def spoil(sim, particles, row):
+        row5 = int(np.flatnonzero(sim.p.id[:sim.p.n_local] == 5)[0])
+        getattr(sim.p, field)[row5] = value(sim.p)
+    return spoil
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("v", lambda p: np.nan, "non-finite position of particle 5 at step 20401"),
+    ("f", lambda p: np.inf, "non-finite force on particle 5 at step 20400"),
+])
+def test_a_fault_in_a_compiled_call_of_steps_stops_as_step_by_step(mid_collapse, field, value,
+                                                                   words):
+    """The compiled call leaves a faulty step to the engine, which stops with the same
+    message at the same step (the column restarts at step 20000; the callback spoils a
+    grain at step 20400, after 399 steps in compiled calls)."""
+    messages = []
+    for fuses in (False, True):
+        cfg = config.load(JOBS / "granular_column.toml", ["run.time=0.0"])
+        sim = Simulation(cfg, out=None, restart=mid_collapse / "start" / "checkpoint.h5")
+        sim.model.fuses = fuses
+        sim.add_callback(_spoil(field, value), every=400, particles=None)
+        with pytest.raises(UserError) as e:
+            sim.run(1000)
+        messages.append((str(e.value), sim.step, sim.timers.t["steps"] > 0))
+    assert messages[0][:2] == messages[1][:2] and words in messages[0][0], messages
+    assert not messages[0][2] and messages[1][2]
+
+
 @pytest.mark.slow
 def test_column_job_comes_to_rest_on_2_ranks(tmp_path):
     r = run_python(["-m", "dd_sph", "run", JOBS / "granular_column.toml", "--set",

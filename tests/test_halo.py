@@ -17,6 +17,7 @@ from mpi4py import MPI
 from dd_sph.comm import Comm, HaloPlan, Migration
 from dd_sph.decomposition import Bricks, Slabs
 from dd_sph.domain import Box
+from dd_sph.kernels.rows import replay_copies
 from dd_sph.particles import Particles
 from mpirun import SCRIPTS, run_parallel, run_python
 
@@ -162,6 +163,33 @@ def check_migration(mpi_comm, grid=None):
 @pytest.mark.parametrize("periodic_x", [True, False])
 def test_halo_one_rank(periodic_x):
     check_halo(MPI.COMM_SELF, periodic_x)
+
+
+@pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False),
+                                      (False, False, False)])
+def test_the_own_copies_in_one_call_are_the_forward(periodic):
+    """On one rank, the plan laid end to end (``own_copies``) and replayed in one compiled
+    call gives the ghost rows the forward gives, to the bit."""
+    comm = Comm(MPI.COMM_SELF)
+    box = Box.from_edges(EDGES, periodic=periodic)
+    dec = Slabs(box, 1)
+    x = global_particles(box, dec)
+    p = local_store(comm, dec, x)
+    halo = HaloPlan(comm, dec, W)
+    halo.build(p)
+    rng = np.random.default_rng(5)
+    p.x[:p.n_local] += rng.normal(0, 0.05, (p.n_local, 3))
+    p.v[:p.n_local] = rng.normal(size=(p.n_local, 3))
+    copies = halo.own_copies(p, ("x", "v"))
+    assert copies is not None and len(copies[4]) == sum(periodic)  # a stage per periodic axis
+    p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
+    replay_copies(*copies)
+    replayed = p.x[:p.n_total].copy(), p.v[:p.n_total].copy()
+    p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
+    halo.forward(p, ("x", "v"))
+    assert np.array_equal(replayed[0], p.x[:p.n_total])
+    assert np.array_equal(replayed[1], p.v[:p.n_total])
+    assert (p.n_ghost > 0) == any(periodic)
 
 
 @pytest.mark.mpi(min_size=2)

@@ -106,3 +106,16 @@ def add_own_rows(arrays, rows, start):
         w = a.shape[1]
         for k in range(len(rows) - 1, -1, -1):
             _put(a, rows[k], 0, a, start + k, 0, w, True)
+
+
+@njit(cache=True)
+def replay_copies(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds):
+    """Every copy of a plan made of this rank's own swaps only (one rank), stage after
+    stage as ``HaloPlan.forward`` replays them: stage ``c`` is :func:`copy_rows` of the
+    rows ``src[src_bounds[c]:src_bounds[c + 1]]`` to the ghost rows from ``starts[c]``
+    on, its copies' shifts and ends ``shifts``, ``ends[copy_bounds[c]:copy_bounds[c +
+    1]]`` (``HaloPlan.own_copies``)."""
+    for c in range(len(starts)):
+        c0, c1 = copy_bounds[c], copy_bounds[c + 1]
+        copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
+                  ends[c0:c1], xslot)

@@ -222,6 +222,20 @@ class Model:
         (a ``newton`` list holds a pair with another rank's particle on both ranks)."""
         raise NotImplementedError
 
+    # whether :meth:`fused_steps` runs whole steps in one compiled call
+    fuses = False
+
+    def fused_steps(self, p, nbr, first, x0, copies, dt, steps, limits):
+        """Optional (``fuses``): up to ``steps`` whole steps of the model's integrator on
+        one rank in one compiled call, each the same arithmetic as the engine's step, for
+        small systems whose step the Python around its kernels would dominate. ``x0``:
+        the build positions; ``copies``: the halo's own copies of the forwarded fields
+        (``HaloPlan.own_copies``); ``limits``: ``(moved, two_slack, margin)``, after whose
+        first half a step is left to the engine (see ``granular_steps``). Returns
+        ``(steps done, the scan of the step it stopped in after its first half or None,
+        the ForceResult of the last force computation or None)``."""
+        raise NotImplementedError
+
     def time_step(self, maxima):
         """The next time step from the maxima over ranks (adaptive integrators only)."""
         raise NotImplementedError
