@@ -24,7 +24,7 @@ A row gives seconds per atom-step (per particle and force evaluation: dd_sph's s
 Euler evaluates the forces once a step), atom-steps/s, the parallel efficiency against
 1 x 1 of the same case, peak resident memory per atom (the RSS of all ranks over atoms, and
 the same above a 4 000-atom run, which is the interpreter and the compiled code) and the
-time breakdown (``steps``: whole steps in one compiled call, ``Model.fused_steps``).
+time breakdown (``fused``: whole steps in one compiled call, ``Model.fused_steps``).
 
 Each case runs ``--repeats`` times (default 3), alternated with its anchors: dd_sph,
 anchor 1, anchor 2, dd_sph, ... and with the other layouts of the same case (1 x 1, 1 x 2,
@@ -485,7 +485,7 @@ def _ratio(value, spread):
 def table(result):
     lines = [f"{'case':<24}{'PxT':>5}{'grid':>7}{'atoms':>9}{'s/atom-step (min-max)':>23}"
              f"{'atom-steps/s':>13}{'eff (min-max)':>15}{'B/atom':>8}{'above':>7}{'pair%':>7}"
-             f"{'neigh%':>7}{'comm%':>7}{'steps%':>7}{'other%':>7}{'ratio (min-max)':>19}"]
+             f"{'neigh%':>7}{'comm%':>7}{'fused%':>7}{'other%':>7}{'ratio (min-max)':>19}"]
     for r in result["rows"]:
         b = r["breakdown"]
         eff = (f"{_percent(r['efficiency'], r['efficiency_spread']):>15}" if "efficiency" in r
@@ -495,7 +495,7 @@ def table(result):
                      f"{','.join(map(str, r['grid'])):>7}{r['natoms']:>9}"
                      f"{_spread(r['s_per_step'], r['spread']):>23}{r['steps_per_s']:13.4g}{eff}"
                      f"{r['rss_per_atom']:8.0f}{above:7.0f}{b['pair']:7.1f}{b['neigh']:7.1f}"
-                     f"{b['comm']:7.1f}{b.get('steps', 0.0):7.1f}{b['other'] + b['output']:7.1f}")
+                     f"{b['comm']:7.1f}{b.get('fused', 0.0):7.1f}{b['other'] + b['output']:7.1f}")
         for a in r["anchors"]:
             if "missing" in a:
                 lines.append(f"  {a['label']:<34}missing: {a['missing']}")

@@ -248,7 +248,7 @@ class Simulation:
         the time advance as step by step."""
         p, nl = self.p, self.neighbors
         copies = self.halo.own_copies(p, self.model.forward)
-        with self.timers.section("steps"):
+        with self.timers.section("fused"):
             done, scan, result = self.model.fused_steps(
                 p, nl.nbr, nl.first, nl.x_built, copies, self.dt, k,
                 nl.limits(self.escape_margin))

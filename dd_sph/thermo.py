@@ -41,9 +41,9 @@ def row(t, steps_per_s, eta="-"):
             + f" {rate} {eta:>10}")
 
 
-# "steps": whole steps in one compiled call (Model.fused_steps: the integrator, the ghost
+# "fused": whole steps in one compiled call (Model.fused_steps: the integrator, the ghost
 # copies and the forces together, on one rank)
-SECTIONS = ("pair", "neigh", "comm", "output", "steps", "other")
+SECTIONS = ("pair", "neigh", "comm", "output", "fused", "other")
 
 
 class Timers:

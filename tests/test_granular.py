@@ -274,7 +274,7 @@ def _fused_or_not(ckpt, fuses, sets, run):
     state = {k: getattr(p, k)[:p.n_local][order] for k in ("x", "v", "vt", "f")}
     rows = [(t.step, t.time, t.values["ke"], t.values["pe"], t.values["contacts"],
              t.values["overlap"]) for t in sim.history]
-    return state, rows, called, sim.builds_total, sim.step, sim.time, sim.timers.t["steps"]
+    return state, rows, called, sim.builds_total, sim.step, sim.time, sim.timers.t["fused"]
 
 
 @pytest.mark.parametrize("sets, run", [
@@ -322,7 +322,7 @@ def test_a_fault_in_a_compiled_call_of_steps_stops_as_step_by_step(mid_collapse,
         sim.add_callback(_spoil(field, value), every=400, particles=None)
         with pytest.raises(UserError) as e:
             sim.run(1000)
-        messages.append((str(e.value), sim.step, sim.timers.t["steps"] > 0))
+        messages.append((str(e.value), sim.step, sim.timers.t["fused"] > 0))
     assert messages[0][:2] == messages[1][:2] and words in messages[0][0], messages
     assert not messages[0][2] and messages[1][2]
 
