@@ -101,6 +101,10 @@ class Checker:
 def run(cfg, steps):
     """Run ``steps`` steps of ``cfg``, checking as the module says; the report on rank 0."""
     sim = Simulation(cfg, out=None)
+    # every step is looked at, so the steps are made one by one (a granular run on one rank
+    # would make most in compiled calls of many, which tests/test_granular.py compares
+    # with these to the bit)
+    sim.model.fuses = False
     checker = Checker(sim)
     sim.setup()
     checker.check()
