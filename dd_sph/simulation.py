@@ -223,24 +223,27 @@ class Simulation:
         """How many of the next steps may run in one compiled call (``Model.fused_steps``):
         on one rank, where the model fuses its steps and has fewer locals than a threaded
         loop takes, the steps after which nothing is due (a thermo row, a frame, a
-        checkpoint, a callback, a rebuild for certain, the run's last step); 0 elsewhere."""
-        if (not self.model.fuses or self.comm.size > 1 or self.p.n_local >= THREADED_ROWS
-                or self.halo.own_copies(self.p, self.model.forward) is None):
+        checkpoint, a callback, a rebuild for certain, the run's last step); 0 where that
+        is fewer than two (the step goes on its own)."""
+        if not self.model.fuses or self.comm.size > 1 or self.p.n_local >= THREADED_ROWS:
             return 0
         s, nb = self.step, self.neighbors.settings
-        gaps = [FUSED_STEPS, self.output.quiet_steps(s)]
-        gaps += [every - s % every - 1 for every, _, _ in self.callbacks]
+        k = min([FUSED_STEPS, self.output.quiet_steps(s)]
+                + [every - s % every - 1 for every, _, _ in self.callbacks])
         if not nb.check:
-            gaps.append(self.neighbors.built_step + nb.every - s - 1)
+            k = min(k, self.neighbors.built_step + nb.every - s - 1)
         if until is None:
-            gaps.append(steps - (s - first) - 1)
+            k = min(k, steps - (s - first) - 1)
         else:  # the steps the loop makes before the time reaches ``until``, less the last
+            # (counted up to k + 1 at most: a step that goes on its own costs one addition)
             t, n = self.time, 0
-            while n < FUSED_STEPS and t < until * (1 - 1e-12):
+            while n <= k and t < until * (1 - 1e-12):
                 t += self.dt
                 n += 1
-            gaps.append(n - 1)
-        return max(min(gaps), 0)
+            k = min(k, n - 1)
+        if k < 2 or self.halo.own_copies(self.p, self.model.forward) is None:
+            return 0
+        return k
 
     def _advance_fused(self, k):
         """Up to ``k`` whole steps in one compiled call; returns the scan of the step it
