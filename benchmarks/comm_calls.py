@@ -26,7 +26,11 @@ CALLS = collections.Counter()
 
 def timed(owner, name, label):
     """Replace ``owner.name`` by a wrapper that adds its wall time to ``label``."""
-    f = getattr(owner, name)
+    setattr(owner, name, wrapped(getattr(owner, name), label))
+
+
+def wrapped(f, label):
+    """``f`` with its wall time added to ``label``."""
 
     def wrapper(*args, **kwargs):
         t = time.perf_counter()
@@ -36,7 +40,7 @@ def timed(owner, name, label):
             TOTAL[label] += time.perf_counter() - t
             CALLS[label] += 1
 
-    setattr(owner, name, wrapper)
+    return wrapper
 
 
 def main():
@@ -50,8 +54,11 @@ def main():
     timed(comm.Migration, "exchange", "migration.exchange")
     for name in ("exchange", "max_array_while", "max_array", "max", "sum", "sum_array"):
         timed(comm.Comm, name, f"comm.{name}")
-    for name in ("copy_rows", "gather_rows", "scatter_rows", "add_own_rows"):
+    for name in ("gather_rows", "scatter_rows"):
         timed(comm, name, f"kernel {name}")
+    for name in ("COPY_ROWS", "ADD_OWN_ROWS"):  # (serial, threaded: kernels/loops.py)
+        setattr(comm, name, tuple(wrapped(f, f"kernel {name.lower()} ({kind})")
+                                  for f, kind in zip(getattr(comm, name), ("serial", "threaded"))))
     no_files = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0"]
     try:
         sim = Simulation(config.load(args.job, no_files + args.sets), out=None)

@@ -23,7 +23,8 @@ import traceback
 import numpy as np
 
 from .errors import UserError
-from .kernels.rows import add_own_rows, copy_rows, gather_rows, scatter_rows
+from .kernels.loops import pick
+from .kernels.rows import ADD_OWN_ROWS, COPY_ROWS, gather_rows, scatter_rows
 from .kernels.verlet import first_moved_beyond
 from .particles import NOT_GHOSTED
 
@@ -413,7 +414,8 @@ class HaloPlan:
         arrays, xslot = self._views(p, fields)
         for stage in self.stages:
             if stage.src is not None:
-                copy_rows(arrays, stage.src, stage.start, stage.shifts, stage.ends, xslot)
+                pick(COPY_ROWS, len(stage.src))(arrays, stage.src, stage.start, stage.shifts,
+                                                stage.ends, xslot)
             if stage.remote:
                 self._forward_remote(stage.remote, arrays, xslot)
 
@@ -479,7 +481,7 @@ class HaloPlan:
         rows = tuple([_rows(a) for a in arrays])
         for stage in reversed(self.stages):
             if stage.src is not None:
-                add_own_rows(rows, stage.src, stage.start)
+                pick(ADD_OWN_ROWS, len(stage.src))(rows, stage.src, stage.start, stage.ends)
 
     def newton_keys(self, p):
         """The ids a ``newton`` list compares (``kernels/verlet.py``: a pair of a local

@@ -192,6 +192,39 @@ def test_the_own_copies_in_one_call_are_the_forward(periodic):
     assert (p.n_ghost > 0) == any(periodic)
 
 
+def test_the_threaded_row_kernels_give_the_serial_bits(monkeypatch):
+    """forward and reverse with the row kernels compiled threaded (``kernels/loops.py``,
+    from THREADED_ROWS rows on) and serial: the same ghost rows and sums, to the bit, in
+    a box thinner than twice the halo width in z, where both swaps of a stage copy the
+    same rows (whose sums must then be added in the plan's order)."""
+    import dd_sph.comm as comm_module
+    comm = Comm(MPI.COMM_SELF)
+    box = Box.from_edges([7.0, 6.5, 3.0], periodic=(True, True, True))
+    dec = Slabs(box, 1)
+    x = np.random.default_rng(6).random((400, 3)) * box.edges
+
+    def run(kernel):
+        monkeypatch.setattr(comm_module, "pick", lambda kernels, n: kernels[kernel])
+        p = local_store(comm, dec, x)
+        halo = HaloPlan(comm, dec, W)
+        halo.build(p)
+        assert p.n_ghost > 3 * p.n_local  # (each z swap copies every row)
+        p.x[:p.n_local] += np.random.default_rng(7).normal(0, 0.05, (p.n_local, 3))
+        halo.forward(p, ("x", "v"))
+        vals = np.random.default_rng(8).normal(size=(p.n_total, 3))
+        scalar = vals[:, 0].copy()
+        expect = vals.copy()  # the plan's copies backwards, one row after the other
+        for stage in reversed(halo.stages):
+            for k in range(len(stage.src) - 1, -1, -1):
+                expect[stage.src[k]] += expect[stage.start + k]
+        halo.reverse((vals, scalar))
+        assert np.array_equal(vals, expect) and np.array_equal(scalar, expect[:, 0])
+        return p.x[:p.n_total].copy(), p.v[:p.n_total].copy(), vals
+
+    for a, b in zip(run(0), run(1)):
+        assert np.array_equal(a, b)
+
+
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.parametrize("periodic_x", [True, False])
 def test_halo_mpi(periodic_x):

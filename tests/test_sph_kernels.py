@@ -4,7 +4,7 @@ import pytest
 
 from dd_sph.kernels.smoothing import (poly6, spiky_gradient_factor, viscosity_laplacian,
                                       wendland_c2, wendland_gradient_factor)
-from dd_sph.kernels.chunks import row_chunks
+from dd_sph.kernels.chunks import row_chunks, touched_blocks
 from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correction_sums,
                                sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
 from test_neighbour_lists import build
@@ -76,17 +76,24 @@ def random_fluid(n=500, seed=1):
 
 class Pairs(tuple):
     """(near, near_first, near_end, grad, lap) of :func:`density`, with the row chunks
-    ``bounds`` the pair loops run in."""
+    the pair loops run in, ``chunks`` = (bounds, blocks)."""
 
 
-def chunked(bounds, *outputs):
-    """``bounds`` and the per-chunk buffers of each output of a threaded pair loop, each
-    (chunks, *output.shape) (:mod:`dd_sph.kernels.chunks`; for one chunk the output itself,
-    as the SPH stage passes them). The buffers start as NaN: a row a chunk leaves
-    unzeroed and then reads or sums shows in the result."""
-    nc = len(bounds) - 1
-    return (bounds, *(np.full((nc,) + a.shape, np.nan) if nc > 1 else a.reshape((1,) + a.shape)
-                      for a in outputs))
+def row_chunks_of(nbr, first, n, chunks):
+    """(bounds, blocks) of ``chunks`` row chunks of the list ``nbr``, ``first`` over ``n``
+    rows, as the SPH stage makes them at a list build."""
+    bounds = row_chunks(first, n, chunks)
+    return bounds, touched_blocks(nbr, first, bounds, n)
+
+
+def chunked(chunks, *outputs):
+    """The chunks' ``(bounds, blocks)`` and the per-chunk buffers of each output of a
+    threaded pair loop, each (chunks, *output.shape) (:mod:`dd_sph.kernels.chunks`; for one
+    chunk the output itself, as the SPH stage passes them). The buffers start as NaN: a
+    row a chunk leaves unzeroed and then reads or sums shows in the result."""
+    nc = len(chunks[0]) - 1
+    return (*chunks, *(np.full((nc,) + a.shape, np.nan) if nc > 1 else a.reshape((1,) + a.shape)
+                       for a in outputs))
 
 
 def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None, chunks=1):
@@ -103,12 +110,12 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, wendland, nbr_m, first_m, mixed, wf, wf_first,
                     rho_start)
     drho = np.empty(n)
-    bounds = row_chunks(first_m, n, chunks)
+    chunks = row_chunks_of(nbr_m, first_m, n, chunks)
     sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
                 rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
-                *chunked(bounds, rho, drho))
+                *chunked(chunks, rho, drho))
     pairs = Pairs((near, near_first, near_end, grad, lap))
-    pairs.bounds = bounds
+    pairs.chunks = chunks
     if v is not None:
         return rho, pairs, drho
     if mixed:
@@ -133,7 +140,7 @@ def matrices(L):
 def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
     A, L = np.empty((len(x), 6)), np.empty((len(x), 6))
-    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
+    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.chunks, A))
     sph_correction_inverse(A, fixed, len(x), L)
     return L
 
@@ -152,7 +159,7 @@ def test_density_equals_brute_force_sum(chunks):
     h = 0.35
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
     rho, pairs = density(x, mass, nbr, nn, h, chunks=chunks)
-    assert len(pairs.bounds) == chunks + 1
+    assert len(pairs.chunks[0]) == chunks + 1
     r2 = ((x[:, None] - x[None]) ** 2).sum(-1)
     expect = (mass[None, :] * np.vectorize(poly6)(r2, h)).sum(1)
     assert np.allclose(rho, expect, rtol=1e-13)
@@ -185,7 +192,7 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     for muller in (True, False):
         sph_forces(x, v, v, mass, rho, p, *volumes(mass, rho, p), np.zeros(len(x), np.int8),
                    len(x), *pairs, h, 0.7, False, np.zeros(3), muller, 0.3, 10.0, False,
-                   np.zeros((1, 9)), f, *NO_DELTA, *chunked(pairs.bounds, f, NO_DELTA[2]))
+                   np.zeros((1, 9)), f, *NO_DELTA, *chunked(pairs.chunks, f, NO_DELTA[2]))
         assert np.abs(f).max() > 1.0
         assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).sum()
     # and the pressure part pushes a compressed pair apart, the viscous part drags them together
@@ -197,13 +204,13 @@ def test_pair_forces_are_antisymmetric_momentum_conserved():
     _, pairs2 = density(x2, one, nbr2, nn2, 0.3)
     sph_forces(x2, np.zeros((2, 3)), np.zeros((2, 3)), one, one, one, *volumes(one, one, one),
                np.zeros(2, np.int8), 2, *pairs2, 0.3, 0.0, False, np.zeros(3), False, 0.0, 1.0,
-               False, np.zeros((1, 9)), f2, *NO_DELTA, *chunked(pairs2.bounds, f2, NO_DELTA[2]))
+               False, np.zeros((1, 9)), f2, *NO_DELTA, *chunked(pairs2.chunks, f2, NO_DELTA[2]))
     assert f2[0, 0] < 0 < f2[1, 0]
     v2 = np.array([[1.0, 0, 0], [0, 0, 0]])
     sph_forces(x2, v2, v2, one, one, 0 * one,
                *volumes(one, one, 0 * one), np.zeros(2, np.int8), 2, *pairs2, 0.3, 1.0, False,
                np.zeros(3), False, 0.0, 1.0, False, np.zeros((1, 9)), f2, *NO_DELTA,
-               *chunked(pairs2.bounds, f2, NO_DELTA[2]))
+               *chunked(pairs2.chunks, f2, NO_DELTA[2]))
     assert f2[0, 0] < 0 < f2[1, 0]
 
 
@@ -329,7 +336,7 @@ def test_forces_equal_a_brute_force_sum_of_the_equations(muller, wendland, morri
     assert (matrices(L)[fixed == 0] != np.eye(3)).any()  # the correction is at work
     f = np.empty_like(x)
     sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, mu, morris, g, muller,
-               alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.bounds, f, NO_DELTA[2]))
+               alpha, c, True, L, f, *NO_DELTA[:3], True, *chunked(pairs.chunks, f, NO_DELTA[2]))
     expect = brute_force_forces(x, v, mass, rho, p, fixed, h, mu, g, alpha, c, muller,
                                 wendland=wendland, morris=morris, vw=vw, slip=slip)
     assert np.allclose(f, expect, rtol=1e-10, atol=1e-10 * np.abs(expect).max())
@@ -353,15 +360,15 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
         A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 6)), np.empty((len(x), 3)), np.empty((len(x), 3))
-        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.bounds, A))
+        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.chunks, A))
         sph_correction_inverse(A, fixed, len(x), L)
         sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:4], G,
-                                  *chunked(pairs.bounds, G))
+                                  *chunked(pairs.chunks, G))
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
         sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,
                    np.zeros(3), False, 0.0, c, False, L, f, delta, gr, diffusion, False,
-                   *chunked(pairs.bounds, f, diffusion))
+                   *chunked(pairs.chunks, f, diffusion))
         drho = cont + diffusion
         d, r2, inside, s, _ = pair_terms(x, h, np.arange(len(x)), wendland)
         listed = inside & ~(fixed[:, None].astype(bool) & fixed[None, :].astype(bool))

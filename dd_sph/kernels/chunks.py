@@ -8,11 +8,17 @@ A threaded pair loop over half-list rows reads::
 
     initialise out (the start values of every row)
     for c in prange(nchunks):
-        target = chunk_target(buf, c, bounds)   # buf[0] is out itself for one chunk
+        target = chunk_target(buf, c, bounds, blocks)   # buf[0] is out itself for one chunk
         for i in rows bounds[c] .. bounds[c + 1]: add row i's and its pairs' terms to target
-    add_chunks(buf, out, bounds)                # nothing for one chunk
+    add_chunks(buf, out, bounds, blocks)                # nothing for one chunk
 
-so that one chunk gives the bits of the serial loop.
+so that one chunk gives the bits of the serial loop. ``blocks`` (:func:`touched_blocks`,
+made with the list at each build) flags the blocks of ``BLOCK`` rows that a chunk writes:
+only those of its buffer are zeroed and summed. With rows sorted by cell a chunk writes
+its own rows, the first rows of the next chunk and the ghosts near its part of the
+region: in the quasi-2D dam break on two threads (25 180 locals, 20 144 ghosts) each
+chunk writes about 21 000 of the 45 324 rows, where zeroing a buffer from the chunk's
+first row on and summing every row touched 80 000 buffer rows.
 """
 import numpy as np
 from numba import njit, prange
@@ -37,38 +43,63 @@ def row_chunks(first, nlocal, nchunks):
     return bounds
 
 
+BLOCK = 64  # rows per flag of :func:`touched_blocks`
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def touched_blocks(nbr, first, bounds, nrows):
+    """``blocks[c, b] = 1`` when chunk ``c`` of the chunks ``bounds`` of the list
+    ``nbr``, ``first`` writes a row of block ``b`` (rows ``b * BLOCK`` .. ``b * BLOCK +
+    BLOCK - 1`` of ``nrows``): one of its own rows or of their pairs' rows. A pair loop
+    that visits a subset of the list's pairs (the pairs within the support) writes a
+    subset of these rows. For one chunk every block is flagged, and nothing reads them."""
+    nchunks = len(bounds) - 1
+    nb = (nrows + BLOCK - 1) // BLOCK
+    if nchunks == 1:
+        return np.ones((1, nb), dtype=np.uint8)
+    blocks = np.zeros((nchunks, nb), dtype=np.uint8)
+    for c in prange(nchunks):
+        for i in range(bounds[c], bounds[c + 1]):
+            blocks[c, i // BLOCK] = 1
+            for k in range(first[i], first[i + 1]):
+                blocks[c, nbr[k] // BLOCK] = 1
+    return blocks
+
+
 @njit(inline="always")
-def chunk_target(buf, c, bounds):
+def chunk_target(buf, c, bounds, blocks):
     """Where chunk ``c`` of the chunks ``bounds`` adds its terms: ``buf[c]`` (``buf``: one
     C-contiguous array per chunk, each shaped as the output; for one chunk the output
-    itself, as ``out.reshape((1,) + out.shape)``), zeroed from row ``bounds[c]`` on when
-    there are several chunks. A half list holds a local pair in the row of the smaller
-    index (j > i, both list builders) and ghosts after the locals, so chunk c writes no
-    row before its first. Always the one array ``buf[c]``: a loop that takes either the
-    output or a buffer (``out if nchunks == 1 else buf[c]``) ran 35 % slower in the SPH
-    density pass (parallel=True)."""
+    itself, as ``out.reshape((1,) + out.shape)``), zeroed in the blocks of rows
+    ``blocks[c]`` flags (:func:`touched_blocks`) when there are several chunks. Always the
+    one array ``buf[c]``: a loop that takes either the output or a buffer
+    (``out if nchunks == 1 else buf[c]``) ran 35 % slower in the SPH density pass
+    (parallel=True)."""
     b = buf[c]
     if len(bounds) > 2:
-        b[bounds[c]:] = 0.0
+        rows = b.shape[0]
+        for k in range(blocks.shape[1]):
+            if blocks[c, k]:
+                b[k * BLOCK:min(k * BLOCK + BLOCK, rows)] = 0.0
     return b
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def add_chunks(buf, out, bounds):
-    """out += buf[0] + buf[1] + ... in chunk order, row by row (rows in parallel), each
-    buffer from its chunk's first row on (:func:`chunk_target`); nothing for one chunk
-    (whose buffer is ``out``). ``out`` and each ``buf[c]`` are C-contiguous and alike."""
+def add_chunks(buf, out, bounds, blocks):
+    """out += buf[0] + buf[1] + ... in chunk order, element by element (blocks of rows in
+    parallel), each buffer in the blocks ``blocks`` flags for its chunk
+    (:func:`chunk_target`); nothing for one chunk (whose buffer is ``out``). ``out`` and
+    each ``buf[c]`` are C-contiguous and alike."""
     nchunks = len(bounds) - 1
     rows = out.shape[0]
     if nchunks == 1 or rows == 0:
         return
     width = out.size // rows
-    flat = out.reshape((rows, width))
-    parts = buf.reshape((nchunks, rows, width))
-    for i in prange(rows):
-        for d in range(width):
-            acc = flat[i, d]
-            for c in range(nchunks):
-                if bounds[c] <= i:
-                    acc += parts[c, i, d]
-            flat[i, d] = acc
+    flat = out.reshape(out.size)
+    parts = buf.reshape((nchunks, out.size))
+    for k in prange(blocks.shape[1]):
+        lo, hi = k * BLOCK * width, min(k * BLOCK + BLOCK, rows) * width
+        for c in range(nchunks):
+            if blocks[c, k]:
+                for e in range(lo, hi):
+                    flat[e] += parts[c, e]

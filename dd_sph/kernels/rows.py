@@ -7,7 +7,9 @@ message row holds their rows side by side, the first field's columns first, and
 none). A swap with this rank itself copies (or adds) straight between rows of the same
 arrays: its ghosts lie after every row it reads.
 """
-from numba import njit
+from numba import njit, prange
+
+from .loops import serial_and_threaded
 
 
 @njit(inline="always")
@@ -74,44 +76,52 @@ def scatter_rows(arrays, start, buf):
         at += w
 
 
-@njit(cache=True)
-def copy_rows(arrays, rows, start, shifts, ends, xslot):
+def _copy_rows(arrays, rows, start, shifts, ends, xslot):
     """``a[start + k] = a[rows[k]]`` for every ``a``, the field ``xslot`` plus
-    ``shifts[s]`` for the rows ``k`` of swap ``s``: ``ends[s - 1] <= k < ends[s]``."""
+    ``shifts[s]`` for the rows ``k`` of swap ``s``: ``ends[s - 1] <= k < ends[s]``. The
+    rows a stage writes lie after every row it reads, so its rows run in parallel."""
     for f in range(len(arrays)):
         a = arrays[f]
         w = a.shape[1]
         if f == xslot:  # the positions: three columns
-            k0 = 0
             for s in range(len(ends)):
                 s0, s1, s2 = shifts[s, 0], shifts[s, 1], shifts[s, 2]
-                for k in range(k0, ends[s]):
+                k0 = 0 if s == 0 else ends[s - 1]  # (a prange over a conditional ran serial)
+                for k in prange(k0, ends[s]):
                     r = rows[k]
                     a[start + k, 0] = a[r, 0] + s0
                     a[start + k, 1] = a[r, 1] + s1
                     a[start + k, 2] = a[r, 2] + s2
-                k0 = ends[s]
         else:
-            for k in range(len(rows)):
+            for k in prange(len(rows)):
                 _put(a, start + k, 0, a, rows[k], 0, w, False)
 
 
-@njit(cache=True)
-def add_own_rows(arrays, rows, start):
-    """``a[rows[k]] += a[start + k]`` for every ``a`` in ``arrays``, from the last ``k`` to
-    the first: a row that two swaps copied (the lower and the upper one, in that order)
-    takes the later swap's sum first, as the plan replayed backwards adds them."""
+def _add_own_rows(arrays, rows, start, ends):
+    """``a[rows[k]] += a[start + k]`` for every ``a`` in ``arrays``, swap by swap from the
+    last (``ends``: the swaps' ends, as in :func:`_copy_rows`): a row that two swaps
+    copied (the lower and the upper one, in that order) takes the later swap's sum first,
+    as the plan replayed backwards adds them. A swap copies a row once, so its rows run
+    in parallel."""
     for f in range(len(arrays)):
         a = arrays[f]
         w = a.shape[1]
-        for k in range(len(rows) - 1, -1, -1):
-            _put(a, rows[k], 0, a, start + k, 0, w, True)
+        for back in range(len(ends)):  # (a loop of negative step kept prange serial)
+            s = len(ends) - 1 - back
+            k0 = 0 if s == 0 else ends[s - 1]
+            for k in prange(k0, ends[s]):
+                _put(a, rows[k], 0, a, start + k, 0, w, True)
+
+
+# serial and threaded (kernels/loops.py: the threaded ones from THREADED_ROWS rows on)
+COPY_ROWS, ADD_OWN_ROWS = serial_and_threaded(_copy_rows), serial_and_threaded(_add_own_rows)
+copy_rows = COPY_ROWS[0]  # the serial one, which the compiled multi-step loops call
 
 
 @njit(cache=True)
 def replay_copies(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds):
     """Every copy of a plan made of this rank's own swaps only (one rank), stage after
-    stage as ``HaloPlan.forward`` replays them: stage ``c`` is :func:`copy_rows` of the
+    stage as ``HaloPlan.forward`` replays them: stage ``c`` is :func:`_copy_rows` of the
     rows ``src[src_bounds[c]:src_bounds[c + 1]]`` to the ghost rows from ``starts[c]``
     on, its copies' shifts and ends ``shifts``, ``ends[copy_bounds[c]:copy_bounds[c +
     1]]`` (``HaloPlan.own_copies``)."""

@@ -66,7 +66,7 @@ from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
 from ..io import readers
-from ..kernels.chunks import add_chunks, chunk_target, row_chunks
+from ..kernels.chunks import add_chunks, chunk_target, row_chunks, touched_blocks
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 from ..taylor_green import initial_field
 from ..threads import ChunkBuffers
@@ -129,7 +129,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
 
 
 def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, near,
-                near_first, near_end, grad, lap, continuity, drho, bounds, rbuf, dbuf):
+                near_first, near_end, grad, lap, continuity, drho, bounds, blocks, rbuf, dbuf):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
@@ -148,7 +148,8 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     (``reverse``, for the periodic images of this rank's own).
 
     The rows run in the chunks ``bounds`` (:mod:`dd_sph.kernels.chunks`), a thread each,
-    with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``): a chunk keeps its
+    with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``) zeroed and summed in
+    the blocks of rows ``blocks`` flags (:func:`touched_blocks`): a chunk keeps its
     pairs within its own stretch of the list, from ``first[bounds[c]]`` on, so rows hold
     their pairs contiguously and a gap of skin pairs lies between chunks.
     The loop has no branch on the distance, which half of the list's pairs would
@@ -162,7 +163,7 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     (:func:`density_loop`)."""
     loop = density_loop(bool(wendland), bool(continuity))
     loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, near_end,
-         grad, lap, drho, bounds, rbuf, dbuf)
+         grad, lap, drho, bounds, blocks, rbuf, dbuf)
 
 
 @functools.cache
@@ -172,7 +173,7 @@ def density_loop(wendland, continuity):
 
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
     def loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first,
-             near_end, grad, lap, drho, bounds, rbuf, dbuf):
+             near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf):
         h2 = h * h
         c = density_norm(h, wendland)
         cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
@@ -183,8 +184,9 @@ def density_loop(wendland, continuity):
             if continuity:
                 drho[i] = 0.0
         for chunk in prange(nchunks):
-            out = chunk_target(rbuf, chunk, bounds)
-            rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2])  # (else unused)
+            out = chunk_target(rbuf, chunk, bounds, blocks)
+            # (unused without continuity)
+            rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2], blocks)
             m = np.int64(first[bounds[chunk]])
             for i in range(bounds[chunk], bounds[chunk + 1]):
                 near_first[i] = m
@@ -227,9 +229,9 @@ def density_loop(wendland, continuity):
                 if continuity:
                     rates[i] += rate
                 near_end[i] = m
-        add_chunks(rbuf, rho, bounds)
+        add_chunks(rbuf, rho, bounds, blocks)
         if continuity:
-            add_chunks(dbuf, drho, bounds)
+            add_chunks(dbuf, drho, bounds, blocks)
 
     return loop
 
@@ -268,7 +270,8 @@ def sph_volumes(mass, rho, p, slip, n, vol, q, vvol):
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bounds, buf):
+def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bounds, blocks,
+                        buf):
     """The matrices of the kernel gradient correction (Bonet & Lok 1999)
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
     (ghost rows gather the ghosts' share, which the caller adds to their owners).
@@ -276,13 +279,13 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
     components (xx, xy, xz, yy, yz, zz) of s d (x) d are formed once per pair and added
     to row i (in registers) with V_j and to row j with V_i. ``near``, ``grad``: the pairs
     within the support and their s, from :func:`sph_density`; the rows run in the chunks
-    ``bounds`` with the buffers ``buf`` (:mod:`dd_sph.kernels.chunks`)."""
+    ``bounds`` with the buffers ``buf`` in the blocks ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
     nchunks = len(bounds) - 1
     for i in prange(len(A)):
         for m in range(6):
             A[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds)
+        out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             vi = vol[i]
@@ -314,23 +317,23 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
             out[i, 3] += a3
             out[i, 4] += a4
             out[i, 5] += a5
-    add_chunks(buf, A, bounds)
+    add_chunks(buf, A, bounds, blocks)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
 def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, grad, G, bounds,
-                              buf):
+                              blocks, buf):
     """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (a ghost row
     gathers the ghost's share): with L_i, the renormalized density gradient of
     Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
     both rows of a pair get -(rho_j - rho_i) s d times the other's volume. The rows run
-    in the chunks ``bounds`` with the buffers ``buf``."""
+    in the chunks ``bounds`` with the buffers ``buf`` in the blocks ``blocks``."""
     nchunks = len(bounds) - 1
     for i in prange(len(G)):
         for m in range(3):
             G[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds)
+        out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
             g0 = g1 = g2 = 0.0
@@ -348,7 +351,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, g
             out[i, 0] += g0
             out[i, 1] += g1
             out[i, 2] += g2
-    add_chunks(buf, G, bounds)
+    add_chunks(buf, G, bounds, blocks)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -392,7 +395,7 @@ def sph_correction_inverse(A, fixed, nlocal, L):
 
 def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end,
                grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta,
-               grad_rho, ddelta, wall_velocities, bounds, fbuf, dbuf):
+               grad_rho, ddelta, wall_velocities, bounds, blocks, fbuf, dbuf):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
     and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
     adds to their owners).
@@ -420,7 +423,7 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     vanishes for a linear density (a hydrostatic column) and keeps the total mass.
 
     The rows run in the chunks ``bounds`` with the buffers ``fbuf`` and ``dbuf`` (of ``f``
-    and ``ddelta``; :mod:`dd_sph.kernels.chunks`).
+    and ``ddelta``) in the blocks ``blocks`` (:mod:`dd_sph.kernels.chunks`).
 
     Each set of the switches ``muller``, ``morris``, ``alpha > 0``, ``correct``,
     ``delta > 0`` and ``wall_velocities`` runs its own compiled loop
@@ -429,7 +432,7 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     loop = forces_loop(bool(muller), bool(morris), alpha > 0.0, bool(correct), delta > 0.0,
                        bool(wall_velocities))
     loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end, grad,
-         lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, fbuf, dbuf)
+         lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, blocks, fbuf, dbuf)
 
 
 @functools.cache
@@ -443,7 +446,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
     def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first,
              near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
-             ddelta, bounds, fbuf, dbuf):
+             ddelta, bounds, blocks, fbuf, dbuf):
         hs = 0.5 * h  # smoothing length: half the support
         eps2 = 0.01 * hs * hs
         avc = 2.0 * alpha * c * hs
@@ -456,8 +459,9 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
             if diffusive:
                 ddelta[i] = 0.0
         for chunk in prange(nchunks):
-            out = chunk_target(fbuf, chunk, bounds)
-            dout = chunk_target(dbuf, chunk, bounds if diffusive else bounds[:2])  # (else unused)
+            out = chunk_target(fbuf, chunk, bounds, blocks)
+            # (unused without diffusion)
+            dout = chunk_target(dbuf, chunk, bounds if diffusive else bounds[:2], blocks)
             l0 = l1 = l2 = l3 = l4 = l5 = 0.0
             for i in range(bounds[chunk], bounds[chunk + 1]):
                 xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -533,25 +537,24 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                 out[i, 2] += fz
                 if diffusive:
                     dout[i] += rate
-        add_chunks(fbuf, f, bounds)
+        add_chunks(fbuf, f, bounds, blocks)
         if diffusive:
-            add_chunks(dbuf, ddelta, bounds)
+            add_chunks(dbuf, ddelta, bounds, blocks)
 
     return loop
 
 
-@njit(cache=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def sph_speeds(f, v, mass, fixed, nlocal):
-    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step)."""
-    amax = 0.0
-    vmax = 0.0
-    for i in range(nlocal):
+    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step; maxima,
+    which do not depend on the order the threads take the rows in)."""
+    a2max = 0.0
+    v2max = 0.0
+    for i in prange(nlocal):
         if not fixed[i]:
-            a2 = (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2
-            v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
-            amax = max(amax, math.sqrt(a2))
-            vmax = max(vmax, math.sqrt(v2))
-    return amax, vmax
+            a2max = max(a2max, (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2)
+            v2max = max(v2max, v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+    return math.sqrt(a2max), math.sqrt(v2max)
 
 
 def lattice_mass(rho0, dx, h, kernel="poly6_spiky"):
@@ -868,7 +871,9 @@ class SPH(Model):
         self._near_first = np.empty(0, dtype=np.int64)  # row i's: near_first[i]:near_end[i]
         self._near_end = np.empty(0, dtype=np.int64)
         self.buffers = ChunkBuffers()  # the threaded pair loops' per-chunk buffers
-        self._bounds = self._wall_bounds = np.zeros(2, dtype=np.int64)  # their row chunks
+        # their row chunks and the blocks of rows each writes (kernels/chunks.py)
+        self._chunks = self._wall_chunks = (np.zeros(2, dtype=np.int64),
+                                            np.ones((1, 0), dtype=np.uint8))
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
         self._vvol = np.empty(0)  # the viscous term's volumes: 0 for free-slip walls
@@ -919,9 +924,12 @@ class SPH(Model):
                         self._first, self.adami, self._mixed, self._mixed_first, rho_start)
         ghosts.reverse((rho_start,))
         nchunks = numba.get_num_threads()
-        self._bounds = row_chunks(self._first, n, nchunks)
+        bounds = row_chunks(self._first, n, nchunks)
+        self._chunks = (bounds, touched_blocks(self._nbr, self._first, bounds, nt))
         if self.adami:
-            self._wall_bounds = row_chunks(self._mixed_first, n, nchunks)
+            bounds = row_chunks(self._mixed_first, n, nchunks)
+            self._wall_chunks = (bounds,
+                                 touched_blocks(self._mixed, self._mixed_first, bounds, nt))
 
     def pair_counts(self, n, first):
         """The rows of this law's list (:meth:`rebuilt`: without the pairs of two fixed
@@ -937,14 +945,14 @@ class SPH(Model):
         is held by both ranks. Returns this rank's largest |a| and |v| (mobile particles)."""
         n, nt = p.n_local, p.n_total
         pairs = (self._near, self._near_first, self._near_end, self._grad)
-        lap, bounds, nchunks = self._lap, self._bounds, len(self._bounds) - 1
+        lap, chunks, nchunks = self._lap, self._chunks, len(self._chunks[0]) - 1
         buffer = self.buffers.buffer
         # the density: summed, or with the continuity equation integrated (walls without
         # Adami's condition keep the summed one)
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
         sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
                     self._rho_start, rho_sum, *pairs[:3], self._grad, lap, self.continuity,
-                    p.drho[:nt], bounds, buffer("rho", nchunks, rho_sum),
+                    p.drho[:nt], *chunks, buffer("rho", nchunks, rho_sum),
                     buffer("drho", nchunks, p.drho[:nt]))
         if self.continuity:
             self._advance_density(p, ghosts, rho_sum, t, dt)
@@ -956,7 +964,7 @@ class SPH(Model):
         if self.adami:  # the walls' pressure, density and velocity from the fluid near them
             S = self._S[:nt]
             sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, self._mixed, self._mixed_first,
-                          self.h, self.wendland, S, self._wall_bounds,
+                          self.h, self.wendland, S, *self._wall_chunks,
                           buffer("S", nchunks, S))
             ghosts.reverse((S,))
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
@@ -965,11 +973,11 @@ class SPH(Model):
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct or self.delta > 0.0:
             A = self._A[:nt]
-            sph_correction_sums(p.x, self._vol, n, *pairs, A, bounds, buffer("A", nchunks, A))
+            sph_correction_sums(p.x, self._vol, n, *pairs, A, *chunks, buffer("A", nchunks, A))
             sums = (A,)
             if self.delta > 0.0:
                 G = self._G[:nt]
-                sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, bounds,
+                sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, *chunks,
                                           buffer("G", nchunks, G))
                 sums = (A, G)
             ghosts.reverse(sums)
@@ -982,7 +990,7 @@ class SPH(Model):
         sph_forces(p.x, p.v, p.vw if self.adami else p.v, p.mass, p.rho, p.p, self._vol,
                    self._q, vvol, p.fixed, n, *pairs, lap, self.h, self.mu_pairs, self.morris,
                    gravity, self.muller, self.alpha, self.c, self.correct, p.L, p.f[:nt],
-                   self.delta, p.grad_rho, p.ddelta[:nt], self.adami, bounds,
+                   self.delta, p.grad_rho, p.ddelta[:nt], self.adami, *chunks,
                    buffer("f", nchunks, p.f[:nt]),
                    buffer("ddelta", nchunks, p.ddelta[:nt]))
         ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))

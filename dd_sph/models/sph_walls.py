@@ -30,12 +30,13 @@ SUMS = 8  # sum W, sum p W, sum rho W (x_w - x_f) (3), sum v W (3)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S, bounds, buf):
+def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S, bounds, blocks,
+                  buf):
     """S_w = (sum_f W_wf, sum_f p_f W_wf, sum_f rho_f W_wf (x_w - x_f), sum_f v_f W_wf) over
     the pairs of a wall and a fluid particle (``mixed``, rows ``mixed_first``, from
     :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (a ghost row gathers
     the ghost's share). The rows run in the chunks ``bounds`` (of this list) with the
-    buffers ``buf`` (:mod:`dd_sph.kernels.chunks`)."""
+    buffers ``buf`` and the flags ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
     h2 = h * h
     c = density_norm(h, wendland)
     nchunks = len(bounds) - 1
@@ -43,7 +44,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
         for m in range(SUMS):
             S[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds)
+        out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             wall_i = fixed[i] != 0
             for k in range(mixed_first[i], mixed_first[i + 1]):
@@ -68,7 +69,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
                 out[wall, 5] += v[fl, 0] * w
                 out[wall, 6] += v[fl, 1] * w
                 out[wall, 7] += v[fl, 2] * w
-    add_chunks(buf, S, bounds)
+    add_chunks(buf, S, bounds, blocks)
 
 
 @njit(cache=True, error_model="numpy")

@@ -42,7 +42,9 @@ MUTATIONS = [
                  "a[start + k, 0] = a[r, 0]")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="halo-reverse-drops", what="the reverse halo pass does not add the ghosts' sums",
-         edits=[("dd_sph/comm.py", "add_own_rows(rows, stage.src, stage.start)", "pass")],
+         edits=[("dd_sph/comm.py",
+                 "pick(ADD_OWN_ROWS, len(stage.src))(rows, stage.src, stage.start, stage.ends)",
+                 "pass")],
          tests=["tests/test_halo.py", "tests/test_sph_kernels.py"]),
     dict(name="newton-keys-once", what="a newton list holds a pair with another rank's "
          "particle once (no rank adds the other's share)",

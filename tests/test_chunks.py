@@ -1,0 +1,74 @@
+"""The row chunks of the threaded pair loops (dd_sph/kernels/chunks.py): the blocks of rows
+a chunk writes against a brute-force set, and a scatter loop in chunks against a serial
+count, with every buffer row that no flag covers left as NaN."""
+import numpy as np
+import pytest
+from numba import njit, prange
+
+from dd_sph.kernels.chunks import BLOCK, add_chunks, chunk_target, row_chunks, touched_blocks
+
+
+def chain_list(n, ghosts, reach, seed=3):
+    """A half list over ``n`` locals sorted along a line (row i's locals j in i+1 ..
+    i+reach) and ``ghosts`` ghost rows after them, each ghost the neighbour of a few
+    locals near it along the line (as the images of a periodic face are)."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        local = [j for j in range(i + 1, min(i + reach + 1, n)) if rng.random() < 0.7]
+        g = n + (i * ghosts) // n
+        near = [g + d for d in (-1, 0, 1) if n <= g + d < n + ghosts and rng.random() < 0.5]
+        rows.append(local + near)
+    first = np.zeros(n + 1, dtype=np.int32)
+    first[1:] = np.cumsum([len(r) for r in rows])
+    nbr = np.array([j for r in rows for j in r], dtype=np.int32)
+    return nbr, first
+
+
+def test_touched_blocks_are_the_blocks_of_each_chunks_rows_and_their_pairs():
+    n, ghosts = 1000, 400
+    nbr, first = chain_list(n, ghosts, 30)
+    bounds = row_chunks(first, n, 3)
+    blocks = touched_blocks(nbr, first, bounds, n + ghosts)
+    assert blocks.shape == (3, -(-(n + ghosts) // BLOCK))
+    for c in range(3):
+        rows = set(range(bounds[c], bounds[c + 1]))
+        rows |= set(nbr[first[bounds[c]]:first[bounds[c + 1]]].tolist())
+        assert set(np.flatnonzero(blocks[c]).tolist()) == {r // BLOCK for r in rows}
+    # rows in order: each chunk flags a part of the rows only (what the flags save)
+    assert (blocks.sum(axis=1) < 0.7 * blocks.shape[1]).all()
+    one = touched_blocks(nbr, first, row_chunks(first, n, 1), n + ghosts)
+    assert one.shape == (1, blocks.shape[1]) and one.all()
+
+
+@njit(parallel=True)
+def count_pairs(nbr, first, bounds, blocks, out, buf):
+    """out[i] = 1 + the pairs of row i (both rows of a pair), threaded as the SPH loops are."""
+    for i in prange(len(out)):
+        out[i, 0] = 1.0 if i < len(first) - 1 else 0.0
+        out[i, 1] = 0.0
+    for c in prange(len(bounds) - 1):
+        t = chunk_target(buf, c, bounds, blocks)
+        for i in range(bounds[c], bounds[c + 1]):
+            for k in range(first[i], first[i + 1]):
+                t[i, 1] += 1.0
+                t[nbr[k], 1] += 1.0
+    add_chunks(buf, out, bounds, blocks)
+
+
+@pytest.mark.parametrize("chunks", [1, 2, 3, 5])
+def test_chunked_scatter_equals_a_serial_count_and_reads_no_unflagged_row(chunks):
+    n, ghosts = 1000, 400
+    nbr, first = chain_list(n, ghosts, 30)
+    bounds = row_chunks(first, n, chunks)
+    blocks = touched_blocks(nbr, first, bounds, n + ghosts)
+    out = np.empty((n + ghosts, 2))
+    buf = np.full((chunks,) + out.shape, np.nan) if chunks > 1 else out.reshape((1,) + out.shape)
+    count_pairs(nbr, first, bounds, blocks, out, buf)
+    rows = np.repeat(np.arange(n), np.diff(first))
+    expect = np.bincount(np.r_[rows, nbr], minlength=n + ghosts)
+    assert np.array_equal(out[:, 1], expect)
+    assert np.array_equal(out[:, 0], (np.arange(n + ghosts) < n).astype(float))
+    if chunks > 1:  # the rows no flag covers were never zeroed: their NaN went unread
+        unflagged = np.repeat(blocks == 0, BLOCK, axis=1)[:, :n + ghosts]
+        assert np.isnan(buf[:, :, 1][unflagged]).all() and unflagged.any()
