@@ -46,19 +46,21 @@ def row_chunks(first, nlocal, nchunks):
 BLOCK = 64  # rows per flag of :func:`touched_blocks`
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def touched_blocks(nbr, first, bounds, nrows):
     """``blocks[c, b] = 1`` when chunk ``c`` of the chunks ``bounds`` of the list
     ``nbr``, ``first`` writes a row of block ``b`` (rows ``b * BLOCK`` .. ``b * BLOCK +
     BLOCK - 1`` of ``nrows``): one of its own rows or of their pairs' rows. A pair loop
     that visits a subset of the list's pairs (the pairs within the support) writes a
-    subset of these rows. For one chunk every block is flagged, and nothing reads them."""
+    subset of these rows. For one chunk every block is flagged, and nothing reads them.
+    Serial: once per build, a pass over the list (0.3 ms for the dam break's 450 000
+    pairs), where a threaded kernel costs a second more to compile and more to load."""
     nchunks = len(bounds) - 1
     nb = (nrows + BLOCK - 1) // BLOCK
     if nchunks == 1:
         return np.ones((1, nb), dtype=np.uint8)
     blocks = np.zeros((nchunks, nb), dtype=np.uint8)
-    for c in prange(nchunks):
+    for c in range(nchunks):
         for i in range(bounds[c], bounds[c + 1]):
             blocks[c, i // BLOCK] = 1
             for k in range(first[i], first[i + 1]):

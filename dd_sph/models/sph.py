@@ -544,17 +544,18 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
     return loop
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def sph_speeds(f, v, mass, fixed, nlocal):
-    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step; maxima,
-    which do not depend on the order the threads take the rows in)."""
-    a2max = 0.0
-    v2max = 0.0
-    for i in prange(nlocal):
+    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step)."""
+    amax = 0.0
+    vmax = 0.0
+    for i in range(nlocal):
         if not fixed[i]:
-            a2max = max(a2max, (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2)
-            v2max = max(v2max, v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
-    return math.sqrt(a2max), math.sqrt(v2max)
+            a2 = (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2
+            v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+            amax = max(amax, math.sqrt(a2))
+            vmax = max(vmax, math.sqrt(v2))
+    return amax, vmax
 
 
 def lattice_mass(rho0, dx, h, kernel="poly6_spiky"):
