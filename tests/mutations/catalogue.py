@@ -46,6 +46,17 @@ MUTATIONS = [
                  "pick(ADD_OWN_ROWS, len(stage.src))(rows, stage.src, stage.start, stage.ends)",
                  "pass")],
          tests=["tests/test_halo.py", "tests/test_sph_kernels.py"]),
+    dict(name="halo-reverse-swaps-forward",
+         what="the reverse adds a stage's swaps first to last (a row two swaps copied sums in "
+         "another order)",
+         edits=[("dd_sph/kernels/rows.py", "s = len(ends) - 1 - back", "s = back")],
+         tests=["tests/test_halo.py", "-k", "threaded"]),
+    dict(name="chunk-blocks-own-rows",
+         what="a chunk's buffer is zeroed and summed in the blocks of its own rows only, not "
+         "of its pairs' rows",
+         edits=[("dd_sph/kernels/chunks.py", "                blocks[c, nbr[k] // BLOCK] = 1",
+                 "                pass")],
+         tests=["tests/test_chunks.py"]),
     dict(name="newton-keys-once", what="a newton list holds a pair with another rank's "
          "particle once (no rank adds the other's share)",
          edits=[("dd_sph/comm.py", "keys[remote] = np.iinfo(np.int64).max", "pass")],
