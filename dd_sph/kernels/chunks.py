@@ -16,9 +16,9 @@ so that one chunk gives the bits of the serial loop. ``blocks`` (:func:`touched_
 made with the list at each build) flags the blocks of ``BLOCK`` rows that a chunk writes:
 only those of its buffer are zeroed and summed. With rows sorted by cell a chunk writes
 its own rows, the first rows of the next chunk and the ghosts near its part of the
-region: in the quasi-2D dam break on two threads (25 180 locals, 20 144 ghosts) each
-chunk writes about 21 000 of the 45 324 rows, where zeroing a buffer from the chunk's
-first row on and summing every row touched 80 000 buffer rows.
+region: in the quasi-2D dam break on two threads (25 180 locals, 20 144 ghosts) the
+chunks zero and sum 19 008 and 22 848 of the 45 324 rows, where from the chunk's first
+row on they were 45 376 and 35 584.
 """
 import numpy as np
 from numba import njit, prange
