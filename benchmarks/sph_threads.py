@@ -72,7 +72,7 @@ def main():
     for c in range(2):
         from_first[c, bounds[c] // BLOCK:] = 1
     one = row_chunks(m._first, n, 1)
-    settings = {"1 thread": (1, (one, touched_blocks(m._nbr, m._first, one, nt))),
+    settings = {"1 thread": (1, (one, touched_blocks(m._nbr, m._first, m._owner, one, nt))),
                 "2 threads": (2, (bounds, blocks)),
                 "2, from first row": (2, (bounds, from_first))}
     times = {k: collections.defaultdict(list) for k in settings}

@@ -308,11 +308,13 @@ class _Swap:
     shifted by ``shift``; ``count`` rows from ``source`` land at rows ``start:start +
     count``."""
 
-    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buffers")
+    __slots__ = ("src", "shift", "dest", "source", "tag", "start", "count", "buffers",
+                 "read")
 
     def __init__(self, src, shift, dest, source, tag):
         self.src, self.shift, self.dest, self.source, self.tag = src, shift, dest, source, tag
         self.start = self.count = 0
+        self.read = src  # the rows whose fields other than x it sends (HaloPlan.owner)
         self.buffers = {}  # persistent message buffers of forward
 
     def buffer(self, key, rows, width):
@@ -360,6 +362,7 @@ class HaloPlan:
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
         self._copies = {}  # fields -> the plan's own copies laid end to end (own_copies)
+        self.owner = np.zeros(0, dtype=np.int64)  # per row (build): see the class
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -388,6 +391,12 @@ class HaloPlan:
             if planned:
                 self.stages.append(_Stage(planned, [s.dest == rank and s.source == rank
                                                     for s in planned]))
+        self.owner = owner = np.arange(p.n_total, dtype=np.int64)
+        for stage in self.stages:  # (an image's source precedes it: its owner is known)
+            if stage.src is not None:
+                owner[stage.start:stage.start + len(stage.src)] = owner[stage.src]
+            for s in stage.remote:
+                s.read = owner[s.src]
 
     def _build_swap(self, p, s):
         s.count = self.comm.sendrecv_count(len(s.src), s.dest, s.source, s.tag)
@@ -402,22 +411,26 @@ class HaloPlan:
                 self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
         p.n_ghost += s.count
 
-    def forward(self, p, fields=("x",)):
+    def forward(self, p, fields=("x",), images=True):
         """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan
         (``x`` shifted across the periodic seam as at the build).
 
         Dimensions run in plan order, so a ghost imaged again across y or z reads its
-        already refreshed x-ghost source. No allocation after the first call.
+        already refreshed x-ghost source. With ``images=False`` (a model that reads
+        through :attr:`owner`) the copies within the rank refresh x alone, and the
+        messages take the other fields from the sources' owners. No allocation after the
+        first call.
         """
         if not fields:
             return
         arrays, xslot = self._views(p, fields)
+        copied, cslot = (arrays, xslot) if images else self._views(p, ("x",) * (xslot >= 0))
         for stage in self.stages:
-            if stage.src is not None:
-                pick(COPY_ROWS, len(stage.src))(arrays, stage.src, stage.start, stage.shifts,
-                                                stage.ends, xslot)
+            if stage.src is not None and copied:
+                pick(COPY_ROWS, len(stage.src))(copied, stage.src, stage.start, stage.shifts,
+                                                stage.ends, cslot)
             if stage.remote:
-                self._forward_remote(stage.remote, arrays, xslot)
+                self._forward_remote(stage.remote, arrays, xslot, images)
 
     def own_copies(self, p, fields):
         """The plan as one compiled call takes it (``kernels.rows.replay_copies``), where
@@ -451,13 +464,13 @@ class HaloPlan:
                                          fields.index("x") if "x" in fields else -1)
         return kept[2], kept[3]
 
-    def _forward_remote(self, swaps, arrays, xslot):
+    def _forward_remote(self, swaps, arrays, xslot, images):
         width = sum([a.shape[1] for a in arrays])
         sends, recvs = [], []
         for s in swaps:
             if len(s.src):
                 out = s.buffer("out", len(s.src), width)
-                gather_rows(arrays, s.src, out, s.shift, xslot)
+                gather_rows(arrays, s.src, s.src if images else s.read, out, s.shift, xslot)
                 sends.append((out, s.dest, s.tag))
             if s.count:
                 recvs.append((s.buffer("in", s.count, width), s.source, s.tag))

@@ -88,7 +88,8 @@ class Simulation:
         self.integrator = self.model.integrator(cfg, self.comm)
         self.halo = HaloPlan(self.comm, self.decomposition, self.rlist)
         # what the model sees of the halo (timed as communication)
-        self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse)
+        self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse,
+                                      owner=self.halo.owner)
         self.migration = Migration(self.comm, self.decomposition)
         restored = state is not None and state["restored"]
         self.balancer = (self.decomposition.balancer(cfg.balance, self.comm, self.rlist, restored)
@@ -144,6 +145,7 @@ class Simulation:
         nl.order_locals(p, lo, width, nc)
         with self.timers.section("comm"):
             self.halo.build(p)
+        self.ghosts.owner = self.halo.owner
         nl.build(p, lo, width, nc, self.step, self.halo.newton_keys(p) if nl.newton else p.id)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
@@ -153,7 +155,7 @@ class Simulation:
     # ------------------------------------------------------------------ forces and step
     def _forward(self, fields):
         with self.timers.section("comm"):
-            self.halo.forward(self.p, fields)
+            self.halo.forward(self.p, fields, images=not self.model.by_owner)
 
     def _refresh_ghosts(self):
         self._forward(self.model.forward)

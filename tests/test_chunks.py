@@ -29,7 +29,7 @@ def test_touched_blocks_are_the_blocks_of_each_chunks_rows_and_their_pairs():
     n, ghosts = 1000, 400
     nbr, first = chain_list(n, ghosts, 30)
     bounds = row_chunks(first, n, 3)
-    blocks = touched_blocks(nbr, first, bounds, n + ghosts)
+    blocks = touched_blocks(nbr, first, np.arange(n + ghosts), bounds, n + ghosts)
     assert blocks.shape == (3, -(-(n + ghosts) // BLOCK))
     for c in range(3):
         rows = set(range(bounds[c], bounds[c + 1]))
@@ -37,8 +37,17 @@ def test_touched_blocks_are_the_blocks_of_each_chunks_rows_and_their_pairs():
         assert set(np.flatnonzero(blocks[c]).tolist()) == {r // BLOCK for r in rows}
     # rows in order: each chunk flags a part of the rows only (what the flags save)
     assert (blocks.sum(axis=1) < 0.7 * blocks.shape[1]).all()
-    one = touched_blocks(nbr, first, row_chunks(first, n, 1), n + ghosts)
+    one = touched_blocks(nbr, first, np.arange(n + ghosts), row_chunks(first, n, 1), n + ghosts)
     assert one.shape == (1, blocks.shape[1]) and one.all()
+    # where the ghosts are periodic images of locals, a pair adds at the image's owner:
+    # the blocks flagged are those of the owners' rows, and no ghost block
+    owner = np.r_[np.arange(n), np.arange(ghosts) * 7 % n]
+    blocks = touched_blocks(nbr, first, owner, bounds, n + ghosts)
+    for c in range(3):
+        rows = set(range(bounds[c], bounds[c + 1]))
+        rows |= set(owner[nbr[first[bounds[c]]:first[bounds[c + 1]]]].tolist())
+        assert set(np.flatnonzero(blocks[c]).tolist()) == {r // BLOCK for r in rows}
+    assert not blocks[:, -(-n // BLOCK):].any()
 
 
 @njit(parallel=True)
@@ -61,7 +70,7 @@ def test_chunked_scatter_equals_a_serial_count_and_reads_no_unflagged_row(chunks
     n, ghosts = 1000, 400
     nbr, first = chain_list(n, ghosts, 30)
     bounds = row_chunks(first, n, chunks)
-    blocks = touched_blocks(nbr, first, bounds, n + ghosts)
+    blocks = touched_blocks(nbr, first, np.arange(n + ghosts), bounds, n + ghosts)
     out = np.empty((n + ghosts, 2))
     buf = np.full((chunks,) + out.shape, np.nan) if chunks > 1 else out.reshape((1,) + out.shape)
     count_pairs(nbr, first, bounds, blocks, out, buf)

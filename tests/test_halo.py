@@ -97,6 +97,27 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     halo.forward(p, ["x", "v"])
     assert np.abs(p.x[g] - (x[p.id[g]] + shift)).max() < 1e-13
     assert np.array_equal(p.v[g], -6.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0]))
+    # every row's owner is the same particle: itself, or for an image of this rank's own
+    # its local (or the ghost received from another rank that it images)
+    owner = halo.owner
+    assert len(owner) == p.n_total and np.array_equal(owner[:p.n_local], np.arange(p.n_local))
+    assert np.array_equal(p.id[owner], p.id[:p.n_total])
+    received = owner[g] == np.arange(p.n_local, p.n_total)  # (from another rank)
+    assert (owner[owner] == owner).all() and received.any() == (comm.size > 1)
+    copies = any(stage.src is not None for stage in halo.stages)  # (a periodic axis of one brick)
+    assert (~received).any() == copies
+    # forward without images: the images' positions follow, the other fields come from
+    # the owners (the images keep what they had; the received ghosts get their sources')
+    stale = p.v[g].copy()
+    p.x[:p.n_local] = moved[p.id[:p.n_local]]
+    p.v[:p.n_local] *= 5.0
+    halo.forward(p, ("x", "v"), images=False)
+    assert np.abs(p.x[g] - (moved[p.id[g]] + shift)).max() < 1e-13
+    fresh = -30.0 * np.sin(p.id[g])[:, None] * np.array([1.0, 2.0, 3.0])
+    assert np.allclose(p.v[g][received], fresh[received], rtol=1e-14, atol=0.0)
+    assert np.array_equal(p.v[g][~received], stale[~received])
+    assert np.allclose(p.v[owner[g]], fresh, rtol=1e-14, atol=0.0)
+    halo.forward(p, ("x", "v"))
     # the corner particle has all 7 images on one rank; with more ranks, the x images sit
     # on the neighbours: count them over all ranks
     corner = 0  # (at the origin: the first of the sorted rows)

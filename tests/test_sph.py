@@ -75,10 +75,11 @@ def test_hydrostatic_tank_pressure_and_density():
 
 def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_after_rebuilds():
     """The pairs of two fixed particles are summed once per list build, and each
-    local-ghost pair is in the list once (its share of the ghost goes back to the owner,
-    ``reverse``); after a run with rebuilds, every local's density still equals
-    sum_j m_j W(r_ij) over all rows (locals and ghosts, the periodic images among them),
-    walls under the fluid too, and its L and F the equations summed over all rows."""
+    local-ghost pair is in the list once (the pair loops add the image's share to its
+    particle, ``HaloPlan.owner``); after a run with rebuilds, every local's density still
+    equals sum_j m_j W(r_ij) over all rows (locals and ghosts, the periodic images among
+    them, each with its particle's fields), walls under the fluid too, and its L and F
+    the equations summed over all rows."""
     sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES]),
                      out=None).run(300)
     assert sim.neighbors.builds > 1
@@ -87,8 +88,10 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
     p, law = sim.p, sim.model
     n, nt = p.n_local, p.n_total
     assert np.count_nonzero(sim.neighbors.nbr[:sim.neighbors.first[n]] >= n) > n  # pairs with ghosts are in it
-    x, mass, fixed, rho = p.x[:nt], p.mass[:nt], p.fixed[:nt], p.rho[:nt]
-    L = matrices(p.L[:nt])  # the ghosts' are their owners' (forwarded)
+    owner = sim.ghosts.owner[:nt]  # one rank: every ghost is a periodic image of a local
+    assert np.array_equal(p.id[owner], p.id[:nt]) and (owner[n:] < n).all()
+    x, mass, fixed, rho = p.x[:nt], p.mass[owner], p.fixed[owner], p.rho[owner]
+    L = matrices(p.L[owner])
     wet = np.zeros(n, bool)
     for rows in np.array_split(np.arange(0, n, 7), 16):  # every 7th local (walls among them)
         r2 = ((x[rows, None, :] - x[None, :, :]) ** 2).sum(-1)
@@ -97,7 +100,7 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
         wet[rows] = (r2[:, fixed == 0] < law.h ** 2).any(1)
         assert np.allclose(L[rows], brute_force_correction(x, mass / rho, fixed, law.h, rows),
                            rtol=1e-9, atol=1e-9)
-        f = brute_force_forces(x, p.v[:nt], mass, rho, p.p[:nt], fixed, law.h, law.mu_pairs,
+        f = brute_force_forces(x, p.v[owner], mass, rho, p.p[owner], fixed, law.h, law.mu_pairs,
                                law.gravity_at(sim.time), law.alpha, law.c, False, rows, L,
                                morris=law.morris)
         assert np.allclose(p.f[rows], f, rtol=1e-9, atol=1e-9 * np.abs(f).max())

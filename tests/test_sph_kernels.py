@@ -75,15 +75,16 @@ def random_fluid(n=500, seed=1):
 
 
 class Pairs(tuple):
-    """(near, near_first, near_end, grad, lap) of :func:`density`, with the row chunks
-    the pair loops run in, ``chunks`` = (bounds, blocks)."""
+    """(owner, near, near_first, near_end, grad, lap) of :func:`density` (the rows' owners:
+    every row its own, as there are no ghosts), with the row chunks the pair loops run
+    in, ``chunks`` = (bounds, blocks)."""
 
 
 def row_chunks_of(nbr, first, n, chunks):
     """(bounds, blocks) of ``chunks`` row chunks of the list ``nbr``, ``first`` over ``n``
     rows, as the SPH stage makes them at a list build."""
     bounds = row_chunks(first, n, chunks)
-    return bounds, touched_blocks(nbr, first, bounds, n)
+    return bounds, touched_blocks(nbr, first, np.arange(n), bounds, n)
 
 
 def chunked(chunks, *outputs):
@@ -107,14 +108,15 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     fixed = np.zeros(n, np.int8) if fixed is None else fixed
     nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
     wf, wf_first = np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
-    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, h, wendland, nbr_m, first_m, mixed, wf, wf_first,
-                    rho_start)
+    owner = np.arange(n)
+    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, owner, h, wendland, nbr_m, first_m, mixed, wf,
+                    wf_first, rho_start)
     drho = np.empty(n)
     chunks = row_chunks_of(nbr_m, first_m, n, chunks)
-    sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, h, wendland,
-                rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
+    sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, owner, h,
+                wendland, rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
                 *chunked(chunks, rho, drho))
-    pairs = Pairs((near, near_first, near_end, grad, lap))
+    pairs = Pairs((owner, near, near_first, near_end, grad, lap))
     pairs.chunks = chunks
     if v is not None:
         return rho, pairs, drho
@@ -125,7 +127,7 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
 
 def near_pairs(pairs, n):
     """The (i, j) of the pairs :func:`density` kept, and their places in ``near``."""
-    near, near_first, near_end = pairs[:3]
+    near, near_first, near_end = pairs[1:4]
     k = np.concatenate([np.arange(near_first[i], near_end[i]) for i in range(n)])
     i = np.repeat(np.arange(n), near_end[:n] - near_first[:n])
     return i, near[k], k
@@ -140,7 +142,7 @@ def matrices(L):
 def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
     A, L = np.empty((len(x), 6)), np.empty((len(x), 6))
-    sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.chunks, A))
+    sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunked(pairs.chunks, A))
     sph_correction_inverse(A, fixed, len(x), L)
     return L
 
@@ -169,8 +171,8 @@ def test_density_equals_brute_force_sum(chunks):
     a, b = np.nonzero(np.triu((r2 < h * h) & (r2 > 0), 1))
     assert kept == set(zip(a, b)) and len(kept) == len(j)
     r = np.sqrt(r2[i, j])
-    assert np.allclose(pairs[3][k], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
-    assert np.allclose(pairs[4][k], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
+    assert np.allclose(pairs[4][k], [-spiky_gradient_factor(rk, h) for rk in r], rtol=1e-13)
+    assert np.allclose(pairs[5][k], [viscosity_laplacian(rk, h) for rk in r], rtol=1e-13)
     # with a floor of fixed particles: the same density (their pairs summed once per build,
     # in another order), and the pairs of two fixed ones left out of the kept pairs
     fixed = (x[:, 1] < 0.5).astype(np.int8)
@@ -360,9 +362,9 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
         A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 6)), np.empty((len(x), 3)), np.empty((len(x), 3))
-        sph_correction_sums(x, vol, len(x), *pairs[:4], A, *chunked(pairs.chunks, A))
+        sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunked(pairs.chunks, A))
         sph_correction_inverse(A, fixed, len(x), L)
-        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:4], G,
+        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:5], G,
                                   *chunked(pairs.chunks, G))
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))

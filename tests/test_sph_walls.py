@@ -28,7 +28,7 @@ def wall_state(x, v, mass, fixed, rho, p, h, g, rho0=1000.0, k=400.0, tait=False
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
     *_, (mixed, mixed_first) = density(x, mass, nbr, nn, h, fixed, wendland, mixed=True)
     S = np.empty((len(x), SUMS))
-    sph_wall_sums(x, v, rho, p, fixed, len(x), mixed, mixed_first, h, wendland, S,
+    sph_wall_sums(x, v, rho, p, fixed, len(x), np.arange(len(x)), mixed, mixed_first, h, wendland, S,
                   *chunked(row_chunks_of(mixed, mixed_first, len(x), chunks), S))
     p, rho, vw = p.copy(), rho.copy(), np.empty_like(v)
     sph_wall_state(S, fixed, v, len(x), np.asarray(g, float), rho0, k, tait, False, 0.0, p, rho, vw)

@@ -47,10 +47,11 @@ BLOCK = 64  # rows per flag of :func:`touched_blocks`
 
 
 @njit(cache=True, error_model="numpy")
-def touched_blocks(nbr, first, bounds, nrows):
+def touched_blocks(nbr, first, owner, bounds, nrows):
     """``blocks[c, b] = 1`` when chunk ``c`` of the chunks ``bounds`` of the list
     ``nbr``, ``first`` writes a row of block ``b`` (rows ``b * BLOCK`` .. ``b * BLOCK +
-    BLOCK - 1`` of ``nrows``): one of its own rows or of their pairs' rows. A pair loop
+    BLOCK - 1`` of ``nrows``): one of its own rows or the rows its pairs add to,
+    ``owner[j]`` (``HaloPlan.owner``: a periodic image's particle). A pair loop
     that visits a subset of the list's pairs (the pairs within the support) writes a
     subset of these rows. For one chunk every block is flagged, and nothing reads them.
     Serial: once per build, a pass over the list (0.3 ms for the dam break's 450 000
@@ -64,7 +65,7 @@ def touched_blocks(nbr, first, bounds, nrows):
         for i in range(bounds[c], bounds[c + 1]):
             blocks[c, i // BLOCK] = 1
             for k in range(first[i], first[i + 1]):
-                blocks[c, nbr[k] // BLOCK] = 1
+                blocks[c, owner[nbr[k]] // BLOCK] = 1
     return blocks
 
 

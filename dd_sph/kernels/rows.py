@@ -46,8 +46,9 @@ def _put(dst, i, d0, src, r, s0, w, add):
 
 
 @njit(cache=True)
-def gather_rows(arrays, rows, out, shift, xslot):
-    """``out[k] = [a[rows[k]] for a in arrays]``, the field ``xslot`` plus ``shift``."""
+def gather_rows(arrays, rows, read, out, shift, xslot):
+    """``out[k] = [a[rows[k]] for a in arrays]``, the field ``xslot`` plus ``shift``, the
+    other fields from the rows ``read[k]`` (``rows``, or their owners: ``HaloPlan.owner``)."""
     at = 0
     for f in range(len(arrays)):
         a = arrays[f]
@@ -60,7 +61,7 @@ def gather_rows(arrays, rows, out, shift, xslot):
                 out[k, at + 2] = a[r, 2] + shift[2]
         else:
             for k in range(len(rows)):
-                _put(out, k, at, a, rows[k], 0, w, False)
+                _put(out, k, at, a, read[k], 0, w, False)
         at += w
 
 

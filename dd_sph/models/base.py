@@ -15,6 +15,10 @@ class states
                   on``), a pair with another rank's particle on both ranks; the model
                   adds what it scattered to ghost rows back to their particles with
                   ``ghosts.reverse`` (HaloPlan.newton_keys)
+    by_owner      the model reads its pairs' fields other than x at ``ghosts.owner[j]``
+                  and adds its sums there (HaloPlan.owner): a periodic image of the
+                  rank's own particle is a position only, the halo copies the images'
+                  x alone and nothing is reversed
     si            SI units (written into the H5MD file) or reduced units (none written)
     columns       the thermo row as printed and in thermo.csv: key, header, format
     observables   the H5MD observables: name, key of the row, unit
@@ -108,6 +112,7 @@ class Model:
     fields = {}
     forward = ("x",)
     newton = False
+    by_owner = False
     si = True
     columns = ()
     observables = ()
@@ -219,7 +224,8 @@ class Model:
         """Forces ``p.f`` on the locals at time ``t``; returns a :class:`ForceResult`.
         ``ghosts.forward(fields)`` refreshes the ghosts' fields, ``ghosts.reverse(arrays)``
         adds the ghost rows of per-row sums that image this rank's own particles to them
-        (a ``newton`` list holds a pair with another rank's particle on both ranks)."""
+        (a ``newton`` list holds a pair with another rank's particle on both ranks);
+        ``ghosts.owner`` is the halo's row owners (``by_owner``)."""
         raise NotImplementedError
 
     # whether :meth:`fused_steps` runs whole steps in one compiled call

@@ -79,8 +79,8 @@ EOS_KINDS = ("linear", "tait")
 
 
 @njit(cache=True, error_model="numpy")
-def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, first_m, keep_mixed,
-                    mixed, mixed_first, rho_start):
+def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_m, first_m,
+                    keep_mixed, mixed, mixed_first, rho_start):
     """Once per list build: split off the pairs of two fixed particles, whose distance
     never changes. Their density terms are summed here, with each local's own term,
     into ``rho_start`` (rho_start_i = m_i W(0) + sum_{j, i and j fixed} m_j W(r_ij)); the
@@ -90,10 +90,10 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
     ``mixed_first``), the pairs the wall boundary condition sums over.
     A wall thus costs its density, forces and gradient sums only where fluid is near
     (the pairs of two fixed particles would only move what never moves).
-    ``rho_start`` has a row for every ``j``: the ghost rows gather the ghosts' share,
-    which the caller adds to their particles where they are periodic images of this
-    rank's own (``reverse``: the list holds a pair with such an image once, a pair with
-    another rank's particle on both ranks)."""
+    ``rho_start`` has a row for every ``j``, and row ``owner[j]`` (``HaloPlan.owner``)
+    gathers ``j``'s share: a periodic image of this rank's own particle adds it to that
+    particle (the list holds a pair with such an image once), another rank's particle to
+    its ghost row, which nothing reads (the pair is held by both ranks)."""
     c = density_norm(h, wendland)
     for i in range(nlocal):
         rho_start[i] = mass[i] * kernel_value(0.0, h, c, wendland)
@@ -115,7 +115,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
                 dz = zi - x[j, 2]
                 w = kernel_value(dx * dx + dy * dy + dz * dz, h, c, wendland)
                 acc += mass[j] * w
-                rho_start[j] += mi * w
+                rho_start[owner[j]] += mi * w
             else:
                 nbr_m[m] = j
                 m += 1
@@ -128,7 +128,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, h, wendland, nbr_m, firs
         mixed_first[nlocal] = mm
 
 
-def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, near,
+def sph_density(x, v, mass, nlocal, nbr, first, owner, h, wendland, rho_start, rho, near,
                 near_first, near_end, grad, lap, continuity, drho, bounds, blocks, rbuf, dbuf):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
@@ -140,12 +140,13 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     viscosity Laplacian ``lap`` (0 for Wendland C2, which has none), so that the later
     pair loops of the step visit only those (the Verlet list also holds the skin's pairs,
     half of it) and take no square root.
-    With ``continuity`` it writes the rate of the continuity equation into ``drho``
-    (every row; a ghost row gathers the ghost's share),
+    With ``continuity`` it writes the rate of the continuity equation into ``drho``,
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
-    ``rho`` is written for every row j (``rho`` holds ``len(rho)`` >= every j rows): a
-    ghost row gathers the ghost's share, which the caller adds to its particle
-    (``reverse``, for the periodic images of this rank's own).
+    As in every pair loop of the model, a pair's fields other than x are read, and its
+    share of the sums added, at ``owner[j]`` (``HaloPlan.owner``): a periodic image of
+    this rank's own particle is its particle but for the position, another rank's
+    particle its ghost row (``rho`` and ``drho`` hold ``len(rho)`` > every j rows; a
+    ghost row's partial sum is scratch, as the pair is held by both ranks).
 
     The rows run in the chunks ``bounds`` (:mod:`dd_sph.kernels.chunks`), a thread each,
     with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``) zeroed and summed in
@@ -162,7 +163,7 @@ def sph_density(x, v, mass, nlocal, nbr, first, h, wendland, rho_start, rho, nea
     Each set of the switches ``wendland`` and ``continuity`` runs its own compiled loop
     (:func:`density_loop`)."""
     loop = density_loop(bool(wendland), bool(continuity))
-    loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first, near_end,
+    loop(x, v, mass, nlocal, nbr, first, owner, h, rho_start, rho, near, near_first, near_end,
          grad, lap, drho, bounds, blocks, rbuf, dbuf)
 
 
@@ -172,7 +173,7 @@ def density_loop(wendland, continuity):
     constants of the closure (as :func:`forces_loop`)."""
 
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-    def loop(x, v, mass, nlocal, nbr, first, h, rho_start, rho, near, near_first,
+    def loop(x, v, mass, nlocal, nbr, first, owner, h, rho_start, rho, near, near_first,
              near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf):
         h2 = h * h
         c = density_norm(h, wendland)
@@ -196,6 +197,7 @@ def density_loop(wendland, continuity):
                 rate = 0.0
                 for k in range(first[i], first[i + 1]):
                     j = nbr[k]
+                    o = owner[j]
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
@@ -213,14 +215,14 @@ def density_loop(wendland, continuity):
                         u = h - r
                         s = cg * u * u / r
                         visc = cg * u
-                    acc += mass[j] * w
-                    out[j] += mi * w
+                    acc += mass[o] * w
+                    out[o] += mi * w
                     kept = (r2 < h2) & (r2 > 0.0)
                     if continuity:  # (v_i - v_j) . grad W_ij, grad W_ij = -s (x_i - x_j), within h
-                        cr = -(s if kept else 0.0) * ((ui - v[j, 0]) * dx + (vi - v[j, 1]) * dy
-                                                      + (wi - v[j, 2]) * dz)
-                        rate += mass[j] * cr
-                        rates[j] += mi * cr
+                        cr = -(s if kept else 0.0) * ((ui - v[o, 0]) * dx + (vi - v[o, 1]) * dy
+                                                      + (wi - v[o, 2]) * dz)
+                        rate += mass[o] * cr
+                        rates[o] += mi * cr
                     near[m] = j
                     grad[m] = s
                     lap[m] = visc
@@ -270,11 +272,11 @@ def sph_volumes(mass, rho, p, slip, n, vol, q, vvol):
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bounds, blocks,
-                        buf):
+def sph_correction_sums(x, vol, nlocal, owner, near, near_first, near_end, grad, A, bounds,
+                        blocks, buf):
     """The matrices of the kernel gradient correction (Bonet & Lok 1999)
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
-    (ghost rows gather the ghosts' share, which the caller adds to their owners).
+    (j's fields at ``owner[j]``, and its share added there, as in :func:`sph_density`).
     A_i = sum_j V_j s_ij d (x) d (d = x_i - x_j, grad W = -s d) is symmetric: the six
     components (xx, xy, xz, yy, yz, zz) of s d (x) d are formed once per pair and added
     to row i (in registers) with V_j and to row j with V_i. ``near``, ``grad``: the pairs
@@ -292,25 +294,26 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
             a0 = a1 = a2 = a3 = a4 = a5 = 0.0
             for k in range(near_first[i], near_end[i]):
                 j = near[k]
+                o = owner[j]
                 d0 = xi - x[j, 0]
                 d1 = yi - x[j, 1]
                 d2 = zi - x[j, 2]
                 s = grad[k]  # -grad W = s d
                 s0, s1, s2 = s * d0, s * d1, s * d2
                 t0, t1, t2, t3, t4, t5 = s0 * d0, s0 * d1, s0 * d2, s1 * d1, s1 * d2, s2 * d2
-                vj = vol[j]
+                vj = vol[o]
                 a0 += vj * t0
                 a1 += vj * t1
                 a2 += vj * t2
                 a3 += vj * t3
                 a4 += vj * t4
                 a5 += vj * t5
-                out[j, 0] += vi * t0
-                out[j, 1] += vi * t1
-                out[j, 2] += vi * t2
-                out[j, 3] += vi * t3
-                out[j, 4] += vi * t4
-                out[j, 5] += vi * t5
+                out[o, 0] += vi * t0
+                out[o, 1] += vi * t1
+                out[o, 2] += vi * t2
+                out[o, 3] += vi * t3
+                out[o, 4] += vi * t4
+                out[o, 5] += vi * t5
             out[i, 0] += a0
             out[i, 1] += a1
             out[i, 2] += a2
@@ -321,10 +324,10 @@ def sph_correction_sums(x, vol, nlocal, near, near_first, near_end, grad, A, bou
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, grad, G, bounds,
-                              blocks, buf):
-    """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (a ghost row
-    gathers the ghost's share): with L_i, the renormalized density gradient of
+def sph_density_gradient_sums(x, vol, rho, nlocal, owner, near, near_first, near_end, grad, G,
+                              bounds, blocks, buf):
+    """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (j's at
+    ``owner[j]``, as in :func:`sph_density`): with L_i, the renormalized density gradient of
     Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
     both rows of a pair get -(rho_j - rho_i) s d times the other's volume. The rows run
     in the chunks ``bounds`` with the buffers ``buf`` in the blocks ``blocks``."""
@@ -339,15 +342,16 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_first, near_end, g
             g0 = g1 = g2 = 0.0
             for k in range(near_first[i], near_end[i]):
                 j = near[k]
-                e = (ri - rho[j]) * grad[k]  # -(rho_j - rho_i) s
+                o = owner[j]
+                e = (ri - rho[o]) * grad[k]  # -(rho_j - rho_i) s
                 t0, t1, t2 = e * (xi - x[j, 0]), e * (yi - x[j, 1]), e * (zi - x[j, 2])
-                vj = vol[j]
+                vj = vol[o]
                 g0 += vj * t0
                 g1 += vj * t1
                 g2 += vj * t2
-                out[j, 0] += vi * t0
-                out[j, 1] += vi * t1
-                out[j, 2] += vi * t2
+                out[o, 0] += vi * t0
+                out[o, 1] += vi * t1
+                out[o, 2] += vi * t2
             out[i, 0] += g0
             out[i, 1] += g1
             out[i, 2] += g2
@@ -393,12 +397,12 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         L[i, 5] = c8 / det
 
 
-def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end,
-               grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f, delta,
-               grad_rho, ddelta, wall_velocities, bounds, blocks, fbuf, dbuf):
-    """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles,
-    and the pair forces' share of the ghosts in the other rows of ``f`` (which the caller
-    adds to their owners).
+def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first,
+               near_end, grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f,
+               delta, grad_rho, ddelta, wall_velocities, bounds, blocks, fbuf, dbuf):
+    """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles
+    (j's fields at ``owner[j]``, and its share of the pair forces added there, as in
+    :func:`sph_density`).
 
     ``muller``: the pair pressure term m_i m_j (p_i + p_j) / (2 rho_i rho_j) of Müller's
     eq. (10); else Monaghan's m_i m_j (p_i / rho_i^2 + p_j / rho_j^2); ``vol`` and ``q``
@@ -431,8 +435,9 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_f
     """
     loop = forces_loop(bool(muller), bool(morris), alpha > 0.0, bool(correct), delta > 0.0,
                        bool(wall_velocities))
-    loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first, near_end, grad,
-         lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, blocks, fbuf, dbuf)
+    loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first, near_end,
+         grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, blocks, fbuf,
+         dbuf)
 
 
 @functools.cache
@@ -444,7 +449,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
     pass against 10.9 ms."""
 
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-    def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_first,
+    def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first,
              near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
              ddelta, bounds, blocks, fbuf, dbuf):
         hs = 0.5 * h  # smoothing length: half the support
@@ -481,17 +486,18 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                 fz = 0.0
                 for k in range(near_first[i], near_end[i]):
                     j = near[k]
+                    o = owner[j]
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
-                    du = ui - v[j, 0]
-                    dv = vi - v[j, 1]
-                    dw = wi - v[j, 2]
-                    mm = mi * mass[j]
+                    du = ui - v[o, 0]
+                    dv = vi - v[o, 1]
+                    dw = wi - v[o, 2]
+                    mm = mi * mass[o]
                     if muller:
-                        pterm = hv_i * vol[j] * (pi_ + p[j])
+                        pterm = hv_i * vol[o] * (pi_ + p[o])
                     else:
-                        pterm = mm * (qi + q[j])
+                        pterm = mm * (qi + q[o])
                     if viscous:
                         # m_i m_j Pi_ij, Pi_ij = -alpha c mu_ij / rho_bar (Monaghan 1992), with
                         # mu_ij = h_s v_ij . x_ij / (r^2 + eps^2) and rho_bar = (rho_i + rho_j) / 2,
@@ -499,39 +505,39 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                         # that half the pairs miss
                         vr = du * dx + dv * dy + dw * dz
                         r2 = dx * dx + dy * dy + dz * dz
-                        pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[j]))
+                        pterm -= (avc * min(vr, 0.0) * mm) / ((r2 + eps2) * (ri + rho[o]))
                     fp = half * pterm * grad[k]  # along x_i - x_j: -pterm grad W
                     if morris:
                         r2 = dx * dx + dy * dy + dz * dz
                         visc = 2.0 * grad[k] * r2 / (r2 + eps2)
                     else:
                         visc = lap[k]
-                    if diffusive and mobile_i and fixed[j] == 0:
-                        dd = dcoef * grad[k] * (2.0 * (rho[j] - ri)
-                                                + (gi0 + grad_rho[j, 0]) * dx
-                                                + (gi1 + grad_rho[j, 1]) * dy
-                                                + (gi2 + grad_rho[j, 2]) * dz)
-                        rate += dd * vol[j]
-                        dout[j] -= dd * vol[i]
-                    fv = mu_vi * vvol[j] * visc  # along v_j - v_i (the viscous velocities)
+                    if diffusive and mobile_i and fixed[o] == 0:
+                        dd = dcoef * grad[k] * (2.0 * (rho[o] - ri)
+                                                + (gi0 + grad_rho[o, 0]) * dx
+                                                + (gi1 + grad_rho[o, 1]) * dy
+                                                + (gi2 + grad_rho[o, 2]) * dz)
+                        rate += dd * vol[o]
+                        dout[o] -= dd * vol[i]
+                    fv = mu_vi * vvol[o] * visc  # along v_j - v_i (the viscous velocities)
                     ex, ey, ez = dx, dy, dz
                     if correct:  # L_i + L_j, symmetric (xx, xy, xz, yy, yz, zz)
-                        sxx, sxy, sxz = l0 + L[j, 0], l1 + L[j, 1], l2 + L[j, 2]
-                        syy, syz, szz = l3 + L[j, 3], l4 + L[j, 4], l5 + L[j, 5]
+                        sxx, sxy, sxz = l0 + L[o, 0], l1 + L[o, 1], l2 + L[o, 2]
+                        syy, syz, szz = l3 + L[o, 3], l4 + L[o, 4], l5 + L[o, 5]
                         ex = sxx * dx + sxy * dy + sxz * dz
                         ey = sxy * dx + syy * dy + syz * dz
                         ez = sxz * dx + syz * dy + szz * dz
                     if wall_velocities:
-                        du, dv, dw = ai - vw[j, 0], bi - vw[j, 1], ci - vw[j, 2]
+                        du, dv, dw = ai - vw[o, 0], bi - vw[o, 1], ci - vw[o, 2]
                     gx = fp * ex - fv * du
                     gy = fp * ey - fv * dv
                     gz = fp * ez - fv * dw
                     fx += gx
                     fy += gy
                     fz += gz
-                    out[j, 0] -= gx
-                    out[j, 1] -= gy
-                    out[j, 2] -= gz
+                    out[o, 0] -= gx
+                    out[o, 1] -= gy
+                    out[o, 2] -= gz
                 out[i, 0] += fx
                 out[i, 1] += fy
                 out[i, 2] += fz
@@ -633,12 +639,13 @@ def time_step(h, c, mu, rho0, amax, vmax, cfl, visc, force):
 
 
 class SPH(Model):
-    """Fluid and wall particles: density (summed, or its rate and step) -> reverse ->
-    EOS -> forward(rho, p) -> [Adami walls: wall sums -> reverse -> wall state ->
-    forward] -> V = m / rho, p / rho^2 -> correction (and δ-SPH gradient) sums -> reverse
-    -> L = A^-1 -> forward -> pressure, viscosity, body forces (and δ-SPH diffusion) ->
-    reverse(F); symplectic Euler with the adaptive time step. Walls (``fixed``,
-    species 1) do not move."""
+    """Fluid and wall particles: density (summed, or its rate and step) -> EOS ->
+    forward(rho, p) -> [Adami walls: wall sums -> wall state -> forward] -> V = m / rho,
+    p / rho^2 -> correction (and δ-SPH gradient) sums -> L = A^-1 -> forward -> pressure,
+    viscosity, body forces (and δ-SPH diffusion); symplectic Euler with the adaptive time
+    step. The pair loops read and add at the halo's row owners (``by_owner``): a
+    periodic image of the rank's own particle is only a position, so no sum is reversed
+    and the forwards copy the images' x alone. Walls (``fixed``, species 1) do not move."""
 
     name = "sph"
     title = "SPH"
@@ -655,6 +662,7 @@ class SPH(Model):
               "grad_rho": Field(np.float64, (3,), saved=False)}
     forward = ("x", "v")  # the viscous term needs the ghosts' velocities
     newton = True
+    by_owner = True
     columns = (Column("dt", "Dt", ".4g"), Column("ke", "KinEng", ".8g"),
                Column("front", "Front", ".6g"), Column("rho_max", "RhoMax/rho0", ".6g"),
                Column("p_max", "Pmax", ".6g"))
@@ -921,16 +929,17 @@ class SPH(Model):
             if self.adami:
                 self._S = np.empty((len(p.x), SUMS))
         rho_start = self._rho_start[:nt]
-        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, self.h, self.wendland, self._nbr,
-                        self._first, self.adami, self._mixed, self._mixed_first, rho_start)
-        ghosts.reverse((rho_start,))
+        self._owner = owner = ghosts.owner
+        sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, owner, self.h, self.wendland,
+                        self._nbr, self._first, self.adami, self._mixed, self._mixed_first,
+                        rho_start)
         nchunks = numba.get_num_threads()
         bounds = row_chunks(self._first, n, nchunks)
-        self._chunks = (bounds, touched_blocks(self._nbr, self._first, bounds, nt))
+        self._chunks = (bounds, touched_blocks(self._nbr, self._first, owner, bounds, nt))
         if self.adami:
             bounds = row_chunks(self._mixed_first, n, nchunks)
-            self._wall_chunks = (bounds,
-                                 touched_blocks(self._mixed, self._mixed_first, bounds, nt))
+            self._wall_chunks = (bounds, touched_blocks(self._mixed, self._mixed_first, owner,
+                                                        bounds, nt))
 
     def pair_counts(self, n, first):
         """The rows of this law's list (:meth:`rebuilt`: without the pairs of two fixed
@@ -940,34 +949,31 @@ class SPH(Model):
     def compute(self, p, nbr, first, ghosts, t, dt, energy=True):
         """The SPH stage sequence, over the list of the last :meth:`rebuilt` (``nbr``,
         ``first`` are the Verlet list it was made from). A pair of a local and an
-        image of this rank's own particle is in the list once (``newton``): what the pair
-        loops add to ghost rows (rho, the correction's A, F) is added to the particles
-        with ``ghosts.reverse`` before it is used; a pair with another rank's particle
-        is held by both ranks. Returns this rank's largest |a| and |v| (mobile particles)."""
-        n, nt = p.n_local, p.n_total
-        pairs = (self._near, self._near_first, self._near_end, self._grad)
+        image of this rank's own particle is in the list once (``newton``), and the pair
+        loops add the image's share (rho, the correction's A, F) to its particle, at
+        ``owner[j]``; a pair with another rank's particle is held by both ranks. Returns
+        this rank's largest |a| and |v| (mobile particles)."""
+        n, nt, owner = p.n_local, p.n_total, self._owner
+        pairs = (owner, self._near, self._near_first, self._near_end, self._grad)
         lap, chunks, nchunks = self._lap, self._chunks, len(self._chunks[0]) - 1
         buffer = self.buffers.buffer
         # the density: summed, or with the continuity equation integrated (walls without
         # Adami's condition keep the summed one)
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
-        sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, self.h, self.wendland,
-                    self._rho_start, rho_sum, *pairs[:3], self._grad, lap, self.continuity,
+        sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, owner, self.h, self.wendland,
+                    self._rho_start, rho_sum, *pairs[1:4], self._grad, lap, self.continuity,
                     p.drho[:nt], *chunks, buffer("rho", nchunks, rho_sum),
                     buffer("drho", nchunks, p.drho[:nt]))
         if self.continuity:
-            self._advance_density(p, ghosts, rho_sum, t, dt)
-        else:
-            ghosts.reverse((rho_sum,))
+            self._advance_density(p, rho_sum, t, dt)
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, self.pb, p.p)
         ghosts.forward(("rho", "p"))
         gravity = self.gravity_at(t)
         if self.adami:  # the walls' pressure, density and velocity from the fluid near them
             S = self._S[:nt]
-            sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, self._mixed, self._mixed_first,
-                          self.h, self.wendland, S, *self._wall_chunks,
+            sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, owner, self._mixed,
+                          self._mixed_first, self.h, self.wendland, S, *self._wall_chunks,
                           buffer("S", nchunks, S))
-            ghosts.reverse((S,))
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
                            self.clamp, self.pb, p.p, p.rho, p.vw)
             ghosts.forward(("rho", "p", "vw"))
@@ -975,13 +981,10 @@ class SPH(Model):
         if self.correct or self.delta > 0.0:
             A = self._A[:nt]
             sph_correction_sums(p.x, self._vol, n, *pairs, A, *chunks, buffer("A", nchunks, A))
-            sums = (A,)
             if self.delta > 0.0:
                 G = self._G[:nt]
                 sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, *chunks,
                                           buffer("G", nchunks, G))
-                sums = (A, G)
-            ghosts.reverse(sums)
             sph_correction_inverse(A, p.fixed, n, p.L)
             if self.delta > 0.0:
                 sph_renormalized_gradient(p.L, G, n, p.grad_rho)
@@ -994,11 +997,10 @@ class SPH(Model):
                    self.delta, p.grad_rho, p.ddelta[:nt], self.adami, *chunks,
                    buffer("f", nchunks, p.f[:nt]),
                    buffer("ddelta", nchunks, p.ddelta[:nt]))
-        ghosts.reverse((p.f, p.ddelta) if self.delta > 0.0 else (p.f,))
         amax, vmax = sph_speeds(p.f, p.v, p.mass, p.fixed, n)
         return ForceResult(maxima={"amax": amax, "vmax": vmax})
 
-    def _advance_density(self, p, ghosts, rho_sum, t, dt):
+    def _advance_density(self, p, rho_sum, t, dt):
         """The continuity equation's step, rho(t) = rho(t - dt) + dt (d rho/dt + D), once
         per step: at the first force computation at a new time, with this step's positions
         and velocities, so that the velocity kick and the density step pair as a symplectic
@@ -1008,10 +1010,7 @@ class SPH(Model):
         computations are at a time already reached and leave rho as it is. Walls without
         Adami's condition take the summed density."""
         n = p.n_local
-        if self.adami:
-            ghosts.reverse((p.drho,))
-        else:
-            ghosts.reverse((p.drho, rho_sum))
+        if not self.adami:
             walls = p.fixed[:n] != 0
             p.rho[:n][walls] = rho_sum[:n][walls]
         if self._advanced_to is not None and t > self._advanced_to:

@@ -16,9 +16,9 @@ fluid the velocity (eqs. 22, 23)
 wall at its surface: the no-slip condition. A free-slip wall takes no part in the
 viscous term. A wall particle without fluid in its support gets p = 0, rho = rho0 and
 v~ = u_w. The sums run over the pairs of a wall and a fluid particle within the
-support; in a half list each pair is held once over all ranks, so the caller adds the
-ghost rows' share to their owners (``reverse``) between :func:`sph_wall_sums` and
-:func:`sph_wall_state`.
+support; in a half list a pair with a periodic image of the rank's own particle is held
+once, and its share is added at the image's owner row (``HaloPlan.owner``), a pair with
+another rank's particle by both ranks.
 """
 import numpy as np
 from numba import njit, prange
@@ -30,12 +30,12 @@ SUMS = 8  # sum W, sum p W, sum rho W (x_w - x_f) (3), sum v W (3)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, S, bounds, blocks,
-                  buf):
+def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wendland, S, bounds,
+                  blocks, buf):
     """S_w = (sum_f W_wf, sum_f p_f W_wf, sum_f rho_f W_wf (x_w - x_f), sum_f v_f W_wf) over
     the pairs of a wall and a fluid particle (``mixed``, rows ``mixed_first``, from
-    :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (a ghost row gathers
-    the ghost's share). The rows run in the chunks ``bounds`` (of this list) with the
+    :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (j's fields at
+    ``owner[j]``, and its share added there). The rows run in the chunks ``bounds`` (of this list) with the
     buffers ``buf`` and the flags ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
     h2 = h * h
     c = density_norm(h, wendland)
@@ -49,6 +49,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
             wall_i = fixed[i] != 0
             for k in range(mixed_first[i], mixed_first[i + 1]):
                 j = mixed[k]
+                o = owner[j]
                 dx = x[i, 0] - x[j, 0]
                 dy = x[i, 1] - x[j, 1]
                 dz = x[i, 2] - x[j, 2]
@@ -57,9 +58,9 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
                     continue
                 w = kernel_value(r2, h, c, wendland)
                 if wall_i:  # x_w - x_f = x_i - x_j
-                    wall, fl, sign = i, j, 1.0
+                    wall, fl, sign = i, o, 1.0
                 else:
-                    wall, fl, sign = j, i, -1.0
+                    wall, fl, sign = o, i, -1.0
                 rw = rho[fl] * w * sign
                 out[wall, 0] += w
                 out[wall, 1] += p[fl] * w
@@ -76,7 +77,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, mixed, mixed_first, h, wendland, 
 def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, pb, p, rho, vw):
     """The wall locals' pressure, density (the equation of state inverted: linear
     rho0 + (p - pb) / k, or Tait; ``pb`` the background pressure) and viscous velocity ``vw`` from their sums ``S``
-    (:func:`sph_wall_sums`, the ghosts' shares added); a fluid local's ``vw`` is its
+    (:func:`sph_wall_sums`); a fluid local's ``vw`` is its
     velocity."""
     for i in range(nlocal):
         if fixed[i] == 0 or S[i, 0] <= 0.0:

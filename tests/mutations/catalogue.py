@@ -54,9 +54,22 @@ MUTATIONS = [
     dict(name="chunk-blocks-own-rows",
          what="a chunk's buffer is zeroed and summed in the blocks of its own rows only, not "
          "of its pairs' rows",
-         edits=[("dd_sph/kernels/chunks.py", "                blocks[c, nbr[k] // BLOCK] = 1",
+         edits=[("dd_sph/kernels/chunks.py", "                blocks[c, owner[nbr[k]] // BLOCK] = 1",
                  "                pass")],
          tests=["tests/test_chunks.py"]),
+    dict(name="sph-image-row-forces",
+         what="the SPH force pass adds a periodic image's share of a pair force to the image's "
+         "row, not to its particle's",
+         edits=[("dd_sph/models/sph.py", "                    out[o, 0] -= gx\n"
+                 "                    out[o, 1] -= gy\n                    out[o, 2] -= gz",
+                 "                    out[j, 0] -= gx\n"
+                 "                    out[j, 1] -= gy\n                    out[j, 2] -= gz")],
+         tests=["tests/test_sph.py", "-k", "brute_force"]),
+    dict(name="halo-images-keep-x", what="a forward without images leaves the images' positions "
+         "as they were at the build",
+         edits=[("dd_sph/comm.py", 'self._views(p, ("x",) * (xslot >= 0))',
+                 'self._views(p, ())')],
+         tests=["tests/test_halo.py", "-k", "one_rank"]),
     dict(name="newton-keys-once", what="a newton list holds a pair with another rank's "
          "particle once (no rank adds the other's share)",
          edits=[("dd_sph/comm.py", "keys[remote] = np.iinfo(np.int64).max", "pass")],
@@ -117,12 +130,12 @@ MUTATIONS = [
          edits=[("dd_sph/models/granular.py", "        s = math.sqrt(xi)", "        s = 1.0")],
          tests=["tests/test_granular.py"]),
     dict(name="sph-pressure-x4", what="four times the SPH pair pressure force",
-         edits=[("dd_sph/models/sph.py", "pterm = mm * (qi + q[j])",
-                 "pterm = 4.0 * mm * (qi + q[j])")],
+         edits=[("dd_sph/models/sph.py", "pterm = mm * (qi + q[o])",
+                 "pterm = 4.0 * mm * (qi + q[o])")],
          tests=["tests/test_sph.py", "tests/test_sph_kernels.py"]),
     dict(name="sph-pressure-half", what="half the SPH pair pressure force",
-         edits=[("dd_sph/models/sph.py", "pterm = mm * (qi + q[j])",
-                 "pterm = 0.5 * mm * (qi + q[j])")],
+         edits=[("dd_sph/models/sph.py", "pterm = mm * (qi + q[o])",
+                 "pterm = 0.5 * mm * (qi + q[o])")],
          tests=["tests/test_sph.py", "tests/test_sph_kernels.py"]),
     dict(name="sph-no-self-density", what="the SPH density sum leaves out the particle itself",
          edits=[("dd_sph/models/sph.py", "rho_start[i] = mass[i] * kernel_value(0.0, h, c, wendland)",
