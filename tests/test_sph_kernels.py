@@ -75,9 +75,9 @@ def random_fluid(n=500, seed=1):
 
 
 class Pairs(tuple):
-    """(owner, near, near_first, near_end, grad, lap) of :func:`density` (the rows' owners:
-    every row its own, as there are no ghosts), with the row chunks the pair loops run
-    in, ``chunks`` = (bounds, blocks)."""
+    """(near, near_owner, near_first, near_end, grad, lap) of :func:`density` (the pairs'
+    owner rows: every row its own, as there are no ghosts), with the row chunks the pair
+    loops run in, ``chunks`` = (bounds, blocks)."""
 
 
 def row_chunks_of(nbr, first, n, chunks):
@@ -109,14 +109,16 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
     wf, wf_first = np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     owner = np.arange(n)
-    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, owner, h, wendland, nbr_m, first_m, mixed, wf,
-                    wf_first, rho_start)
+    owner_m, near_owner = np.empty(m, nbr.dtype), np.empty(m, nbr.dtype)
+    sph_fixed_pairs(x, mass, fixed, n, nbr, nn, owner, h, wendland, nbr_m, owner_m, first_m, mixed,
+                    wf, wf_first, rho_start)
     drho = np.empty(n)
     chunks = row_chunks_of(nbr_m, first_m, n, chunks)
-    sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, first_m, owner, h,
-                wendland, rho_start, rho, near, near_first, near_end, grad, lap, v is not None, drho,
+    sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, owner_m, first_m, h,
+                wendland, rho_start, rho, near, near_owner, near_first, near_end, grad, lap,
+                v is not None, drho,
                 *chunked(chunks, rho, drho))
-    pairs = Pairs((owner, near, near_first, near_end, grad, lap))
+    pairs = Pairs((near, near_owner, near_first, near_end, grad, lap))
     pairs.chunks = chunks
     if v is not None:
         return rho, pairs, drho
@@ -127,7 +129,7 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
 
 def near_pairs(pairs, n):
     """The (i, j) of the pairs :func:`density` kept, and their places in ``near``."""
-    near, near_first, near_end = pairs[1:4]
+    near, _, near_first, near_end = pairs[:4]
     k = np.concatenate([np.arange(near_first[i], near_end[i]) for i in range(n)])
     i = np.repeat(np.arange(n), near_end[:n] - near_first[:n])
     return i, near[k], k

@@ -15,9 +15,10 @@ A threaded pair loop over half-list rows reads::
 so that one chunk gives the bits of the serial loop. ``blocks`` (:func:`touched_blocks`,
 made with the list at each build) flags the blocks of ``BLOCK`` rows that a chunk writes:
 only those of its buffer are zeroed and summed. With rows sorted by cell a chunk writes
-its own rows, the first rows of the next chunk and the ghosts near its part of the
-region: in the quasi-2D dam break on two threads (25 180 locals, 20 144 ghosts) the
-chunks zero and sum 19 008 and 22 848 of the 45 324 rows, where from the chunk's first
+its own rows, the first rows of the next chunk and the rows its pairs add to near its
+part of the region (a periodic image's owner, ``HaloPlan.owner``: no image row): in the
+quasi-2D dam break on two threads (25 180 locals, 20 144 ghosts, every one an image) the
+chunks zero and sum 10 752 and 15 488 of the 45 324 rows, where from the chunk's first
 row on they were 45 376 and 35 584.
 """
 import numpy as np

@@ -79,13 +79,15 @@ EOS_KINDS = ("linear", "tait")
 
 
 @njit(cache=True, error_model="numpy")
-def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_m, first_m,
-                    keep_mixed, mixed, mixed_first, rho_start):
+def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_m, owner_m,
+                    first_m, keep_mixed, mixed, mixed_first, rho_start):
     """Once per list build: split off the pairs of two fixed particles, whose distance
     never changes. Their density terms are summed here, with each local's own term,
     into ``rho_start`` (rho_start_i = m_i W(0) + sum_{j, i and j fixed} m_j W(r_ij)); the
     other pairs are copied, row by row, to ``nbr_m`` (row i's are
-    ``nbr_m[first_m[i]:first_m[i + 1]]``), the list the density pass of every step walks,
+    ``nbr_m[first_m[i]:first_m[i + 1]]``, with each pair's ``owner[j]`` in ``owner_m``:
+    read beside the list, it is no load that waits for ``j``), the list the density pass
+    of every step walks,
     and with ``keep_mixed`` those of a fixed and a mobile particle also to ``mixed`` (rows
     ``mixed_first``), the pairs the wall boundary condition sums over.
     A wall thus costs its density, forces and gradient sums only where fluid is near
@@ -118,6 +120,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_
                 rho_start[owner[j]] += mi * w
             else:
                 nbr_m[m] = j
+                owner_m[m] = owner[j]
                 m += 1
                 if keep_mixed and (wall or fixed[j] != 0):
                     mixed[mm] = j
@@ -128,8 +131,9 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_
         mixed_first[nlocal] = mm
 
 
-def sph_density(x, v, mass, nlocal, nbr, first, owner, h, wendland, rho_start, rho, near,
-                near_first, near_end, grad, lap, continuity, drho, bounds, blocks, rbuf, dbuf):
+def sph_density(x, v, mass, nlocal, nbr, nbr_owner, first, h, wendland, rho_start, rho, near,
+                near_owner, near_first, near_end, grad, lap, continuity, drho, bounds, blocks,
+                rbuf, dbuf):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
@@ -143,10 +147,11 @@ def sph_density(x, v, mass, nlocal, nbr, first, owner, h, wendland, rho_start, r
     With ``continuity`` it writes the rate of the continuity equation into ``drho``,
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
     As in every pair loop of the model, a pair's fields other than x are read, and its
-    share of the sums added, at ``owner[j]`` (``HaloPlan.owner``): a periodic image of
-    this rank's own particle is its particle but for the position, another rank's
-    particle its ghost row (``rho`` and ``drho`` hold ``len(rho)`` > every j rows; a
-    ghost row's partial sum is scratch, as the pair is held by both ranks).
+    share of the sums added, at ``owner[j]`` (``HaloPlan.owner``; ``nbr_owner`` beside
+    ``nbr``, and written with ``near`` to ``near_owner``): a periodic image of this
+    rank's own particle is its particle but for the position, another rank's particle
+    its ghost row (``rho`` and ``drho`` hold ``len(rho)`` > every j rows; a ghost row's
+    partial sum is scratch, as the pair is held by both ranks).
 
     The rows run in the chunks ``bounds`` (:mod:`dd_sph.kernels.chunks`), a thread each,
     with the buffers ``rbuf`` and ``dbuf`` (of ``rho`` and ``drho``) zeroed and summed in
@@ -163,8 +168,8 @@ def sph_density(x, v, mass, nlocal, nbr, first, owner, h, wendland, rho_start, r
     Each set of the switches ``wendland`` and ``continuity`` runs its own compiled loop
     (:func:`density_loop`)."""
     loop = density_loop(bool(wendland), bool(continuity))
-    loop(x, v, mass, nlocal, nbr, first, owner, h, rho_start, rho, near, near_first, near_end,
-         grad, lap, drho, bounds, blocks, rbuf, dbuf)
+    loop(x, v, mass, nlocal, nbr, nbr_owner, first, h, rho_start, rho, near, near_owner,
+         near_first, near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf)
 
 
 @functools.cache
@@ -173,8 +178,8 @@ def density_loop(wendland, continuity):
     constants of the closure (as :func:`forces_loop`)."""
 
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-    def loop(x, v, mass, nlocal, nbr, first, owner, h, rho_start, rho, near, near_first,
-             near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf):
+    def loop(x, v, mass, nlocal, nbr, nbr_owner, first, h, rho_start, rho, near, near_owner,
+             near_first, near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf):
         h2 = h * h
         c = density_norm(h, wendland)
         cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
@@ -197,7 +202,7 @@ def density_loop(wendland, continuity):
                 rate = 0.0
                 for k in range(first[i], first[i + 1]):
                     j = nbr[k]
-                    o = owner[j]
+                    o = nbr_owner[k]
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
@@ -224,6 +229,7 @@ def density_loop(wendland, continuity):
                         rate += mass[o] * cr
                         rates[o] += mi * cr
                     near[m] = j
+                    near_owner[m] = o
                     grad[m] = s
                     lap[m] = visc
                     m += kept
@@ -272,7 +278,7 @@ def sph_volumes(mass, rho, p, slip, n, vol, q, vvol):
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_correction_sums(x, vol, nlocal, owner, near, near_first, near_end, grad, A, bounds,
+def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, grad, A, bounds,
                         blocks, buf):
     """The matrices of the kernel gradient correction (Bonet & Lok 1999)
     A_i = sum_j V_j (x_j - x_i) (x) grad W_ij, V_j = m_j / rho_j, for every row of ``A``
@@ -294,7 +300,7 @@ def sph_correction_sums(x, vol, nlocal, owner, near, near_first, near_end, grad,
             a0 = a1 = a2 = a3 = a4 = a5 = 0.0
             for k in range(near_first[i], near_end[i]):
                 j = near[k]
-                o = owner[j]
+                o = near_owner[k]
                 d0 = xi - x[j, 0]
                 d1 = yi - x[j, 1]
                 d2 = zi - x[j, 2]
@@ -324,8 +330,8 @@ def sph_correction_sums(x, vol, nlocal, owner, near, near_first, near_end, grad,
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-def sph_density_gradient_sums(x, vol, rho, nlocal, owner, near, near_first, near_end, grad, G,
-                              bounds, blocks, buf):
+def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first, near_end, grad,
+                              G, bounds, blocks, buf):
     """G_i = sum_j V_j (rho_j - rho_i) grad W_ij for every row of ``G`` (j's at
     ``owner[j]``, as in :func:`sph_density`): with L_i, the renormalized density gradient of
     Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
@@ -342,7 +348,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, owner, near, near_first, near
             g0 = g1 = g2 = 0.0
             for k in range(near_first[i], near_end[i]):
                 j = near[k]
-                o = owner[j]
+                o = near_owner[k]
                 e = (ri - rho[o]) * grad[k]  # -(rho_j - rho_i) s
                 t0, t1, t2 = e * (xi - x[j, 0]), e * (yi - x[j, 1]), e * (zi - x[j, 2])
                 vj = vol[o]
@@ -397,7 +403,7 @@ def sph_correction_inverse(A, fixed, nlocal, L):
         L[i, 5] = c8 / det
 
 
-def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first,
+def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_owner, near_first,
                near_end, grad, lap, h, mu, morris, gravity, muller, alpha, c, correct, L, f,
                delta, grad_rho, ddelta, wall_velocities, bounds, blocks, fbuf, dbuf):
     """Pressure, viscosity and body forces F_i = m_i a_i on the first ``nlocal`` particles
@@ -435,7 +441,7 @@ def sph_forces(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near,
     """
     loop = forces_loop(bool(muller), bool(morris), alpha > 0.0, bool(correct), delta > 0.0,
                        bool(wall_velocities))
-    loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first, near_end,
+    loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_owner, near_first, near_end,
          grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho, ddelta, bounds, blocks, fbuf,
          dbuf)
 
@@ -449,7 +455,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
     pass against 10.9 ms."""
 
     @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
-    def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, owner, near, near_first,
+    def loop(x, v, vw, mass, rho, p, vol, q, vvol, fixed, nlocal, near, near_owner, near_first,
              near_end, grad, lap, h, mu, gravity, alpha, c, L, f, delta, grad_rho,
              ddelta, bounds, blocks, fbuf, dbuf):
         hs = 0.5 * h  # smoothing length: half the support
@@ -486,7 +492,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                 fz = 0.0
                 for k in range(near_first[i], near_end[i]):
                     j = near[k]
-                    o = owner[j]
+                    o = near_owner[k]
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
@@ -680,7 +686,7 @@ class SPH(Model):
     box_need = "an SPH job needs the tank's inner size"
     setup_bytes_per_particle = 370
     run_bytes_per_particle = 480  # (with the Adami walls' sums and the δ-SPH rows)
-    bytes_per_pair = 28  # (it keeps four more lists: about 1100 bytes at h = 2 dx)
+    bytes_per_pair = 36  # (it keeps six more lists: about 1500 bytes at h = 2 dx)
     wall_site_bytes = 64  # a site of the outer box while the walls are cut from it
 
     # ---------------------------------------------------------------- the job file
@@ -869,12 +875,14 @@ class SPH(Model):
         # (sph_fixed_pairs, at every build); this step's pairs within h and their kernel
         # factors (sph_density)
         self._nbr = np.empty(0, dtype=np.int32)
+        self._nbr_owner = np.empty(0, dtype=np.int32)  # owner[j] of each pair (HaloPlan.owner)
         self._first = np.empty(0, dtype=np.int64)
         self._mixed = np.empty(0, dtype=np.int32)  # the pairs of a wall and a fluid particle
         self._mixed_first = np.empty(0, dtype=np.int64)
         self._S = np.empty((0, SUMS))  # their sums per wall particle, ghosts included
         self._rho_start = np.empty(0)
         self._near = np.empty(0, dtype=np.int32)
+        self._near_owner = np.empty(0, dtype=np.int32)
         self._grad = np.empty(0)
         self._lap = np.empty(0)
         self._near_first = np.empty(0, dtype=np.int64)  # row i's: near_first[i]:near_end[i]
@@ -905,9 +913,11 @@ class SPH(Model):
         n, nt = p.n_local, p.n_total
         if len(self._nbr) < len(nbr):  # grown with the Verlet list's storage, never per step
             self._nbr = np.empty(len(nbr), dtype=nbr.dtype)
+            self._nbr_owner = np.empty(len(nbr), dtype=nbr.dtype)
             if self.adami:
                 self._mixed = np.empty(len(nbr), dtype=nbr.dtype)
             self._near = np.empty(len(nbr) + 1, dtype=nbr.dtype)
+            self._near_owner = np.empty(len(nbr) + 1, dtype=nbr.dtype)
             self._grad = np.empty(len(nbr) + 1)
             self._lap = np.empty(len(nbr) + 1)
         if len(self._first) < n + 1:
@@ -931,8 +941,8 @@ class SPH(Model):
         rho_start = self._rho_start[:nt]
         self._owner = owner = ghosts.owner
         sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, owner, self.h, self.wendland,
-                        self._nbr, self._first, self.adami, self._mixed, self._mixed_first,
-                        rho_start)
+                        self._nbr, self._nbr_owner, self._first, self.adami, self._mixed,
+                        self._mixed_first, rho_start)
         nchunks = numba.get_num_threads()
         bounds = row_chunks(self._first, n, nchunks)
         self._chunks = (bounds, touched_blocks(self._nbr, self._first, owner, bounds, nt))
@@ -954,14 +964,15 @@ class SPH(Model):
         ``owner[j]``; a pair with another rank's particle is held by both ranks. Returns
         this rank's largest |a| and |v| (mobile particles)."""
         n, nt, owner = p.n_local, p.n_total, self._owner
-        pairs = (owner, self._near, self._near_first, self._near_end, self._grad)
+        pairs = (self._near, self._near_owner, self._near_first, self._near_end, self._grad)
         lap, chunks, nchunks = self._lap, self._chunks, len(self._chunks[0]) - 1
         buffer = self.buffers.buffer
         # the density: summed, or with the continuity equation integrated (walls without
         # Adami's condition keep the summed one)
         rho_sum = self._rho_sum[:nt] if self.continuity else p.rho[:nt]
-        sph_density(p.x, p.v, p.mass, n, self._nbr, self._first, owner, self.h, self.wendland,
-                    self._rho_start, rho_sum, *pairs[1:4], self._grad, lap, self.continuity,
+        sph_density(p.x, p.v, p.mass, n, self._nbr, self._nbr_owner, self._first, self.h,
+                    self.wendland, self._rho_start, rho_sum, *pairs[:4], self._grad, lap,
+                    self.continuity,
                     p.drho[:nt], *chunks, buffer("rho", nchunks, rho_sum),
                     buffer("drho", nchunks, p.drho[:nt]))
         if self.continuity:
