@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from numba import njit, prange
 
-from dd_sph.kernels.chunks import BLOCK, add_chunks, chunk_target, row_chunks, touched_blocks
+from dd_sph.kernels.chunks import (BLOCK, add_chunks, chunk_target, row_chunks, touched_blocks,
+                                   written_rows)
 
 
 def chain_list(n, ghosts, reach, seed=3):
@@ -38,7 +39,7 @@ def test_touched_blocks_are_the_blocks_of_each_chunks_rows_and_their_pairs():
     # rows in order: each chunk flags a part of the rows only (what the flags save)
     assert (blocks.sum(axis=1) < 0.7 * blocks.shape[1]).all()
     one = touched_blocks(nbr, first, np.arange(n + ghosts), row_chunks(first, n, 1), n + ghosts)
-    assert one.shape == (1, blocks.shape[1]) and one.all()
+    assert np.array_equal(one[0], blocks.max(axis=0))  # one chunk: every row written
     # where the ghosts are periodic images of locals, a pair adds at the image's owner:
     # the blocks flagged are those of the owners' rows, and no ghost block
     owner = np.r_[np.arange(n), np.arange(ghosts) * 7 % n]
@@ -51,33 +52,43 @@ def test_touched_blocks_are_the_blocks_of_each_chunks_rows_and_their_pairs():
 
 
 @njit(parallel=True)
-def count_pairs(nbr, first, bounds, blocks, out, buf):
-    """out[i] = 1 + the pairs of row i (both rows of a pair), threaded as the SPH loops are."""
-    for i in prange(len(out)):
-        out[i, 0] = 1.0 if i < len(first) - 1 else 0.0
-        out[i, 1] = 0.0
+def count_pairs(nbr, first, owner, bounds, blocks, out, buf):
+    """out[i] = 1 + the pairs of row i (both rows of a pair, the second at ``owner[j]``),
+    threaded as the SPH loops are, with the start values in the written rows only."""
+    for b in prange(blocks.shape[1]):
+        lo, hi = written_rows(blocks, b, len(out))
+        for i in range(lo, hi):
+            out[i, 0] = 1.0 if i < len(first) - 1 else 0.0
+            out[i, 1] = 0.0
     for c in prange(len(bounds) - 1):
         t = chunk_target(buf, c, bounds, blocks)
         for i in range(bounds[c], bounds[c + 1]):
             for k in range(first[i], first[i + 1]):
                 t[i, 1] += 1.0
-                t[nbr[k], 1] += 1.0
+                t[owner[nbr[k]], 1] += 1.0
     add_chunks(buf, out, bounds, blocks)
 
 
+@pytest.mark.parametrize("images", [False, True])
 @pytest.mark.parametrize("chunks", [1, 2, 3, 5])
-def test_chunked_scatter_equals_a_serial_count_and_reads_no_unflagged_row(chunks):
+def test_chunked_scatter_equals_a_serial_count_and_reads_no_unflagged_row(chunks, images):
+    """With the ghosts their own owners, or periodic images of locals (the sums at their
+    owners): the count of a serial loop, and the rows of no chunk (the images') untouched."""
     n, ghosts = 1000, 400
     nbr, first = chain_list(n, ghosts, 30)
+    owner = np.r_[np.arange(n), np.arange(ghosts) * 7 % n if images else np.arange(n, n + ghosts)]
     bounds = row_chunks(first, n, chunks)
-    blocks = touched_blocks(nbr, first, np.arange(n + ghosts), bounds, n + ghosts)
-    out = np.empty((n + ghosts, 2))
+    blocks = touched_blocks(nbr, first, owner, bounds, n + ghosts)
+    out = np.full((n + ghosts, 2), np.nan)
     buf = np.full((chunks,) + out.shape, np.nan) if chunks > 1 else out.reshape((1,) + out.shape)
-    count_pairs(nbr, first, bounds, blocks, out, buf)
+    count_pairs(nbr, first, owner, bounds, blocks, out, buf)
     rows = np.repeat(np.arange(n), np.diff(first))
-    expect = np.bincount(np.r_[rows, nbr], minlength=n + ghosts)
-    assert np.array_equal(out[:, 1], expect)
-    assert np.array_equal(out[:, 0], (np.arange(n + ghosts) < n).astype(float))
+    expect = np.bincount(np.r_[rows, owner[nbr]], minlength=n + ghosts)
+    written = np.repeat(blocks.max(axis=0), BLOCK)[:n + ghosts] == 1
+    assert np.array_equal(out[written, 1], expect[written])
+    assert np.isnan(out[~written]).all() and (expect[~written] == 0).all()
+    assert (~written).any() == images
+    assert np.array_equal(out[written, 0], (np.arange(n + ghosts) < n)[written].astype(float))
     if chunks > 1:  # the rows no flag covers were never zeroed: their NaN went unread
         unflagged = np.repeat(blocks == 0, BLOCK, axis=1)[:, :n + ghosts]
         assert np.isnan(buf[:, :, 1][unflagged]).all() and unflagged.any()

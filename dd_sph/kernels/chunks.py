@@ -6,7 +6,7 @@ they reduce afterwards).
 
 A threaded pair loop over half-list rows reads::
 
-    initialise out (the start values of every row)
+    initialise out (the start values of the rows in written_rows)
     for c in prange(nchunks):
         target = chunk_target(buf, c, bounds, blocks)   # buf[0] is out itself for one chunk
         for i in rows bounds[c] .. bounds[c + 1]: add row i's and its pairs' terms to target
@@ -54,13 +54,12 @@ def touched_blocks(nbr, first, owner, bounds, nrows):
     BLOCK - 1`` of ``nrows``): one of its own rows or the rows its pairs add to,
     ``owner[j]`` (``HaloPlan.owner``: a periodic image's particle). A pair loop
     that visits a subset of the list's pairs (the pairs within the support) writes a
-    subset of these rows. For one chunk every block is flagged, and nothing reads them.
+    subset of these rows. The blocks no chunk flags (of periodic images alone) are the
+    rows no pass writes or reads (:func:`written_rows`).
     Serial: once per build, a pass over the list (0.3 ms for the dam break's 450 000
     pairs), where a threaded kernel costs a second more to compile and more to load."""
     nchunks = len(bounds) - 1
     nb = (nrows + BLOCK - 1) // BLOCK
-    if nchunks == 1:
-        return np.ones((1, nb), dtype=np.uint8)
     blocks = np.zeros((nchunks, nb), dtype=np.uint8)
     for c in range(nchunks):
         for i in range(bounds[c], bounds[c + 1]):
@@ -68,6 +67,18 @@ def touched_blocks(nbr, first, owner, bounds, nrows):
             for k in range(first[i], first[i + 1]):
                 blocks[c, owner[nbr[k]] // BLOCK] = 1
     return blocks
+
+
+@njit(inline="always")
+def written_rows(blocks, k, nrows):
+    """Rows ``lo, hi`` of block ``k`` (of ``nrows``) when a chunk writes there (``blocks``),
+    else the empty range ``0, 0``: a pass sets the start values of those rows only, the
+    others (periodic images, whose sums go to their owners) being neither written nor
+    read. A pass's first loop runs over the blocks, ``for k in prange(blocks.shape[1])``."""
+    for c in range(blocks.shape[0]):
+        if blocks[c, k]:
+            return k * BLOCK, min(k * BLOCK + BLOCK, nrows)
+    return 0, 0
 
 
 @njit(inline="always")

@@ -66,7 +66,7 @@ from ..errors import ConfigError, UserError
 from ..integrate import kinetic_energy
 from ..integrators import SymplecticEuler
 from ..io import readers
-from ..kernels.chunks import add_chunks, chunk_target, row_chunks, touched_blocks
+from ..kernels.chunks import add_chunks, chunk_target, row_chunks, touched_blocks, written_rows
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 from ..taylor_green import initial_field
 from ..threads import ChunkBuffers
@@ -185,10 +185,12 @@ def density_loop(wendland, continuity):
         cg = 210.0 / (math.pi * h ** 5) if wendland else 45.0 / (math.pi * h ** 6)
         inv_h = 1.0 / h
         nchunks = len(bounds) - 1
-        for i in prange(len(rho)):
-            rho[i] = rho_start[i] if i < nlocal else 0.0
-            if continuity:
-                drho[i] = 0.0
+        for b in prange(blocks.shape[1]):
+            lo, hi = written_rows(blocks, b, len(rho))
+            for i in range(lo, hi):
+                rho[i] = rho_start[i] if i < nlocal else 0.0
+                if continuity:
+                    drho[i] = 0.0
         for chunk in prange(nchunks):
             out = chunk_target(rbuf, chunk, bounds, blocks)
             # (unused without continuity)
@@ -289,9 +291,11 @@ def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, 
     within the support and their s, from :func:`sph_density`; the rows run in the chunks
     ``bounds`` with the buffers ``buf`` in the blocks ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
     nchunks = len(bounds) - 1
-    for i in prange(len(A)):
-        for m in range(6):
-            A[i, m] = 0.0
+    for b in prange(blocks.shape[1]):
+        lo, hi = written_rows(blocks, b, len(A))
+        for i in range(lo, hi):
+            for m in range(6):
+                A[i, m] = 0.0
     for chunk in prange(nchunks):
         out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
@@ -338,9 +342,11 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first,
     both rows of a pair get -(rho_j - rho_i) s d times the other's volume. The rows run
     in the chunks ``bounds`` with the buffers ``buf`` in the blocks ``blocks``."""
     nchunks = len(bounds) - 1
-    for i in prange(len(G)):
-        for m in range(3):
-            G[i, m] = 0.0
+    for b in prange(blocks.shape[1]):
+        lo, hi = written_rows(blocks, b, len(G))
+        for i in range(lo, hi):
+            for m in range(3):
+                G[i, m] = 0.0
     for chunk in prange(nchunks):
         out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
@@ -464,11 +470,13 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
         nchunks = len(bounds) - 1
         half = 0.5 if correct else 1.0  # the mean (L_i + L_j) / 2, halved once per pair
         dcoef = delta * hs * c
-        for i in prange(len(f)):
-            for d in range(3):
-                f[i, d] = mass[i] * gravity[d] if i < nlocal and not fixed[i] else 0.0
-            if diffusive:
-                ddelta[i] = 0.0
+        for b in prange(blocks.shape[1]):
+            lo, hi = written_rows(blocks, b, len(f))
+            for i in range(lo, hi):
+                for d in range(3):
+                    f[i, d] = mass[i] * gravity[d] if i < nlocal and not fixed[i] else 0.0
+                if diffusive:
+                    ddelta[i] = 0.0
         for chunk in prange(nchunks):
             out = chunk_target(fbuf, chunk, bounds, blocks)
             # (unused without diffusion)

@@ -23,7 +23,7 @@ another rank's particle by both ranks.
 import numpy as np
 from numba import njit, prange
 
-from ..kernels.chunks import add_chunks, chunk_target
+from ..kernels.chunks import add_chunks, chunk_target, written_rows
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
 
 SUMS = 8  # sum W, sum p W, sum rho W (x_w - x_f) (3), sum v W (3)
@@ -40,9 +40,11 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
     h2 = h * h
     c = density_norm(h, wendland)
     nchunks = len(bounds) - 1
-    for i in prange(len(S)):
-        for m in range(SUMS):
-            S[i, m] = 0.0
+    for b in prange(blocks.shape[1]):
+        lo, hi = written_rows(blocks, b, len(S))
+        for i in range(lo, hi):
+            for m in range(SUMS):
+                S[i, m] = 0.0
     for chunk in prange(nchunks):
         out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
