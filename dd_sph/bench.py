@@ -51,7 +51,8 @@ Anchors:
   the obstacle (dd_sph's count has the fluid and the walls).
 
 ``--only lj,sph`` runs the cases whose name (the table's case and PxT, as in ``lj in.lj
-32000 2x1``, or ``jit compile``) contains one of the comma-separated patterns. ``--save``
+32000 2x1``, or ``jit compile``) contains one of the comma-separated patterns at the start
+of a word (``sph dam break`` is not ``pysph dam break``). ``--save``
 also writes ``benchmarks/results/YYYY-MM-DD-<commit>.txt`` (the command line, then the
 table; the commit has a ``+`` when the tree has uncommitted changes) and ``.json``. Every
 run is its own process (``mpiexec`` for 2 ranks), so memory and threads are its own.
@@ -342,16 +343,21 @@ def cases(tiny, lmp, pysph, folder):
 
 
 def select(keys, only, hint=""):
-    """The keys that contain one of the comma-separated patterns ``only`` (all if None)."""
+    """The keys that contain one of the comma-separated patterns ``only`` at the start of
+    a word (all if None)."""
     if only is None:
         return list(keys)
     patterns = [p.strip() for p in only.split(",") if p.strip()]
-    unmatched = [p for p in patterns if not any(p in k for k in keys)] or (
+
+    def matches(p, k):
+        return k.startswith(p) or f" {p}" in k
+
+    unmatched = [p for p in patterns if not any(matches(p, k) for k in keys)] or (
         [] if patterns else [""])
     if unmatched:
         raise UserError(f"--only {only}: {', '.join(map(repr, unmatched))} matches no case{hint}; "
                         f"the cases are: {'; '.join(keys)}")
-    return [k for k in keys if any(p in k for p in patterns)]
+    return [k for k in keys if any(matches(p, k) for p in patterns)]
 
 
 # ---------------------------------------------------------------------------- measure
@@ -549,7 +555,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3,
                     help="runs of each case, alternated with its anchors (default 3)")
     ap.add_argument("--only", help="comma-separated patterns: run the cases whose name "
-                                   "(case and PxT, or 'jit compile') contains one")
+                                   "(case and PxT, or 'jit compile') contains one at the "
+                                   "start of a word")
     ap.add_argument("--json", default="bench.json", help="where to write the table as JSON")
     ap.add_argument("--save", action="store_true",
                     help="also write benchmarks/results/YYYY-MM-DD-<commit>.txt and .json")

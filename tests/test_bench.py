@@ -65,13 +65,16 @@ def test_bench_bad_options_stop_with_a_message(capsys, args, words):
         assert w in err, err
 
 
-def test_only_keeps_the_cases_that_contain_a_pattern():
+def test_only_keeps_the_cases_that_contain_a_pattern_at_a_word_start():
     keys = ["lj in.lj 2048 1x1", "lj in.lj check 2048 1x1", "sph dam break 2x1",
             "pysph dam break 1x2", "jit compile"]
     assert select(keys, None) == keys
     assert select(keys, "pysph") == ["pysph dam break 1x2"]
     assert select(keys, " lj in.lj 2048, jit") == ["lj in.lj 2048 1x1", "jit compile"]
-    assert select(keys, "sph") == ["sph dam break 2x1", "pysph dam break 1x2"]
+    assert select(keys, "sph") == ["sph dam break 2x1"]  # (not pysph)
+    assert select(keys, "dam break,check") == keys[1:4]
+    with pytest.raises(UserError, match="'ysph' matches no case"):
+        select(keys, "ysph")
     with pytest.raises(UserError, match="'granular' matches no case"):
         select(keys, "lj,granular")
 
