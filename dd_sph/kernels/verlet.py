@@ -6,7 +6,8 @@ local-ghost pair (the ghost's owner computes its own copy of the pair). With
 ``newton`` (LAMMPS' ``newton_pair on`` for the periodic images of the rank's own
 particles) a local-ghost pair is kept only in the row of the smaller key
 (``HaloPlan.newton_keys``): a pair with such an image once, and the law adds the
-image's share back to its particle (``HaloPlan.reverse``); a pair with another rank's
+image's share to its particle (``HaloPlan.reverse``, or at once at the image's owner
+row, ``HaloPlan.owner``); a pair with another rank's
 particle on both ranks, as without ``newton``. It stays valid while no particle has
 moved more than ``skin / 2`` since the build.
 
