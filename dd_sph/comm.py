@@ -502,17 +502,14 @@ class HaloPlan:
         largest int64 for a ghost that images another rank's particle (received, or
         copied from such a ghost). A pair of two ranks' particles is so held by both,
         each adding to its own row; a pair with a periodic image of this rank's own
-        particle once, and ``reverse`` adds the image's share to it. The pairs across
+        particle once, and ``reverse`` (or a ``by_owner`` law at :attr:`owner`) adds the
+        image's share to it. The ghosts of another rank's particles are the rows whose
+        owner is not a local (:attr:`owner`, made by :meth:`build`). The pairs across
         the cut faces are computed twice, but no sum travels back to another rank:
         three messages fewer a step for SPH (densities, correction sums, forces).
         Where no ghost images another rank's particle (one rank), the keys are the ids
         themselves: a view, read only, and no copy of n_total int64."""
-        remote = np.zeros(p.n_total, dtype=np.bool_)
-        for stage in self.stages:
-            if stage.src is not None:
-                remote[stage.start:stage.start + len(stage.src)] = remote[stage.src]
-            for s in stage.remote:
-                remote[s.start:s.start + s.count] = True
+        remote = self.owner[:p.n_total] >= p.n_local  # (a ghost received, or its image)
         if not remote.any():
             return p.id[:p.n_total]
         keys = p.id[:p.n_total].copy()
