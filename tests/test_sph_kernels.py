@@ -6,7 +6,8 @@ from dd_sph.kernels.smoothing import (poly6, spiky_gradient_factor, viscosity_la
                                       wendland_c2, wendland_gradient_factor)
 from dd_sph.kernels.chunks import row_chunks, touched_blocks
 from dd_sph.models.sph import (lattice_mass, sph_correction_inverse, sph_correction_sums,
-                               sph_density, sph_fixed_pairs, sph_forces, sph_volumes)
+                               sph_density, sph_fixed_pairs, sph_forces, sph_speeds,
+                               sph_volumes)
 from test_neighbour_lists import build
 
 NO_DELTA = (0.0, np.zeros((1, 3)), np.zeros(1), False)  # sph_forces' last arguments
@@ -241,6 +242,20 @@ def test_time_step_is_the_smallest_of_the_three_limits():
     assert time_step(h, c, mu, rho0, 50.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(min(cfl, visc, force))
     assert time_step(h, c, 5000.0, rho0, 0.0, 1.0, 0.25, 0.125, 0.25) == pytest.approx(0.125 * (h / 2) ** 2 * rho0 / 5000.0)
     assert time_step(h, c, 0.0, rho0, 1e6, 0.0, 0.25, 0.125, 0.25) == pytest.approx(0.25 * np.sqrt(h / 1e6))
+
+
+def test_speeds_are_the_largest_acceleration_and_speed_of_the_mobile_locals():
+    rng = np.random.default_rng(4)
+    f, v = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    mass, fixed = rng.uniform(0.5, 2.0, 50), rng.random(50) < 0.4
+    f[fixed], v[fixed] = 1e9, 1e9  # walls: never the limit
+    f[40:], v[40:] = 1e12, 1e12  # ghost rows: not counted
+    a, s = sph_speeds(f, v, mass, fixed, 40)
+    mobile = ~fixed[:40]
+    assert a == pytest.approx(np.max(np.linalg.norm(f[:40][mobile], axis=1) / mass[:40][mobile]),
+                            rel=1e-14)
+    assert s == pytest.approx(np.max(np.linalg.norm(v[:40][mobile], axis=1)), rel=1e-14)
+    assert sph_speeds(f, v, mass, np.ones(50, dtype=bool), 40) == (0.0, 0.0)
 
 
 def test_fixed_time_step_is_kept_and_adaptive_one_follows_the_flow():

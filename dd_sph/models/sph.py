@@ -566,16 +566,18 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
 
 @njit(cache=True, error_model="numpy")
 def sph_speeds(f, v, mass, fixed, nlocal):
-    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step)."""
-    amax = 0.0
-    vmax = 0.0
+    """The largest |a| = |F| / m and |v| of the mobile locals (for the time step): the
+    largest squares, then one root each (the root is monotonic, so the same numbers as
+    the largest roots), with the fixed rows' squares selected away rather than branched
+    over."""
+    a2max = 0.0
+    v2max = 0.0
     for i in range(nlocal):
-        if not fixed[i]:
-            a2 = (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2
-            v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
-            amax = max(amax, math.sqrt(a2))
-            vmax = max(vmax, math.sqrt(v2))
-    return amax, vmax
+        a2 = (f[i, 0] ** 2 + f[i, 1] ** 2 + f[i, 2] ** 2) / mass[i] ** 2
+        v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+        a2max = max(a2max, 0.0 if fixed[i] else a2)
+        v2max = max(v2max, 0.0 if fixed[i] else v2)
+    return math.sqrt(a2max), math.sqrt(v2max)
 
 
 def lattice_mass(rho0, dx, h, kernel="poly6_spiky"):
