@@ -135,6 +135,36 @@ def test_sorted_cells_is_a_stable_counting_sort():
     assert np.array_equal(np.diff(start), np.bincount(cell[400:], minlength=50))
 
 
+@pytest.mark.parametrize("id_offset, id_step", [(0, 1), (-50, 3), (-2 ** 61, 2 ** 51)])
+def test_locals_are_put_in_cell_then_id_order(id_offset, id_step):
+    # the last ids are far apart: a key cell * span + id would not fit 63 bits, and the
+    # ids are sorted first, then by cell
+    from dd_sph.comm import Comm
+    from dd_sph.config import NeighborConfig
+    from dd_sph.domain import Box
+    from dd_sph.neighbor import NeighborList
+    from dd_sph.particles import Particles
+    rng = np.random.default_rng(8)
+    n, lo, hi = 3000, np.zeros(3), np.full(3, 10.0)
+    p = Particles()
+    ids = id_offset + id_step * rng.permutation(n).astype(np.int64)
+    p.append_locals({"id": ids, "type": np.zeros(n, np.int32), "x": rng.uniform(0.0, 10.0, (n, 3)),
+                     "v": rng.normal(size=(n, 3)), "f": np.zeros((n, 3)), "mass": np.ones(n),
+                     "image": np.zeros((n, 3), np.int32)})
+    box = Box(lo, hi, (False, False, False))
+    nl = NeighborList(Comm(), NeighborConfig(), 1.2, 0.2, box, newton=False)
+    nc, width = nl.grid(lo, hi, n)
+    for _ in range(2):  # from a random order, then from the order of the last build
+        before = {k: dict(zip(p.id.tolist(), getattr(p, k)[:n].tolist())) for k in ("x", "v")}
+        nl.order_locals(p, lo, width, nc)
+        cell = np.empty(n, dtype=CELL_INT)
+        cell_index(p.x, n, lo, width, nc, cell)
+        assert np.array_equal(np.lexsort((p.id[:n], cell)), np.arange(n))
+        for k in ("x", "v"):  # the rows moved whole
+            assert all(getattr(p, k)[i].tolist() == before[k][p.id[i]] for i in range(n))
+        p.x[:n] += rng.normal(scale=0.3, size=(n, 3)).clip(-0.5, 0.5)
+
+
 def min_image_directed_pairs(x, ids, edges, rlist):
     d = x[:, None, :] - x[None, :, :]
     d -= np.round(d / edges) * edges
