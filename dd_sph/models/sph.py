@@ -56,7 +56,7 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, uint64
 
 from .. import setups, sizes
 from ..config import (FACES, ChannelConfig, DamBreakConfig, FluidConfig, SPHConfig, TankConfig,
@@ -302,7 +302,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, 
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             vi = vol[i]
             a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-            for k in range(near_first[i], near_end[i]):
+            for k in range(uint64(near_first[i]), uint64(near_end[i])):
                 j = near[k]
                 o = near_owner[k]
                 d0 = xi - x[j, 0]
@@ -352,7 +352,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first,
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
             g0 = g1 = g2 = 0.0
-            for k in range(near_first[i], near_end[i]):
+            for k in range(uint64(near_first[i]), uint64(near_end[i])):
                 j = near[k]
                 o = near_owner[k]
                 e = (ri - rho[o]) * grad[k]  # -(rho_j - rho_i) s
@@ -498,7 +498,7 @@ def forces_loop(muller, morris, viscous, correct, diffusive, wall_velocities):
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(near_first[i], near_end[i]):
+                for k in range(uint64(near_first[i]), uint64(near_end[i])):
                     j = near[k]
                     o = near_owner[k]
                     dx = xi - x[j, 0]

@@ -21,7 +21,7 @@ once, and its share is added at the image's owner row (``HaloPlan.owner``), a pa
 another rank's particle by both ranks.
 """
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, uint64
 
 from ..kernels.chunks import add_chunks, chunk_target, written_rows
 from ..kernels.smoothing import FUSED, density_norm, kernel_value
@@ -49,7 +49,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
         out = chunk_target(buf, chunk, bounds, blocks)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             wall_i = fixed[i] != 0
-            for k in range(mixed_first[i], mixed_first[i + 1]):
+            for k in range(uint64(mixed_first[i]), uint64(mixed_first[i + 1])):
                 j = mixed[k]
                 o = owner[j]
                 dx = x[i, 0] - x[j, 0]
