@@ -195,7 +195,7 @@ def density_loop(wendland, continuity):
             out = chunk_target(rbuf, chunk, bounds, blocks)
             # (unused without continuity)
             rates = chunk_target(dbuf, chunk, bounds if continuity else bounds[:2], blocks)
-            m = np.int64(first[bounds[chunk]])
+            m = uint64(first[bounds[chunk]])  # (unsigned: no negative-index test)
             for i in range(bounds[chunk], bounds[chunk + 1]):
                 near_first[i] = m
                 xi, yi, zi, mi = x[i, 0], x[i, 1], x[i, 2], mass[i]
@@ -234,7 +234,7 @@ def density_loop(wendland, continuity):
                     near_owner[m] = o
                     grad[m] = s
                     lap[m] = visc
-                    m += kept
+                    m += uint64(kept)
                 out[i] += acc
                 if continuity:
                     rates[i] += rate
