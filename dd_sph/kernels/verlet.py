@@ -147,12 +147,15 @@ def _is_identity(order):
 
 @njit(cache=True, error_model="numpy")
 def pack_rows(rows, counts, m, nbr, first, r0, at):
-    """Append ``m`` scratch rows to the flat list ``nbr`` from ``at``; sets ``first``."""
-    for r in range(m):
+    """Append ``m`` scratch rows to the flat list ``nbr`` from ``at``; sets ``first``
+    (unsigned indices: no negative-index test at the copies)."""
+    at = uint64(at)
+    for r in range(uint64(m)):
         first[r0 + r] = at
-        for k in range(counts[r]):
+        n = uint64(counts[r])
+        for k in range(n):
             nbr[at + k] = rows[r, k]
-        at += counts[r]
+        at += n
     return at
 
 

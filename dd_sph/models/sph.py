@@ -101,8 +101,8 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_
         rho_start[i] = mass[i] * kernel_value(0.0, h, c, wendland)
     for i in range(nlocal, len(rho_start)):
         rho_start[i] = 0.0
-    m = 0
-    mm = 0
+    m = uint64(0)  # (unsigned counts: no negative-index test at the stores)
+    mm = uint64(0)
     for i in range(nlocal):
         first_m[i] = m
         if keep_mixed:
@@ -121,10 +121,10 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_
             else:
                 nbr_m[m] = j
                 owner_m[m] = owner[j]
-                m += 1
+                m += uint64(1)
                 if keep_mixed and (wall or fixed[j] != 0):
                     mixed[mm] = j
-                    mm += 1
+                    mm += uint64(1)
         rho_start[i] += acc
     first_m[nlocal] = m
     if keep_mixed:
