@@ -92,3 +92,45 @@ def test_chunked_scatter_equals_a_serial_count_and_reads_no_unflagged_row(chunks
     if chunks > 1:  # the rows no flag covers were never zeroed: their NaN went unread
         unflagged = np.repeat(blocks == 0, BLOCK, axis=1)[:, :n + ghosts]
         assert np.isnan(buf[:, :, 1][unflagged]).all() and unflagged.any()
+
+
+@njit(parallel=True)
+def sum_terms(nbr, first, owner, w, bounds, blocks, out, buf, first_is_out):
+    """out[i] = sum of w over row i's pairs and half of w over the pairs that add at i as
+    their ``owner[j]``, threaded as the SPH sums whose start is zero are."""
+    for b in prange(blocks.shape[1]):
+        lo, hi = written_rows(blocks, b, len(out))
+        for i in range(lo, hi):
+            out[i, 0] = 0.0
+    for c in prange(len(bounds) - 1):
+        t = chunk_target(buf, c, bounds, blocks, first_is_out)
+        for i in range(bounds[c], bounds[c + 1]):
+            for k in range(first[i], first[i + 1]):
+                t[i, 0] += w[k]
+                t[owner[nbr[k]], 0] += 0.5 * w[k]
+    add_chunks(buf, out, bounds, blocks, first_is_out)
+
+
+@pytest.mark.parametrize("chunks", [1, 2, 3, 5])
+def test_an_output_that_is_its_first_chunk_gives_the_same_bits(chunks):
+    """``ChunkBuffers.outputs``: chunk 0 adds into the output itself (start zero), and the
+    sum is bit for bit that of a buffer of its own, with the images' rows untouched."""
+    from dd_sph.threads import ChunkBuffers
+    n, ghosts = 1000, 400
+    nbr, first = chain_list(n, ghosts, 30)
+    owner = np.r_[np.arange(n), np.arange(ghosts) * 7 % n]
+    w = np.random.default_rng(2).uniform(0.1, 1.0, len(nbr))  # sums that round
+    bounds = row_chunks(first, n, chunks)
+    blocks = touched_blocks(nbr, first, owner, bounds, n + ghosts)
+    out = np.full((n + ghosts, 1), np.nan)
+    buf = np.full((chunks,) + out.shape, np.nan) if chunks > 1 else out.reshape((1,) + out.shape)
+    sum_terms(nbr, first, owner, w, bounds, blocks, out, buf, False)
+    own = ChunkBuffers().outputs("S", chunks, out.shape)
+    own[:] = np.nan
+    sum_terms(nbr, first, owner, w, bounds, blocks, own[0], own, True)
+    assert np.array_equal(own[0], out, equal_nan=True)
+    written = np.repeat(blocks.max(axis=0), BLOCK)[:n + ghosts] == 1
+    assert np.isnan(own[0][~written]).all() and (~written).any()
+    rows = np.repeat(np.arange(n), np.diff(first))
+    expect = np.bincount(rows, w, n + ghosts) + np.bincount(owner[nbr], 0.5 * w, n + ghosts)
+    assert np.allclose(own[0][written, 0], expect[written], rtol=1e-12)

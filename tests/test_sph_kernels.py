@@ -88,6 +88,13 @@ def row_chunks_of(nbr, first, n, chunks):
     return bounds, touched_blocks(nbr, first, np.arange(n), bounds, n)
 
 
+def chunked_output(chunks, shape):
+    """The chunks' ``(bounds, blocks)`` and the buffers of a pass whose start values are
+    zero, the output being the first (``ChunkBuffers.outputs``): all NaN, so that a row
+    the pass reads or sums before it sets it shows in the result."""
+    return (*chunks, np.full((len(chunks[0]) - 1,) + tuple(shape), np.nan))
+
+
 def chunked(chunks, *outputs):
     """The chunks' ``(bounds, blocks)`` and the per-chunk buffers of each output of a
     threaded pair loop, each (chunks, *output.shape) (:mod:`dd_sph.kernels.chunks`; for one
@@ -144,8 +151,9 @@ def matrices(L):
 
 def correction(x, vol, fixed, pairs):
     """The gradient correction L of every particle (no ghosts), as the SPH stage makes it."""
-    A, L = np.empty((len(x), 6)), np.empty((len(x), 6))
-    sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunked(pairs.chunks, A))
+    *chunks, A_buf = chunked_output(pairs.chunks, (len(x), 6))
+    A, L = A_buf[0], np.empty((len(x), 6))
+    sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunks, A_buf)
     sph_correction_inverse(A, fixed, len(x), L)
     return L
 
@@ -378,11 +386,12 @@ def test_continuity_and_delta_sph_equal_a_brute_force_sum(wendland, chunks):
                 1000.0 + x @ np.array([3.0, -20.0, 7.0])):  # random, then linear
         p = 30.0 * (rho - 1000.0)
         vol, q, vvol = volumes(mass, rho, p)
-        A, L, G, gr = np.empty((len(x), 6)), np.empty((len(x), 6)), np.empty((len(x), 3)), np.empty((len(x), 3))
-        sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunked(pairs.chunks, A))
+        *chunks, A_buf = chunked_output(pairs.chunks, (len(x), 6))
+        *_, G_buf = chunked_output(pairs.chunks, (len(x), 3))
+        A, L, G, gr = A_buf[0], np.empty((len(x), 6)), G_buf[0], np.empty((len(x), 3))
+        sph_correction_sums(x, vol, len(x), *pairs[:5], A, *chunks, A_buf)
         sph_correction_inverse(A, fixed, len(x), L)
-        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:5], G,
-                                  *chunked(pairs.chunks, G))
+        sph_density_gradient_sums(x, vol, rho, len(x), *pairs[:5], G, *chunks, G_buf)
         sph_renormalized_gradient(L, G, len(x), gr)
         f, diffusion = np.empty_like(x), np.empty(len(x))
         sph_forces(x, v, v, mass, rho, p, vol, q, vvol, fixed, len(x), *pairs, h, 0.0, False,

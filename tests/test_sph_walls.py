@@ -13,7 +13,7 @@ from dd_sph.models.sph_walls import SUMS, sph_wall_state, sph_wall_sums
 from mpirun import run_python
 from test_neighbour_lists import build
 from test_sph import same_run_on_1_2_and_3_ranks
-from test_sph_kernels import chunked, density, row_chunks_of
+from test_sph_kernels import chunked_output, density, row_chunks_of
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 # the channel jobs at L / dx = 20 (5 x 20 x 5 fluid particles)
@@ -27,9 +27,11 @@ def wall_state(x, v, mass, fixed, rho, p, h, g, rho0=1000.0, k=400.0, tait=False
     ``chunks`` chunks."""
     nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.full(3, 2.0))
     *_, (mixed, mixed_first) = density(x, mass, nbr, nn, h, fixed, wendland, mixed=True)
-    S = np.empty((len(x), SUMS))
+    *bounds_blocks, S_buf = chunked_output(row_chunks_of(mixed, mixed_first, len(x), chunks),
+                                           (len(x), SUMS))
+    S = S_buf[0]
     sph_wall_sums(x, v, rho, p, fixed, len(x), np.arange(len(x)), mixed, mixed_first, h, wendland, S,
-                  *chunked(row_chunks_of(mixed, mixed_first, len(x), chunks), S))
+                  *bounds_blocks, S_buf)
     p, rho, vw = p.copy(), rho.copy(), np.empty_like(v)
     sph_wall_state(S, fixed, v, len(x), np.asarray(g, float), rho0, k, tait, False, 0.0, p, rho, vw)
     return p, rho, vw, S

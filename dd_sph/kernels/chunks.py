@@ -12,7 +12,10 @@ A threaded pair loop over half-list rows reads::
         for i in rows bounds[c] .. bounds[c + 1]: add row i's and its pairs' terms to target
     add_chunks(buf, out, bounds, blocks)                # nothing for one chunk
 
-so that one chunk gives the bits of the serial loop. ``blocks`` (:func:`touched_blocks`,
+so that one chunk gives the bits of the serial loop. A pass whose start values are zero
+(the SPH correction, density-gradient and wall sums) keeps its output as ``buf[0]``
+(``ChunkBuffers.outputs``, ``first_is_out``): chunk 0 adds there, and its buffer is
+neither zeroed nor summed. ``blocks`` (:func:`touched_blocks`,
 made with the list at each build) flags the blocks of ``BLOCK`` rows that a chunk writes:
 only those of its buffer are zeroed and summed. With rows sorted by cell a chunk writes
 its own rows, the first rows of the next chunk and the rows its pairs add to near its
@@ -82,16 +85,19 @@ def written_rows(blocks, k, nrows):
 
 
 @njit(inline="always")
-def chunk_target(buf, c, bounds, blocks):
+def chunk_target(buf, c, bounds, blocks, first_is_out=False):
     """Where chunk ``c`` of the chunks ``bounds`` adds its terms: ``buf[c]`` (``buf``: one
     C-contiguous array per chunk, each shaped as the output; for one chunk the output
     itself, as ``out.reshape((1,) + out.shape)``), zeroed in the blocks of rows
     ``blocks[c]`` flags (:func:`touched_blocks`) when there are several chunks. Always the
     one array ``buf[c]``: a loop that takes either the output or a buffer
     (``out if nchunks == 1 else buf[c]``) ran 35 % slower in the SPH density pass
-    (parallel=True)."""
+    (parallel=True). ``first_is_out``: ``buf[0]`` is the output itself, whose start
+    values are zero and already set (``ChunkBuffers.outputs``), so chunk 0 adds there
+    and its rows are not zeroed again; :func:`add_chunks` then sums the chunks from 1 on,
+    with the same bits, as 0 + b_0 = b_0."""
     b = buf[c]
-    if len(bounds) > 2:
+    if len(bounds) > 2 and not (first_is_out and c == 0):
         rows = b.shape[0]
         for k in range(blocks.shape[1]):
             if blocks[c, k]:
@@ -100,11 +106,12 @@ def chunk_target(buf, c, bounds, blocks):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def add_chunks(buf, out, bounds, blocks):
+def add_chunks(buf, out, bounds, blocks, first_is_out=False):
     """out += buf[0] + buf[1] + ... in chunk order, element by element (blocks of rows in
     parallel), each buffer in the blocks ``blocks`` flags for its chunk
     (:func:`chunk_target`); nothing for one chunk (whose buffer is ``out``). ``out`` and
-    each ``buf[c]`` are C-contiguous and alike."""
+    each ``buf[c]`` are C-contiguous and alike. ``first_is_out``: ``buf[0]`` is ``out``,
+    and the sum starts at ``buf[1]``."""
     nchunks = len(bounds) - 1
     rows = out.shape[0]
     if nchunks == 1 or rows == 0:
@@ -114,7 +121,7 @@ def add_chunks(buf, out, bounds, blocks):
     parts = buf.reshape((nchunks, out.size))
     for k in prange(blocks.shape[1]):
         lo, hi = k * BLOCK * width, min(k * BLOCK + BLOCK, rows) * width
-        for c in range(nchunks):
+        for c in range(1 if first_is_out else 0, nchunks):
             if blocks[c, k]:
                 for e in range(lo, hi):
                     flat[e] += parts[c, e]

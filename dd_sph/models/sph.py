@@ -289,7 +289,8 @@ def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, 
     components (xx, xy, xz, yy, yz, zz) of s d (x) d are formed once per pair and added
     to row i (in registers) with V_j and to row j with V_i. ``near``, ``grad``: the pairs
     within the support and their s, from :func:`sph_density`; the rows run in the chunks
-    ``bounds`` with the buffers ``buf`` in the blocks ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
+    ``bounds`` with the buffers ``buf`` in the blocks ``blocks`` (:mod:`dd_sph.kernels.chunks`),
+    ``buf[0]`` being ``A`` itself (``ChunkBuffers.outputs``)."""
     nchunks = len(bounds) - 1
     for b in prange(blocks.shape[1]):
         lo, hi = written_rows(blocks, b, len(A))
@@ -297,7 +298,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, 
             for m in range(6):
                 A[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds, blocks)
+        out = chunk_target(buf, chunk, bounds, blocks, True)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             vi = vol[i]
@@ -330,7 +331,7 @@ def sph_correction_sums(x, vol, nlocal, near, near_owner, near_first, near_end, 
             out[i, 3] += a3
             out[i, 4] += a4
             out[i, 5] += a5
-    add_chunks(buf, A, bounds, blocks)
+    add_chunks(buf, A, bounds, blocks, True)
 
 
 @njit(parallel=True, cache=True, error_model="numpy", fastmath=FUSED)
@@ -340,7 +341,8 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first,
     ``owner[j]``, as in :func:`sph_density`): with L_i, the renormalized density gradient of
     Antuono et al. (2010), <grad rho>_i = L_i G_i. With grad W_ij = -s d, d = x_i - x_j,
     both rows of a pair get -(rho_j - rho_i) s d times the other's volume. The rows run
-    in the chunks ``bounds`` with the buffers ``buf`` in the blocks ``blocks``."""
+    in the chunks ``bounds`` with the buffers ``buf`` in the blocks ``blocks``, ``buf[0]``
+    being ``G`` itself (``ChunkBuffers.outputs``)."""
     nchunks = len(bounds) - 1
     for b in prange(blocks.shape[1]):
         lo, hi = written_rows(blocks, b, len(G))
@@ -348,7 +350,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first,
             for m in range(3):
                 G[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds, blocks)
+        out = chunk_target(buf, chunk, bounds, blocks, True)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             xi, yi, zi, ri, vi = x[i, 0], x[i, 1], x[i, 2], rho[i], vol[i]
             g0 = g1 = g2 = 0.0
@@ -367,7 +369,7 @@ def sph_density_gradient_sums(x, vol, rho, nlocal, near, near_owner, near_first,
             out[i, 0] += g0
             out[i, 1] += g1
             out[i, 2] += g2
-    add_chunks(buf, G, bounds, blocks)
+    add_chunks(buf, G, bounds, blocks, True)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -889,7 +891,6 @@ class SPH(Model):
         self._first = np.empty(0, dtype=np.int64)
         self._mixed = np.empty(0, dtype=np.int32)  # the pairs of a wall and a fluid particle
         self._mixed_first = np.empty(0, dtype=np.int64)
-        self._S = np.empty((0, SUMS))  # their sums per wall particle, ghosts included
         self._rho_start = np.empty(0)
         self._near = np.empty(0, dtype=np.int32)
         self._near_owner = np.empty(0, dtype=np.int32)
@@ -897,15 +898,16 @@ class SPH(Model):
         self._lap = np.empty(0)
         self._near_first = np.empty(0, dtype=np.int64)  # row i's: near_first[i]:near_end[i]
         self._near_end = np.empty(0, dtype=np.int64)
-        self.buffers = ChunkBuffers()  # the threaded pair loops' per-chunk buffers
+        # the threaded pair loops' per-chunk buffers, and the sums whose start is zero as
+        # their chunk 0 (ChunkBuffers.outputs): the walls' S, the correction's matrices A
+        # and the δ-SPH density gradient's G, ghosts' rows included
+        self.buffers = ChunkBuffers()
         # their row chunks and the blocks of rows each writes (kernels/chunks.py)
         self._chunks = self._wall_chunks = (np.zeros(2, dtype=np.int64),
                                             np.ones((1, 0), dtype=np.uint8))
         self._vol = np.empty(0)  # V = m / rho and p / rho^2 per particle, ghosts included
         self._q = np.empty(0)
         self._vvol = np.empty(0)  # the viscous term's volumes: 0 for free-slip walls
-        self._A = np.empty((0, 6))  # the gradient correction's matrices, ghosts included
-        self._G = np.empty((0, 3))  # the density gradient's sums (δ-SPH), ghosts included
         self._rho_sum = np.empty(0)  # the summed density, with the continuity equation
 
     def gravity_at(self, t):
@@ -941,13 +943,8 @@ class SPH(Model):
             self._vol = np.empty(len(p.x))
             self._q = np.empty(len(p.x))
             self._vvol = np.empty(len(p.x))
-            self._A = np.empty((len(p.x), 6))
             if self.continuity:
                 self._rho_sum = np.empty(len(p.x))
-            if self.delta > 0.0:
-                self._G = np.empty((len(p.x), 3))
-            if self.adami:
-                self._S = np.empty((len(p.x), SUMS))
         rho_start = self._rho_start[:nt]
         self._owner = owner = ghosts.owner
         sph_fixed_pairs(p.x, p.mass, p.fixed, n, nbr, first, owner, self.h, self.wendland,
@@ -991,21 +988,23 @@ class SPH(Model):
         ghosts.forward(("rho", "p"))
         gravity = self.gravity_at(t)
         if self.adami:  # the walls' pressure, density and velocity from the fluid near them
-            S = self._S[:nt]
+            S_buf = self.buffers.outputs("S", nchunks, (nt, SUMS))
+            S = S_buf[0]
             sph_wall_sums(p.x, p.v, p.rho, p.p, p.fixed, n, owner, self._mixed,
                           self._mixed_first, self.h, self.wendland, S, *self._wall_chunks,
-                          buffer("S", nchunks, S))
+                          S_buf)
             sph_wall_state(S, p.fixed, p.v, n, gravity, self.rho0, self.k, self.tait,
                            self.clamp, self.pb, p.p, p.rho, p.vw)
             ghosts.forward(("rho", "p", "vw"))
         sph_volumes(p.mass, p.rho, p.p, p.slip, nt, self._vol, self._q, self._vvol)
         if self.correct or self.delta > 0.0:
-            A = self._A[:nt]
-            sph_correction_sums(p.x, self._vol, n, *pairs, A, *chunks, buffer("A", nchunks, A))
+            A_buf = self.buffers.outputs("A", nchunks, (nt, 6))
+            A = A_buf[0]
+            sph_correction_sums(p.x, self._vol, n, *pairs, A, *chunks, A_buf)
             if self.delta > 0.0:
-                G = self._G[:nt]
-                sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, *chunks,
-                                          buffer("G", nchunks, G))
+                G_buf = self.buffers.outputs("G", nchunks, (nt, 3))
+                G = G_buf[0]
+                sph_density_gradient_sums(p.x, self._vol, p.rho, n, *pairs, G, *chunks, G_buf)
             sph_correction_inverse(A, p.fixed, n, p.L)
             if self.delta > 0.0:
                 sph_renormalized_gradient(p.L, G, n, p.grad_rho)

@@ -36,7 +36,8 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
     the pairs of a wall and a fluid particle (``mixed``, rows ``mixed_first``, from
     :func:`dd_sph.models.sph.sph_fixed_pairs`), for every row of ``S`` (j's fields at
     ``owner[j]``, and its share added there). The rows run in the chunks ``bounds`` (of this list) with the
-    buffers ``buf`` and the flags ``blocks`` (:mod:`dd_sph.kernels.chunks`)."""
+    buffers ``buf`` and the flags ``blocks`` (:mod:`dd_sph.kernels.chunks`), ``buf[0]``
+    being ``S`` itself (``ChunkBuffers.outputs``)."""
     h2 = h * h
     c = density_norm(h, wendland)
     nchunks = len(bounds) - 1
@@ -46,7 +47,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
             for m in range(SUMS):
                 S[i, m] = 0.0
     for chunk in prange(nchunks):
-        out = chunk_target(buf, chunk, bounds, blocks)
+        out = chunk_target(buf, chunk, bounds, blocks, True)
         for i in range(bounds[chunk], bounds[chunk + 1]):
             wall_i = fixed[i] != 0
             for k in range(uint64(mixed_first[i]), uint64(mixed_first[i + 1])):
@@ -72,7 +73,7 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
                 out[wall, 5] += v[fl, 0] * w
                 out[wall, 6] += v[fl, 1] * w
                 out[wall, 7] += v[fl, 2] * w
-    add_chunks(buf, S, bounds, blocks)
+    add_chunks(buf, S, bounds, blocks, True)
 
 
 @njit(cache=True, error_model="numpy")
