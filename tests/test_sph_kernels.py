@@ -105,14 +105,16 @@ def chunked(chunks, *outputs):
                        for a in outputs))
 
 
-def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None, chunks=1):
+def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None, chunks=1,
+            laplacian=True):
     """The density, and the pairs within h with their kernel factors, as the SPH stage
     makes them, its pair loops in ``chunks`` chunks (``mixed``: also the pairs of a fixed
-    and a mobile particle; ``v``: also the continuity equation's rate, returned last)."""
+    and a mobile particle; ``v``: also the continuity equation's rate, returned last;
+    without ``laplacian`` the Laplacians are left NaN, as Morris' viscosity reads none)."""
     n, m = len(x), int(nn[len(x)]) - int(nn[0]) + 1
     rho, near, near_first = np.empty(n), np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
     near_end = np.empty(n + 1, np.int64)
-    grad, lap = np.empty(m), np.empty(m)
+    grad, lap = np.empty(m), np.full(m, np.nan)
     fixed = np.zeros(n, np.int8) if fixed is None else fixed
     nbr_m, first_m, rho_start = np.empty(m, nbr.dtype), np.empty(n + 1, nn.dtype), np.empty(n)
     wf, wf_first = np.empty(m, nbr.dtype), np.empty(n + 1, np.int64)
@@ -125,7 +127,7 @@ def density(x, mass, nbr, nn, h, fixed=None, wendland=False, mixed=False, v=None
     sph_density(x, np.zeros_like(x) if v is None else v, mass, n, nbr_m, owner_m, first_m, h,
                 wendland, rho_start, rho, near, near_owner, near_first, near_end, grad, lap,
                 v is not None, drho,
-                *chunked(chunks, rho, drho))
+                *chunked(chunks, rho, drho), laplacian=laplacian)
     pairs = Pairs((near, near_owner, near_first, near_end, grad, lap))
     pairs.chunks = chunks
     if v is not None:
@@ -193,6 +195,24 @@ def test_density_equals_brute_force_sum(chunks):
     both = fixed[a].astype(bool) & fixed[b].astype(bool)
     assert 0 < both.sum() < len(a)
     assert {(min(p, q), max(p, q)) for p, q in zip(i, j)} == set(zip(a[~both], b[~both]))
+
+
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_a_density_pass_without_laplacians_keeps_the_same_pairs_and_density(chunks):
+    x = np.random.default_rng(6).uniform(0.0, 1.0, (600, 3))
+    h = 0.12
+    nbr, nn, *_ = build(x, len(x), h, "sorted", np.zeros(3), np.ones(3))
+    mass = np.full(len(x), 1e-3)
+    rho, pairs = density(x, mass, nbr, nn, h, chunks=chunks)
+    rho_m, pairs_m = density(x, mass, nbr, nn, h, chunks=chunks, laplacian=False)
+    assert np.array_equal(rho, rho_m)
+    n = len(x)
+    assert np.array_equal(pairs[2][:n], pairs_m[2][:n]) and np.array_equal(pairs[3][:n], pairs_m[3][:n])
+    kept = np.concatenate([np.arange(pairs[2][i], pairs[3][i]) for i in range(n)])
+    assert len(kept) > n
+    for k in (0, 1, 4):  # the pairs, their owners and the gradient factors
+        assert np.array_equal(pairs[k][kept], pairs_m[k][kept])
+    assert np.isfinite(pairs[5][kept]).all() and np.isnan(pairs_m[5]).all()
 
 
 def test_pair_forces_are_antisymmetric_momentum_conserved():

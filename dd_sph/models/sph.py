@@ -133,7 +133,7 @@ def sph_fixed_pairs(x, mass, fixed, nlocal, nbr, first, owner, h, wendland, nbr_
 
 def sph_density(x, v, mass, nlocal, nbr, nbr_owner, first, h, wendland, rho_start, rho, near,
                 near_owner, near_first, near_end, grad, lap, continuity, drho, bounds, blocks,
-                rbuf, dbuf):
+                rbuf, dbuf, laplacian=True):
     """rho_i = rho_start_i + sum_j m_j W(r_ij) for the first ``nlocal`` particles (half
     list; from :func:`sph_fixed_pairs`: the list without the pairs of two fixed particles,
     and the start values that hold those and the particle's own term).
@@ -141,9 +141,10 @@ def sph_density(x, v, mass, nlocal, nbr, nbr_owner, first, h, wendland, rho_star
     It also writes the pairs with 0 < r_ij < h, row by row, to ``near`` (row i's are
     ``near[near_first[i]:near_end[i]]``), with their gradient factor ``grad``
     (-grad W = grad * (x_i - x_j): spiky, or Wendland C2 with ``wendland``) and Müller's
-    viscosity Laplacian ``lap`` (0 for Wendland C2, which has none), so that the later
-    pair loops of the step visit only those (the Verlet list also holds the skin's pairs,
-    half of it) and take no square root.
+    viscosity Laplacian ``lap`` (0 for Wendland C2, which has none; written only with
+    ``laplacian``, which Morris' viscosity, formed from ``grad``, does not read: 8 bytes
+    a pair less to store), so that the later pair loops of the step visit only those (the
+    Verlet list also holds the skin's pairs, half of it) and take no square root.
     With ``continuity`` it writes the rate of the continuity equation into ``drho``,
     d rho_i / dt = sum_j m_j (v_i - v_j) . grad W_ij.
     As in every pair loop of the model, a pair's fields other than x are read, and its
@@ -165,15 +166,15 @@ def sph_density(x, v, mass, nlocal, nbr, nbr_owner, first, h, wendland, rho_star
     As in every pair loop here, row i's values are read into locals once: the stores
     to row j could alias them, so the compiler would otherwise reload them per pair.
 
-    Each set of the switches ``wendland`` and ``continuity`` runs its own compiled loop
-    (:func:`density_loop`)."""
-    loop = density_loop(bool(wendland), bool(continuity))
+    Each set of the switches ``wendland``, ``continuity`` and ``laplacian`` runs its own
+    compiled loop (:func:`density_loop`)."""
+    loop = density_loop(bool(wendland), bool(continuity), bool(laplacian))
     loop(x, v, mass, nlocal, nbr, nbr_owner, first, h, rho_start, rho, near, near_owner,
          near_first, near_end, grad, lap, drho, bounds, blocks, rbuf, dbuf)
 
 
 @functools.cache
-def density_loop(wendland, continuity):
+def density_loop(wendland, continuity, laplacian):
     """The pair loop of :func:`sph_density` compiled for one set of its switches, held as
     constants of the closure (as :func:`forces_loop`)."""
 
@@ -233,7 +234,8 @@ def density_loop(wendland, continuity):
                     near[m] = j
                     near_owner[m] = o
                     grad[m] = s
-                    lap[m] = visc
+                    if laplacian:
+                        lap[m] = visc
                     m += uint64(kept)
                 out[i] += acc
                 if continuity:
@@ -931,7 +933,8 @@ class SPH(Model):
             self._near = np.empty(len(nbr) + 1, dtype=nbr.dtype)
             self._near_owner = np.empty(len(nbr) + 1, dtype=nbr.dtype)
             self._grad = np.empty(len(nbr) + 1)
-            self._lap = np.empty(len(nbr) + 1)
+            if not self.morris:  # (Morris' viscosity reads no Laplacian)
+                self._lap = np.empty(len(nbr) + 1)
         if len(self._first) < n + 1:
             self._first = np.empty(n + 1, dtype=first.dtype)
             if self.adami:
@@ -981,7 +984,7 @@ class SPH(Model):
                     self.wendland, self._rho_start, rho_sum, *pairs[:4], self._grad, lap,
                     self.continuity,
                     p.drho[:nt], *chunks, buffer("rho", nchunks, rho_sum),
-                    buffer("drho", nchunks, p.drho[:nt]))
+                    buffer("drho", nchunks, p.drho[:nt]), laplacian=not self.morris)
         if self.continuity:
             self._advance_density(p, rho_sum, t, dt)
         sph_pressure(p.rho, n, self.rho0, self.k, self.tait, self.clamp, self.pb, p.p)
