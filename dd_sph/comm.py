@@ -362,7 +362,9 @@ class HaloPlan:
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
         self._copies = {}  # fields -> the plan's own copies laid end to end (own_copies)
-        self.owner = np.zeros(0, dtype=np.int64)  # per row (build): see the class
+        # per row (build): see the class; a simulation whose model does not read by owner
+        # drops it once the newton keys are made
+        self.owner = np.zeros(0, dtype=np.int64)
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
