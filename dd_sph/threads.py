@@ -44,19 +44,20 @@ class ChunkBuffers:
         holds the largest); for one chunk, ``out`` itself as ``(1, *out.shape)``."""
         if nchunks == 1:
             return out.reshape((1,) + out.shape)
-        size = nchunks * out.size
-        store = self._stores.get(key)
-        if store is None or len(store) < size:
-            store = self._stores[key] = np.empty(int(size * 1.25) + 1)
-        return store[:size].reshape((nchunks,) + out.shape)
+        return self._view(key, (nchunks,) + out.shape)
 
     def outputs(self, key, nchunks, shape):
         """The output of the pair loop ``key`` whose start values are zero, shaped
         ``shape``, and its chunks' buffers: a C-contiguous ``(nchunks, *shape)`` view of a
         store that only grows, whose ``[0]`` is the output itself (chunk 0 adds there:
         ``chunk_target`` and ``add_chunks`` with ``first_is_out``)."""
-        size = nchunks * int(np.prod(shape))
+        return self._view(key, (nchunks,) + tuple(shape))
+
+    def _view(self, key, shape):
+        """A C-contiguous ``shape`` view of the store ``key``, grown (by a quarter more)
+        when it holds less."""
+        size = int(np.prod(shape))
         store = self._stores.get(key)
         if store is None or len(store) < size:
             store = self._stores[key] = np.empty(int(size * 1.25) + 1)
-        return store[:size].reshape((nchunks,) + tuple(shape))
+        return store[:size].reshape(shape)
