@@ -13,7 +13,12 @@ gathered to it (``reverse_comm`` without messages): a pair with another rank's p
 is held by both ranks (``newton_keys``), each adding to its own row.
 ``Migration`` hands particles that left the rank's region to the rank that owns them.
 On one rank every swap is with itself and a send is a copy.
+
+Compiled code that runs many steps in one call (``Model.fused_steps``) replays the halo
+and reduces over ranks itself (:func:`replay_plan`, :func:`any_rank`): it calls the MPI
+library's C functions, which :meth:`Comm.compiled` hands it as first-class functions.
 """
+import ctypes
 import math
 import os
 import sys
@@ -21,10 +26,12 @@ import time
 import traceback
 
 import numpy as np
+from numba import njit, types
+from numba.experimental.function_type import typeof_function_type
 
 from .errors import UserError
 from .kernels.loops import pick
-from .kernels.rows import ADD_OWN_ROWS, COPY_ROWS, gather_rows, scatter_rows
+from .kernels.rows import ADD_OWN_ROWS, COPY_ROWS, copy_rows, gather_rows, scatter_rows
 from .kernels.verlet import first_moved_beyond
 from .particles import NOT_GHOSTED
 
@@ -128,6 +135,35 @@ class Comm:
                            for d in range(3)]
             _CARTESIAN[key] = (self.mpi, cart)  # (the parent kept: its id stays its own)
         return _CARTESIAN[key][1]
+
+    def compiled(self):
+        """This communicator as compiled code calls it (:func:`replay_plan`,
+        :func:`any_rank`): ``(size, MPI_Sendrecv, MPI_Isend, MPI_Irecv, MPI_Waitall,
+        MPI_Allreduce, the communicator's, MPI_DOUBLE's and MPI_MAX's handles,
+        MPI_PROC_NULL, requests, statuses, a reduction's two doubles)``; made once. None
+        where the MPI library's functions cannot be found (the steps then go one by one)."""
+        kept = getattr(self, "_compiled", None)
+        if kept is None:
+            try:  # (the symbols of mpi4py's module and of the MPI library it links)
+                lib = ctypes.CDLL(MPI.__file__)
+                lib.MPI_Sendrecv
+            except (OSError, AttributeError):
+                return None
+            comm, dtype, op = (_handle_type(k) for k in (MPI.Comm, MPI.Datatype, MPI.Op))
+            ptr, i32 = types.uintp, types.int32
+            fn = (_MPIFunction(lib, "MPI_Sendrecv", i32(ptr, i32, dtype, i32, i32, ptr, i32,
+                                                         dtype, i32, i32, comm, ptr)),
+                  _MPIFunction(lib, "MPI_Isend", i32(ptr, i32, dtype, i32, i32, comm, ptr)),
+                  _MPIFunction(lib, "MPI_Irecv", i32(ptr, i32, dtype, i32, i32, comm, ptr)),
+                  _MPIFunction(lib, "MPI_Waitall", i32(i32, ptr, ptr)),
+                  _MPIFunction(lib, "MPI_Allreduce", i32(ptr, ptr, i32, dtype, op, comm)))
+            request = np.int32 if MPI._sizeof(MPI.Request) == 4 else np.intp
+            kept = self._compiled = (self.size, *fn, _handle(self.mpi), _handle(MPI.DOUBLE),
+                                     _handle(MPI.MAX), np.int32(MPI.PROC_NULL),
+                                     np.zeros(MAX_REQUESTS, dtype=request),
+                                     np.zeros(MAX_REQUESTS * MPI._sizeof(MPI.Status),
+                                              dtype=np.uint8), np.zeros(2))
+        return kept
 
     def neighbours(self, d):
         """``(lower, upper)`` ranks along dimension ``d`` of a :meth:`cartesian`
@@ -303,6 +339,111 @@ def install_abort_hook():
     sys.excepthook = hook
 
 
+# ------------------------------------------------------------------ compiled calls
+MAX_REQUESTS = 8  # the most messages of one stage a compiled replay waits for (4 swaps)
+
+
+class _MPIFunction(types.WrapperAddressProtocol):
+    """The C function ``name`` of the MPI library, as a first-class function that compiled
+    code takes as an argument (Numba's wrapper address protocol, which
+    ``typeof_function_type`` types): its address is an argument and not a constant of
+    the machine code, which so stays in Numba's cache."""
+
+    typed_by = typeof_function_type
+
+    def __init__(self, lib, name, signature):
+        self._address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+        self._signature = signature
+
+    def __wrapper_address__(self):
+        return self._address
+
+    def signature(self):
+        return self._signature
+
+
+def _handle_type(kind):
+    """The C type of an MPI handle: an int (MPICH) or a pointer (Open MPI)."""
+    return types.int32 if MPI._sizeof(kind) == 4 else types.intp
+
+
+def _handle(obj):
+    return (np.int32 if MPI._sizeof(type(obj)) == 4 else np.intp)(MPI._handleof(obj))
+
+
+@njit(inline="always")
+def _ok(err):
+    if err != 0:
+        raise RuntimeError("an MPI call of a compiled step failed")
+
+
+@njit(cache=True)
+def any_rank(flag, mpi):
+    """Whether ``flag`` is true on any rank (``MPI_Allreduce`` MAX; ``mpi``:
+    :meth:`Comm.compiled`); ``flag`` itself on one rank."""
+    if mpi[0] == 1:
+        return flag
+    red = mpi[12]
+    red[0] = 1.0 if flag else 0.0
+    _ok(mpi[5](red[0:].ctypes.data, red[1:].ctypes.data, np.int32(1), mpi[7], mpi[8], mpi[6]))
+    return red[1] > 0.0
+
+
+@njit(cache=True)
+def replay_plan(arrays, xslot, plan, mpi):
+    """:meth:`HaloPlan.forward` (with images) in one compiled call, from the plan laid out
+    by :meth:`HaloPlan.compiled_plan`: stage after stage, its copies within the rank
+    (``kernels.rows.copy_rows``), then its messages: every swap's rows gathered (x
+    shifted), sent and received as :meth:`Comm.exchange` does (one ``MPI_Sendrecv`` for
+    at most one message each way, else ``MPI_Irecv`` / ``MPI_Isend`` / ``MPI_Waitall``),
+    and scattered to their ghost rows. The same rows and bits as the forward."""
+    (src, src_bounds, starts, shifts, ends, copy_bounds, rows, row_bounds, rshift, dest,
+     source, tag, rstart, rcount, in_bounds, swap_bounds, out, inbox) = plan
+    requests, statuses = mpi[10], mpi[11]
+    for c in range(len(starts)):
+        c0, c1 = copy_bounds[c], copy_bounds[c + 1]
+        copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
+                  ends[c0:c1], xslot)
+        s0, s1 = swap_bounds[c], swap_bounds[c + 1]
+        sends = recvs = 0
+        for s in range(s0, s1):
+            k0, k1 = row_bounds[s], row_bounds[s + 1]
+            if k1 > k0:
+                sends += 1
+                gather_rows(arrays, rows[k0:k1], rows[k0:k1], out[k0:k1], rshift[s], xslot)
+            if rcount[s] > 0:
+                recvs += 1
+        if sends <= 1 and recvs <= 1:
+            send, to, stag = out[0:0], mpi[9], 0
+            recv, frm, rtag = inbox[0:0], mpi[9], 0
+            for s in range(s0, s1):
+                if row_bounds[s + 1] > row_bounds[s]:
+                    send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
+                if rcount[s] > 0:
+                    recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
+            _ok(mpi[1](send.ctypes.data, np.int32(send.size), mpi[7], to, np.int32(stag),
+                       recv.ctypes.data, np.int32(recv.size), mpi[7], frm, np.int32(rtag),
+                       mpi[6], statuses.ctypes.data))
+        else:
+            k = 0
+            for s in range(s0, s1):
+                if rcount[s] > 0:
+                    recv = inbox[in_bounds[s]:in_bounds[s + 1]]
+                    _ok(mpi[3](recv.ctypes.data, np.int32(recv.size), mpi[7], source[s], tag[s],
+                               mpi[6], requests[k:].ctypes.data))
+                    k += 1
+            for s in range(s0, s1):
+                if row_bounds[s + 1] > row_bounds[s]:
+                    send = out[row_bounds[s]:row_bounds[s + 1]]
+                    _ok(mpi[2](send.ctypes.data, np.int32(send.size), mpi[7], dest[s], tag[s],
+                               mpi[6], requests[k:].ctypes.data))
+                    k += 1
+            _ok(mpi[4](np.int32(k), requests.ctypes.data, statuses.ctypes.data))
+        for s in range(s0, s1):
+            if rcount[s] > 0:
+                scatter_rows(arrays, rstart[s], inbox[in_bounds[s]:in_bounds[s + 1]])
+
+
 class _Swap:
     """One exchange of the plan with another rank: local rows ``src`` go to ``dest``
     shifted by ``shift``; ``count`` rows from ``source`` land at rows ``start:start +
@@ -361,7 +502,7 @@ class HaloPlan:
         self.width = width
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
-        self._copies = {}  # fields -> the plan's own copies laid end to end (own_copies)
+        self._copies = {}  # fields -> the plan laid end to end (compiled_plan)
         # per row (build): see the class; a simulation whose model does not read by owner
         # drops it once the newton keys are made
         self.owner = np.zeros(0, dtype=np.int64)
@@ -434,25 +575,42 @@ class HaloPlan:
             if stage.remote:
                 self._forward_remote(stage.remote, arrays, xslot, images)
 
-    def own_copies(self, p, fields):
-        """The plan as one compiled call takes it (``kernels.rows.replay_copies``), where
-        every swap is with this rank itself (one rank; else None): ``(arrays, xslot, src,
-        src_bounds, starts, shifts, ends, copy_bounds)``, the row views of ``fields`` and
-        the stages' copies laid end to end. Made once per build and fields."""
-        if any(stage.remote for stage in self.stages):
-            return None
+    def compiled_plan(self, p, fields):
+        """The plan as one compiled call replays it (:func:`replay_plan`; the forward with
+        images): ``(arrays, xslot, plan, mpi)``, the row views of ``fields``, the stages
+        laid end to end (every stage's copies within the rank, then its swaps with other
+        ranks, their message buffers included) and :meth:`Comm.compiled`. Made once per
+        build and fields."""
         arrays, xslot = self._views(p, fields)
-        kept = self._copies.get(tuple(fields))
-        if kept is None:
-            stages = [s for s in self.stages if s.src is not None]
-            kept = self._copies[tuple(fields)] = (
-                np.concatenate([s.src for s in stages] + [np.zeros(0, dtype=np.int64)]),
-                np.cumsum([0] + [len(s.src) for s in stages], dtype=np.int64),
+        plan = self._copies.get(tuple(fields))
+        if plan is None:
+            plan = self._copies[tuple(fields)] = self._lay_out(sum(a.shape[1] for a in arrays))
+        return arrays, xslot, plan, self.comm.compiled()
+
+    def _lay_out(self, width):
+        stages, remote = self.stages, [s for stage in self.stages for s in stage.remote]
+        empty = np.zeros(0, dtype=np.int64)
+        copies = [s for s in stages if s.src is not None]
+
+        def bounds(counts):
+            return np.cumsum([0] + list(counts), dtype=np.int64)
+
+        sent, got = bounds(len(s.src) for s in remote), bounds(s.count for s in remote)
+        return (np.concatenate([s.src for s in copies] + [empty]),
+                bounds(0 if s.src is None else len(s.src) for s in stages),
                 np.array([s.start for s in stages], dtype=np.int64),
-                np.concatenate([s.shifts for s in stages] + [np.zeros((0, 3))]),
-                np.concatenate([s.ends for s in stages] + [np.zeros(0, dtype=np.int64)]),
-                np.cumsum([0] + [len(s.ends) for s in stages], dtype=np.int64))
-        return (arrays, xslot) + kept
+                np.concatenate([s.shifts for s in copies] + [np.zeros((0, 3))]),
+                np.concatenate([s.ends for s in copies] + [empty]),
+                bounds(0 if s.src is None else len(s.ends) for s in stages),
+                np.concatenate([s.src for s in remote] + [empty]), sent,
+                np.array([s.shift for s in remote], dtype=np.float64).reshape(-1, 3),
+                np.array([_peer(s.dest) for s in remote], dtype=np.int32),
+                np.array([_peer(s.source) for s in remote], dtype=np.int32),
+                np.array([s.tag for s in remote], dtype=np.int32),
+                np.array([s.start for s in remote], dtype=np.int64),
+                np.array([s.count for s in remote], dtype=np.int64), got,
+                bounds(len(stage.remote) for stage in stages),
+                np.empty((sent[-1], width)), np.empty((got[-1], width)))
 
     def _views(self, p, fields):
         """The 2D row views of ``p``'s ``fields`` and the slot of ``x`` among them (-1:

@@ -106,6 +106,7 @@ class Simulation:
         self._ready, self._thermo_due, self.result = False, True, None
         self.force_step = 0  # the step of the last force computation (checks.py)
         self.escape_margin = 0.0  # how far the locals can move from the build inside (checks.py)
+        self.fuses = False  # steps in compiled calls (_fusable_steps; set at each build)
         self.on_rebuild = []  # callables f(sim), run after every neighbour-list build
         self.callbacks = []  # (every, fn, particles): add_callback
         self.thermo_extra = []  # (Column, fn, reduce): add_thermo
@@ -152,6 +153,11 @@ class Simulation:
         nl.build(p, lo, width, nc, self.step, keys)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
+        # steps in compiled calls where every rank runs its loops serial (collective), and
+        # no balance by measured cost asks for the force time
+        self.fuses = (self.model.fuses and self.comm.max(p.n_local) < THREADED_ROWS
+                      and (self.balancer is None or self.balancer.mode != "cost")
+                      and self.halo.comm.compiled() is not None)
         for hook in self.on_rebuild:
             hook(self)
 
@@ -226,11 +232,12 @@ class Simulation:
 
     def _fusable_steps(self, first, steps, until):
         """How many of the next steps may run in one compiled call (``Model.fused_steps``):
-        on one rank, where the model fuses its steps and has fewer locals than a threaded
-        loop takes, the steps after which nothing is due (a thermo row, a frame, a
-        checkpoint, a callback, a rebuild for certain, the run's last step); 0 where that
-        is fewer than two (the step goes on its own)."""
-        if not self.model.fuses or self.comm.size > 1 or self.p.n_local >= THREADED_ROWS:
+        where the model fuses its steps and every rank has fewer locals than a threaded
+        loop takes (:attr:`fuses`, at each build), the steps after which nothing is due (a
+        thermo row, a frame, a checkpoint, a callback, a rebuild for certain, the run's
+        last step); 0 where that is fewer than two (the step goes on its own). The same
+        on every rank."""
+        if not self.fuses:
             return 0
         s, nb = self.step, self.neighbors.settings
         k = min([FUSED_STEPS, self.output.quiet_steps(s)]
@@ -246,19 +253,17 @@ class Simulation:
                 t += self.dt
                 n += 1
             k = min(k, n - 1)
-        if k < 2 or self.halo.own_copies(self.p, self.model.forward) is None:
-            return 0
-        return k
+        return k if k >= 2 else 0
 
     def _advance_fused(self, k):
         """Up to ``k`` whole steps in one compiled call; returns the scan of the step it
         stopped in after its first half (for :meth:`_finish_step`), or None. The step and
         the time advance as step by step."""
         p, nl = self.p, self.neighbors
-        copies = self.halo.own_copies(p, self.model.forward)
+        plan = self.halo.compiled_plan(p, self.model.forward)
         with self.timers.section("fused"):
             done, scan, result = self.model.fused_steps(
-                p, nl.nbr, nl.first, nl.x_built, copies, self.dt, k,
+                p, nl.nbr, nl.first, nl.x_built, plan, self.dt, k,
                 nl.limits(self.escape_margin))
         for _ in range(done):
             self.step += 1

@@ -13,7 +13,7 @@ from dd_sph.collisions import drop, head_on
 from dd_sph.errors import UserError
 from dd_sph.models.granular import granular_forces, hooke_gamma_rel
 from dd_sph.simulation import Simulation
-from mpirun import run_python
+from mpirun import run_parallel, run_python
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 RHO, R = 2500.0, 1.0e-3
@@ -295,6 +295,30 @@ def test_steps_in_one_compiled_call_are_the_steps_one_by_one(mid_collapse, sets,
         assert np.array_equal(one[0][k], many[0][k]), k
     assert one[1:-1] == many[1:-1]
     assert one[3] > 5 and len(one[2]) >= 2  # rebuilds and callbacks in between
+
+
+@pytest.mark.parametrize("nranks, grid, sets", [
+    (2, "[1, 1, 2]", ()),
+    (3, "[1, 1, 3]", ("neighbor.every=9", "neighbor.check=false")),
+    (2, "[1, 2, 1]", ()),  # (periodic y cut in two: two messages each way, MPI_Waitall)
+    (3, "[3, 1, 1]", ()),
+])
+def test_compiled_calls_of_steps_on_several_ranks_are_the_steps_one_by_one(
+        mid_collapse, tmp_path, nranks, grid, sets):
+    """On 2 and 3 ranks too, the compiled calls (which replay the halo's messages and
+    reduce the step's stop over ranks themselves) are the engine's steps to the bit, by
+    id: positions, velocities, predicted velocities, forces, every thermo row, the
+    callbacks and the rebuilds."""
+    out = tmp_path / "fused.npz"
+    r = run_parallel("fused_or_not.py", [mid_collapse / "start" / "checkpoint.h5", out, 1200,
+                                         grid, *sets], nranks, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    got = np.load(out)
+    assert got["one_fused"] == 0.0 < got["many_fused"]  # (the compiled calls ran)
+    assert np.array_equal(got["one_id"], np.arange(1674))
+    for k in ("id", "x", "v", "vt", "f", "rows", "called", "builds", "step"):
+        assert np.array_equal(got[f"one_{k}"], got[f"many_{k}"]), k
+    assert got["one_builds"] > 5 and len(got["one_called"]) >= 2
 
 
 def _spoil(field, value):

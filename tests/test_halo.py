@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from dd_sph.comm import Comm, HaloPlan, Migration
+from dd_sph.comm import Comm, HaloPlan, Migration, replay_plan
 from dd_sph.decomposition import Bricks, Slabs
 from dd_sph.domain import Box
-from dd_sph.kernels.rows import replay_copies
 from dd_sph.particles import Particles
 from mpirun import SCRIPTS, run_parallel, run_python
 
@@ -186,31 +185,48 @@ def test_halo_one_rank(periodic_x):
     check_halo(MPI.COMM_SELF, periodic_x)
 
 
-@pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False),
-                                      (False, False, False)])
-def test_the_own_copies_in_one_call_are_the_forward(periodic):
-    """On one rank, the plan laid end to end (``own_copies``) and replayed in one compiled
-    call gives the ghost rows the forward gives, to the bit."""
-    comm = Comm(MPI.COMM_SELF)
+def check_compiled_replay(comm, periodic, dec_of):
+    """The plan laid end to end (``compiled_plan``) and replayed in one compiled call
+    (``replay_plan``: the copies within the rank and the messages to the others) gives
+    the ghost rows the forward gives, to the bit."""
+    comm = Comm(comm)
     box = Box.from_edges(EDGES, periodic=periodic)
-    dec = Slabs(box, 1)
+    dec = dec_of(box, comm.size)
     x = global_particles(box, dec)
     p = local_store(comm, dec, x)
     halo = HaloPlan(comm, dec, W)
     halo.build(p)
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(5 + comm.rank)
     p.x[:p.n_local] += rng.normal(0, 0.05, (p.n_local, 3))
     p.v[:p.n_local] = rng.normal(size=(p.n_local, 3))
-    copies = halo.own_copies(p, ("x", "v"))
-    assert copies is not None and len(copies[4]) == sum(periodic)  # a stage per periodic axis
+    arrays, xslot, plan, mpi = halo.compiled_plan(p, ("x", "v"))
+    assert len(plan[2]) == len(halo.stages)
     p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
-    replay_copies(*copies)
+    replay_plan(arrays, xslot, plan, mpi)
     replayed = p.x[:p.n_total].copy(), p.v[:p.n_total].copy()
     p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
     halo.forward(p, ("x", "v"))
     assert np.array_equal(replayed[0], p.x[:p.n_total])
     assert np.array_equal(replayed[1], p.v[:p.n_total])
-    assert (p.n_ghost > 0) == any(periodic)
+    return p.n_ghost
+
+
+@pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False),
+                                      (False, False, False)])
+def test_the_plan_in_one_compiled_call_is_the_forward(periodic):
+    ghosts = check_compiled_replay(MPI.COMM_SELF, periodic, Slabs)
+    assert (ghosts > 0) == any(periodic)
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False)])
+def test_the_plan_in_one_compiled_call_is_the_forward_mpi(periodic):
+    """With messages: slabs, and bricks cut along y and z too (four swaps a stage with
+    two ranks along a periodic axis)."""
+    assert check_compiled_replay(MPI.COMM_WORLD, periodic, Slabs) > 0
+    grid = (1, 2, 1) if MPI.COMM_WORLD.size == 2 else (1, 1, 3)
+    assert check_compiled_replay(MPI.COMM_WORLD, periodic,
+                                 lambda box, n: Bricks(box, grid)) > 0
 
 
 def test_the_threaded_row_kernels_give_the_serial_bits(monkeypatch):
@@ -358,5 +374,5 @@ def test_the_mpi_marked_halo_and_migration_tests_pass_on_ranks(nranks):
     proc = run_python(["-m", "pytest", "-q", "-p", "no:cacheprovider", "--with-mpi", "-m", "mpi",
                        __file__], nranks, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-    expect = "4 passed" if nranks == 3 else "3 passed"
+    expect = "6 passed" if nranks == 3 else "5 passed"
     assert expect in proc.stdout, proc.stdout[-2000:]

@@ -116,17 +116,4 @@ def _add_own_rows(arrays, rows, start, ends):
 
 # serial and threaded (kernels/loops.py: the threaded ones from THREADED_ROWS rows on)
 COPY_ROWS, ADD_OWN_ROWS = serial_and_threaded(_copy_rows), serial_and_threaded(_add_own_rows)
-copy_rows = COPY_ROWS[0]  # the serial one, which the compiled multi-step loops call
-
-
-@njit(cache=True)
-def replay_copies(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds):
-    """Every copy of a plan made of this rank's own swaps only (one rank), stage after
-    stage as ``HaloPlan.forward`` replays them: stage ``c`` is :func:`_copy_rows` of the
-    rows ``src[src_bounds[c]:src_bounds[c + 1]]`` to the ghost rows from ``starts[c]``
-    on, its copies' shifts and ends ``shifts``, ``ends[copy_bounds[c]:copy_bounds[c +
-    1]]`` (``HaloPlan.own_copies``)."""
-    for c in range(len(starts)):
-        c0, c1 = copy_bounds[c], copy_bounds[c + 1]
-        copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
-                  ends[c0:c1], xslot)
+copy_rows = COPY_ROWS[0]  # the serial one, which the compiled halo replay calls (comm.py)

@@ -231,13 +231,15 @@ class Model:
     # whether :meth:`fused_steps` runs whole steps in one compiled call
     fuses = False
 
-    def fused_steps(self, p, nbr, first, x0, copies, dt, steps, limits):
-        """Optional (``fuses``): up to ``steps`` whole steps of the model's integrator on
-        one rank in one compiled call, each the same arithmetic as the engine's step, for
+    def fused_steps(self, p, nbr, first, x0, plan, dt, steps, limits):
+        """Optional (``fuses``): up to ``steps`` whole steps of the model's integrator in
+        one compiled call on every rank, each the same arithmetic as the engine's step, for
         small systems whose step the Python around its kernels would dominate. ``x0``:
-        the build positions; ``copies``: the halo's own copies of the forwarded fields
-        (``HaloPlan.own_copies``); ``limits``: ``(moved, two_slack, margin)``, after whose
-        first half a step is left to the engine (see ``granular_steps``). Returns
+        the build positions; ``plan``: the halo's forward of the forwarded fields
+        (``HaloPlan.compiled_plan``, replayed by ``comm.replay_plan``; a call stops on
+        every rank at once, ``comm.any_rank``); ``limits``: ``(moved, two_slack,
+        margin)``, after whose first half a step is left to the engine (see
+        ``granular_steps``). Returns
         ``(steps done, the scan of the step it stopped in after its first half or None,
         the ForceResult of the last force computation or None)``."""
         raise NotImplementedError

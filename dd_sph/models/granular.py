@@ -54,13 +54,13 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
+from ..comm import any_rank, replay_plan
 from ..config import FACES, GrainsConfig, GranularConfig
 from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import first_half_rows, kick_rows, kinetic_energy, scan_of
 from ..integrators import VelocityVerlet
 from ..io import readers
-from ..kernels.rows import replay_copies
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 
 
@@ -167,29 +167,30 @@ def granular_forces(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gam
 
 @njit(cache=True, error_model="numpy")
 def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hertz, K, gamma,
-                   gamma_rel, kcoef, A, eta, walls, lo, hi, g, arrays, xslot, src, src_bounds,
-                   starts, shifts, ends, copy_bounds, moved_limit, two_slack, margin):
+                   gamma_rel, kcoef, A, eta, walls, lo, hi, g, arrays, xslot, plan, mpi,
+                   moved_limit, two_slack, margin):
     """Up to ``steps`` whole steps of the first ``n`` grains in one call, each the
-    engine's step on one rank with the same kernels in the same order: the first half of
-    velocity Verlet with the predicted velocities and its scan
-    (``integrate.first_half_rows``), the ghosts' x and vt copied from their own
-    particles (``kernels.rows.replay_copies``), :func:`granular_forces`, the last
-    half-kick (``integrate.kick_rows``). It stops after the first half of a step whose
-    scan asks for the engine: a non-finite force or position, a displacement since the
-    build ``x0`` of more than ``moved_limit`` (skin/2 less the build positions'
-    rounding, ``NeighborList.moved``), or one that reaches ``margin`` less
-    ``two_slack`` (``NeighborList.within`` the escape margin).
+    engine's step with the same kernels in the same order: the first half of velocity
+    Verlet with the predicted velocities and its scan (``integrate.first_half_rows``),
+    the ghosts' x and vt from their sources (``comm.replay_plan``: the halo's forward),
+    :func:`granular_forces`, the last half-kick (``integrate.kick_rows``). It stops, on
+    every rank at once (``comm.any_rank``), after the first half of a step whose scan asks
+    for the engine on some rank: a non-finite force or position, a displacement since the
+    build ``x0`` of more than ``moved_limit`` (skin/2 less the build positions' rounding,
+    ``NeighborList.moved``), or one that reaches ``margin`` less ``two_slack``
+    (``NeighborList.within`` the escape margin).
     Returns ``(steps done, first bad force row, first bad position row, largest squared
-    displacement, (U, contacts, wall contacts, worst overlap))``: the scan is that of the
-    step it stopped in (``n``: no such row), the sums those of the last force
+    displacement, (U, contacts, wall contacts, worst overlap))``: the scan is this rank's
+    of the step it stopped in (``n``: no such row), the sums those of the last force
     computation."""
     sums = (0.0, 0.0, 0, 0.0)
     for s in range(steps):
         bad_f, bad_x, d2 = first_half_rows(x, v, vt, f, mass, x0, n, dt, True)
         r = math.sqrt(d2)
-        if bad_f < n or bad_x < n or r > moved_limit or not r + two_slack < margin:
+        if any_rank(bad_f < n or bad_x < n or r > moved_limit or not r + two_slack < margin,
+                    mpi):
             return s, bad_f, bad_x, d2, sums
-        replay_copies(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds)
+        replay_plan(arrays, xslot, plan, mpi)
         sums = granular_forces(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel,
                                kcoef, A, eta, dt, walls, lo, hi, g, f)
         kick_rows(v, f, mass, n, dt)
@@ -432,12 +433,12 @@ class Granular(Model):
 
     fuses = True
 
-    def fused_steps(self, p, nbr, first, x0, copies, dt, steps, limits):
+    def fused_steps(self, p, nbr, first, x0, plan, dt, steps, limits):
         """Up to ``steps`` whole steps in one compiled call (:func:`granular_steps`)."""
         done, bad_f, bad_x, d2, sums = granular_steps(
             steps, p.x, p.v, p.vt, p.f, p.radius, p.mass, x0, p.n_local, dt, nbr, first,
             self.hertz, self.K, self.gamma, self.gamma_rel, self.kcoef, self.A, self.eta,
-            self.walls, self.lo, self.hi, self.gravity, *copies, *limits)
+            self.walls, self.lo, self.hi, self.gravity, *plan, *limits)
         stopped = done < steps
         scan = scan_of((bad_f, bad_x, d2), p.n_local) if stopped else None
         return done, scan, _result(*sums) if done else None
