@@ -16,7 +16,7 @@ On one rank every swap is with itself and a send is a copy.
 
 Compiled code that runs many steps in one call (``Model.fused_steps``) replays the halo
 and reduces over ranks itself (:func:`replay_plan`, :func:`any_rank`): it calls the MPI
-library's C functions, which :meth:`Comm.compiled` hands it as first-class functions.
+library's C functions at the addresses :meth:`Comm.compiled` hands it.
 """
 import ctypes
 import math
@@ -26,8 +26,9 @@ import time
 import traceback
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, types
-from numba.experimental.function_type import typeof_function_type
+from numba.extending import intrinsic
 
 from .errors import UserError
 from .kernels.loops import pick
@@ -138,31 +139,28 @@ class Comm:
 
     def compiled(self):
         """This communicator as compiled code calls it (:func:`replay_plan`,
-        :func:`any_rank`): ``(size, MPI_Sendrecv, MPI_Isend, MPI_Irecv, MPI_Waitall,
-        MPI_Allreduce, the communicator's, MPI_DOUBLE's and MPI_MAX's handles,
-        MPI_PROC_NULL, requests, statuses, a reduction's two doubles)``; made once. None
-        where the MPI library's functions cannot be found (the steps then go one by one)."""
+        :func:`any_rank`): ``(size, the addresses of MPI_FUNCTIONS, the handles of the
+        communicator, MPI_DOUBLE and MPI_MAX, MPI_PROC_NULL, requests, statuses, a
+        reduction's two doubles)``; made once. None where the MPI library's functions
+        cannot be found (the steps then go one by one)."""
         kept = getattr(self, "_compiled", None)
         if kept is None:
             try:  # (the symbols of mpi4py's module and of the MPI library it links)
                 lib = ctypes.CDLL(MPI.__file__)
-                lib.MPI_Sendrecv
+                fns = [ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+                       for name in MPI_FUNCTIONS]
             except (OSError, AttributeError):
                 return None
-            comm, dtype, op = (_handle_type(k) for k in (MPI.Comm, MPI.Datatype, MPI.Op))
-            ptr, i32 = types.uintp, types.int32
-            fn = (_MPIFunction(lib, "MPI_Sendrecv", i32(ptr, i32, dtype, i32, i32, ptr, i32,
-                                                         dtype, i32, i32, comm, ptr)),
-                  _MPIFunction(lib, "MPI_Isend", i32(ptr, i32, dtype, i32, i32, comm, ptr)),
-                  _MPIFunction(lib, "MPI_Irecv", i32(ptr, i32, dtype, i32, i32, comm, ptr)),
-                  _MPIFunction(lib, "MPI_Waitall", i32(i32, ptr, ptr)),
-                  _MPIFunction(lib, "MPI_Allreduce", i32(ptr, ptr, i32, dtype, op, comm)))
+            handle = {MPI._sizeof(kind) for kind in (MPI.Comm, MPI.Datatype, MPI.Op)}
+            if len(handle) != 1:
+                return None
+            handles = np.array([MPI._handleof(h) for h in (self.mpi, MPI.DOUBLE, MPI.MAX)],
+                               dtype=np.int32 if handle == {4} else np.intp)
             request = np.int32 if MPI._sizeof(MPI.Request) == 4 else np.intp
-            kept = self._compiled = (self.size, *fn, _handle(self.mpi), _handle(MPI.DOUBLE),
-                                     _handle(MPI.MAX), np.int32(MPI.PROC_NULL),
-                                     np.zeros(MAX_REQUESTS, dtype=request),
-                                     np.zeros(MAX_REQUESTS * MPI._sizeof(MPI.Status),
-                                              dtype=np.uint8), np.zeros(2))
+            kept = self._compiled = (
+                self.size, np.array(fns, dtype=np.uintp), handles, np.int32(MPI.PROC_NULL),
+                np.zeros(MAX_REQUESTS, dtype=request),
+                np.zeros(MAX_REQUESTS * MPI._sizeof(MPI.Status), dtype=np.uint8), np.zeros(2))
         return kept
 
     def neighbours(self, d):
@@ -341,34 +339,35 @@ def install_abort_hook():
 
 # ------------------------------------------------------------------ compiled calls
 MAX_REQUESTS = 8  # the most messages of one stage a compiled replay waits for (4 swaps)
+MPI_FUNCTIONS = ("MPI_Sendrecv", "MPI_Isend", "MPI_Irecv", "MPI_Waitall", "MPI_Allreduce")
+SENDRECV, ISEND, IRECV, WAITALL, ALLREDUCE = range(len(MPI_FUNCTIONS))
 
 
-class _MPIFunction(types.WrapperAddressProtocol):
-    """The C function ``name`` of the MPI library, as a first-class function that compiled
-    code takes as an argument (Numba's wrapper address protocol, which
-    ``typeof_function_type`` types): its address is an argument and not a constant of
-    the machine code, which so stays in Numba's cache."""
-
-    typed_by = typeof_function_type
-
-    def __init__(self, lib, name, signature):
-        self._address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-        self._signature = signature
-
-    def __wrapper_address__(self):
-        return self._address
-
-    def signature(self):
-        return self._signature
-
-
-def _handle_type(kind):
-    """The C type of an MPI handle: an int (MPICH) or a pointer (Open MPI)."""
-    return types.int32 if MPI._sizeof(kind) == 4 else types.intp
+def _c_function(restype, *argtypes):
+    """A compiled call of the C function at an address, ``f(address, *args)``, with the
+    C types ``argtypes`` (None: an MPI handle, typed as given, an int or a pointer as the
+    library's ``MPI_Comm`` is): the address is data and not a constant of the machine
+    code, which so stays in Numba's cache."""
+    @intrinsic
+    def call(typingctx, address, *args):
+        def codegen(context, builder, signature, llargs):
+            ctypes_ = [given if want is None else want for want, given in zip(argtypes, args)]
+            fnty = ir.FunctionType(context.get_value_type(restype),
+                                   [context.get_value_type(t) for t in ctypes_])
+            fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+            return builder.call(fn, [context.cast(builder, builder.extract_value(llargs[1], k),
+                                                  args[k], ctypes_[k])
+                                     for k in range(len(args))])
+        return restype(address, types.StarArgTuple(args)), codegen
+    return call
 
 
-def _handle(obj):
-    return (np.int32 if MPI._sizeof(type(obj)) == 4 else np.intp)(MPI._handleof(obj))
+_ptr, _int = types.uintp, types.int32
+_sendrecv = _c_function(_int, _ptr, _int, None, _int, _int, _ptr, _int, None, _int, _int, None,
+                        _ptr)
+_isend = _irecv = _c_function(_int, _ptr, _int, None, _int, _int, None, _ptr)
+_waitall = _c_function(_int, _int, _ptr, _ptr)
+_allreduce = _c_function(_int, _ptr, _ptr, _int, None, None, None)
 
 
 @njit(inline="always")
@@ -381,11 +380,12 @@ def _ok(err):
 def any_rank(flag, mpi):
     """Whether ``flag`` is true on any rank (``MPI_Allreduce`` MAX; ``mpi``:
     :meth:`Comm.compiled`); ``flag`` itself on one rank."""
-    if mpi[0] == 1:
+    size, fns, h, _, _, _, red = mpi
+    if size == 1:
         return flag
-    red = mpi[12]
     red[0] = 1.0 if flag else 0.0
-    _ok(mpi[5](red[0:].ctypes.data, red[1:].ctypes.data, np.int32(1), mpi[7], mpi[8], mpi[6]))
+    _ok(_allreduce(fns[ALLREDUCE], red[0:].ctypes.data, red[1:].ctypes.data, 1, h[1], h[2],
+                   h[0]))
     return red[1] > 0.0
 
 
@@ -399,7 +399,8 @@ def replay_plan(arrays, xslot, plan, mpi):
     and scattered to their ghost rows. The same rows and bits as the forward."""
     (src, src_bounds, starts, shifts, ends, copy_bounds, rows, row_bounds, rshift, dest,
      source, tag, rstart, rcount, in_bounds, swap_bounds, out, inbox) = plan
-    requests, statuses = mpi[10], mpi[11]
+    _, fns, h, null, requests, statuses, _ = mpi
+    comm, double = h[0], h[1]
     for c in range(len(starts)):
         c0, c1 = copy_bounds[c], copy_bounds[c + 1]
         copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
@@ -414,31 +415,31 @@ def replay_plan(arrays, xslot, plan, mpi):
             if rcount[s] > 0:
                 recvs += 1
         if sends <= 1 and recvs <= 1:
-            send, to, stag = out[0:0], mpi[9], 0
-            recv, frm, rtag = inbox[0:0], mpi[9], 0
+            send, to, stag = out[0:0], null, np.int32(0)
+            recv, frm, rtag = inbox[0:0], null, np.int32(0)
             for s in range(s0, s1):
                 if row_bounds[s + 1] > row_bounds[s]:
                     send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
                 if rcount[s] > 0:
                     recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
-            _ok(mpi[1](send.ctypes.data, np.int32(send.size), mpi[7], to, np.int32(stag),
-                       recv.ctypes.data, np.int32(recv.size), mpi[7], frm, np.int32(rtag),
-                       mpi[6], statuses.ctypes.data))
+            _ok(_sendrecv(fns[SENDRECV], send.ctypes.data, send.size, double, to, stag,
+                          recv.ctypes.data, recv.size, double, frm, rtag, comm,
+                          statuses.ctypes.data))
         else:
             k = 0
             for s in range(s0, s1):
                 if rcount[s] > 0:
                     recv = inbox[in_bounds[s]:in_bounds[s + 1]]
-                    _ok(mpi[3](recv.ctypes.data, np.int32(recv.size), mpi[7], source[s], tag[s],
-                               mpi[6], requests[k:].ctypes.data))
+                    _ok(_irecv(fns[IRECV], recv.ctypes.data, recv.size, double, source[s],
+                               tag[s], comm, requests[k:].ctypes.data))
                     k += 1
             for s in range(s0, s1):
                 if row_bounds[s + 1] > row_bounds[s]:
                     send = out[row_bounds[s]:row_bounds[s + 1]]
-                    _ok(mpi[2](send.ctypes.data, np.int32(send.size), mpi[7], dest[s], tag[s],
-                               mpi[6], requests[k:].ctypes.data))
+                    _ok(_isend(fns[ISEND], send.ctypes.data, send.size, double, dest[s],
+                               tag[s], comm, requests[k:].ctypes.data))
                     k += 1
-            _ok(mpi[4](np.int32(k), requests.ctypes.data, statuses.ctypes.data))
+            _ok(_waitall(fns[WAITALL], k, requests.ctypes.data, statuses.ctypes.data))
         for s in range(s0, s1):
             if rcount[s] > 0:
                 scatter_rows(arrays, rstart[s], inbox[in_bounds[s]:in_bounds[s + 1]])
