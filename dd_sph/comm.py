@@ -392,57 +392,129 @@ def any_rank(flag, mpi):
 @njit(cache=True)
 def replay_plan(arrays, xslot, plan, mpi):
     """:meth:`HaloPlan.forward` (with images) in one compiled call, from the plan laid out
-    by :meth:`HaloPlan.compiled_plan`: stage after stage, its copies within the rank
-    (``kernels.rows.copy_rows``), then its messages: every swap's rows gathered (x
+    by :meth:`HaloPlan.compiled_plan`: :func:`replay_begin`, then :func:`replay_end`. The
+    same rows and bits as the forward."""
+    replay_begin(arrays, xslot, plan, mpi)
+    replay_end(arrays, xslot, plan, mpi)
+
+
+@njit(cache=True)
+def replay_begin(arrays, xslot, plan, mpi):
+    """The plan's stages up to its last one with messages, whose messages it only posts
+    (``MPI_Irecv`` / ``MPI_Isend``): stage after stage, its copies within the rank
+    (``kernels.rows.copy_rows``), then its messages, every swap's rows gathered (x
     shifted), sent and received as :meth:`Comm.exchange` does (one ``MPI_Sendrecv`` for
-    at most one message each way, else ``MPI_Irecv`` / ``MPI_Isend`` / ``MPI_Waitall``),
-    and scattered to their ghost rows. The same rows and bits as the forward."""
-    (src, src_bounds, starts, shifts, ends, copy_bounds, rows, row_bounds, rshift, dest,
-     source, tag, rstart, rcount, in_bounds, swap_bounds, out, inbox) = plan
+    at most one message each way, else ``MPI_Irecv`` / ``MPI_Isend`` / ``MPI_Waitall``)
+    and scattered to their ghost rows. Until :func:`replay_end`, the rows below
+    :meth:`HaloPlan.late_rows` are up to date (the pairs among them can be computed while
+    the last messages travel: LAMMPS' and HOOMD-blue's overlap of communication)."""
+    last = plan[-1]
+    for c in range(len(plan[2]) if last < 0 else last + 1):
+        _copies(arrays, xslot, plan, c)
+        if _gathered(arrays, xslot, plan, c) > 0:
+            if c == last:
+                _post(plan, mpi, c)
+            else:
+                _exchange(plan, mpi, c)
+                _scatter(arrays, plan, c)
+
+
+@njit(cache=True)
+def replay_end(arrays, xslot, plan, mpi):
+    """The rest of the plan after :func:`replay_begin`: the wait for the last stage's
+    messages and their scatter, then the stages after it."""
+    last = plan[-1]
+    if last < 0:
+        return
+    _, fns, _, _, requests, statuses, _ = mpi
+    _ok(_waitall(fns[WAITALL], _messages(plan, last), requests.ctypes.data,
+                 statuses.ctypes.data))
+    _scatter(arrays, plan, last)
+    for c in range(last + 1, len(plan[2])):
+        _copies(arrays, xslot, plan, c)  # (no later stage has messages)
+
+
+@njit(inline="always")
+def _copies(arrays, xslot, plan, c):
+    src, src_bounds, starts, shifts, ends, copy_bounds = plan[:6]
+    c0, c1 = copy_bounds[c], copy_bounds[c + 1]
+    copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
+              ends[c0:c1], xslot)
+
+
+@njit(inline="always")
+def _gathered(arrays, xslot, plan, c):
+    """Gathers stage ``c``'s outgoing rows; returns its count of messages."""
+    rows, row_bounds, rshift, out, swap_bounds = plan[6], plan[7], plan[8], plan[16], plan[15]
+    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+        k0, k1 = row_bounds[s], row_bounds[s + 1]
+        if k1 > k0:
+            gather_rows(arrays, rows[k0:k1], rows[k0:k1], out[k0:k1], rshift[s], xslot)
+    return _messages(plan, c)
+
+
+@njit(inline="always")
+def _messages(plan, c):
+    row_bounds, rcount, swap_bounds = plan[7], plan[13], plan[15]
+    k = 0
+    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+        k += (row_bounds[s + 1] > row_bounds[s]) + (rcount[s] > 0)
+    return k
+
+
+@njit(inline="always")
+def _exchange(plan, mpi, c):
+    """Stage ``c``'s messages, waited for: one ``MPI_Sendrecv`` for at most one each way."""
+    row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
+        plan[7], plan[9], plan[10], plan[11], plan[13], plan[14], plan[15], plan[16], plan[17])
     _, fns, h, null, requests, statuses, _ = mpi
-    comm, double = h[0], h[1]
-    for c in range(len(starts)):
-        c0, c1 = copy_bounds[c], copy_bounds[c + 1]
-        copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
-                  ends[c0:c1], xslot)
-        s0, s1 = swap_bounds[c], swap_bounds[c + 1]
-        sends = recvs = 0
-        for s in range(s0, s1):
-            k0, k1 = row_bounds[s], row_bounds[s + 1]
-            if k1 > k0:
-                sends += 1
-                gather_rows(arrays, rows[k0:k1], rows[k0:k1], out[k0:k1], rshift[s], xslot)
-            if rcount[s] > 0:
-                recvs += 1
-        if sends <= 1 and recvs <= 1:
-            send, to, stag = out[0:0], null, np.int32(0)
-            recv, frm, rtag = inbox[0:0], null, np.int32(0)
-            for s in range(s0, s1):
-                if row_bounds[s + 1] > row_bounds[s]:
-                    send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
-                if rcount[s] > 0:
-                    recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
-            _ok(_sendrecv(fns[SENDRECV], send.ctypes.data, send.size, double, to, stag,
-                          recv.ctypes.data, recv.size, double, frm, rtag, comm,
-                          statuses.ctypes.data))
-        else:
-            k = 0
-            for s in range(s0, s1):
-                if rcount[s] > 0:
-                    recv = inbox[in_bounds[s]:in_bounds[s + 1]]
-                    _ok(_irecv(fns[IRECV], recv.ctypes.data, recv.size, double, source[s],
-                               tag[s], comm, requests[k:].ctypes.data))
-                    k += 1
-            for s in range(s0, s1):
-                if row_bounds[s + 1] > row_bounds[s]:
-                    send = out[row_bounds[s]:row_bounds[s + 1]]
-                    _ok(_isend(fns[ISEND], send.ctypes.data, send.size, double, dest[s],
-                               tag[s], comm, requests[k:].ctypes.data))
-                    k += 1
-            _ok(_waitall(fns[WAITALL], k, requests.ctypes.data, statuses.ctypes.data))
-        for s in range(s0, s1):
-            if rcount[s] > 0:
-                scatter_rows(arrays, rstart[s], inbox[in_bounds[s]:in_bounds[s + 1]])
+    s0, s1 = swap_bounds[c], swap_bounds[c + 1]
+    sends = recvs = 0
+    for s in range(s0, s1):
+        sends += row_bounds[s + 1] > row_bounds[s]
+        recvs += rcount[s] > 0
+    if sends > 1 or recvs > 1:
+        _post(plan, mpi, c)
+        _ok(_waitall(fns[WAITALL], sends + recvs, requests.ctypes.data, statuses.ctypes.data))
+        return
+    send, to, stag = out[0:0], null, np.int32(0)
+    recv, frm, rtag = inbox[0:0], null, np.int32(0)
+    for s in range(s0, s1):
+        if row_bounds[s + 1] > row_bounds[s]:
+            send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
+        if rcount[s] > 0:
+            recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
+    _ok(_sendrecv(fns[SENDRECV], send.ctypes.data, send.size, h[1], to, stag,
+                  recv.ctypes.data, recv.size, h[1], frm, rtag, h[0], statuses.ctypes.data))
+
+
+@njit(inline="always")
+def _post(plan, mpi, c):
+    """Stage ``c``'s receives, then its sends, as requests (``MPI_Irecv``, ``MPI_Isend``)."""
+    row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
+        plan[7], plan[9], plan[10], plan[11], plan[13], plan[14], plan[15], plan[16], plan[17])
+    _, fns, h, _, requests, _, _ = mpi
+    k = 0
+    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+        if rcount[s] > 0:
+            recv = inbox[in_bounds[s]:in_bounds[s + 1]]
+            _ok(_irecv(fns[IRECV], recv.ctypes.data, recv.size, h[1], source[s], tag[s], h[0],
+                       requests[k:].ctypes.data))
+            k += 1
+    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+        if row_bounds[s + 1] > row_bounds[s]:
+            send = out[row_bounds[s]:row_bounds[s + 1]]
+            _ok(_isend(fns[ISEND], send.ctypes.data, send.size, h[1], dest[s], tag[s], h[0],
+                       requests[k:].ctypes.data))
+            k += 1
+
+
+@njit(inline="always")
+def _scatter(arrays, plan, c):
+    rstart, rcount, in_bounds, swap_bounds, inbox = plan[12], plan[13], plan[14], plan[15], plan[17]
+    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+        if rcount[s] > 0:
+            scatter_rows(arrays, rstart[s], inbox[in_bounds[s]:in_bounds[s + 1]])
 
 
 class _Swap:
@@ -507,6 +579,7 @@ class HaloPlan:
         # per row (build): see the class; a simulation whose model does not read by owner
         # drops it once the newton keys are made
         self.owner = np.zeros(0, dtype=np.int64)
+        self.n_rows = 0  # locals and ghosts at the build
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -535,6 +608,7 @@ class HaloPlan:
             if planned:
                 self.stages.append(_Stage(planned, [s.dest == rank and s.source == rank
                                                     for s in planned]))
+        self.n_rows = p.n_total
         self.owner = owner = np.arange(p.n_total, dtype=np.int64)
         for stage in self.stages:  # (an image's source precedes it: its owner is known)
             if stage.src is not None:
@@ -611,7 +685,21 @@ class HaloPlan:
                 np.array([s.start for s in remote], dtype=np.int64),
                 np.array([s.count for s in remote], dtype=np.int64), got,
                 bounds(len(stage.remote) for stage in stages),
-                np.empty((sent[-1], width)), np.empty((got[-1], width)))
+                np.empty((sent[-1], width)), np.empty((got[-1], width)), self._last_messages())
+
+    def _last_messages(self):
+        """The index of the plan's last stage with a message on this rank (-1: none)."""
+        busy = [c for c, stage in enumerate(self.stages)
+                if any(len(s.src) or s.count for s in stage.remote)]
+        return busy[-1] if busy else -1
+
+    def late_rows(self):
+        """The first ghost row that the plan's last stage with messages writes (all rows
+        where there is none): :func:`replay_begin` leaves the rows below it up to date."""
+        last = self._last_messages()
+        if last < 0:
+            return self.n_rows
+        return min(s.start for s in self.stages[last].remote)
 
     def _views(self, p, fields):
         """The 2D row views of ``p``'s ``fields`` and the slot of ``x`` among them (-1:

@@ -89,7 +89,7 @@ class Simulation:
         self.halo = HaloPlan(self.comm, self.decomposition, self.rlist)
         # what the model sees of the halo (timed as communication)
         self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse,
-                                      owner=self.halo.owner)
+                                      owner=self.halo.owner, late=0)
         self.migration = Migration(self.comm, self.decomposition)
         restored = state is not None and state["restored"]
         self.balancer = (self.decomposition.balancer(cfg.balance, self.comm, self.rlist, restored)
@@ -149,7 +149,7 @@ class Simulation:
         keys = self.halo.newton_keys(p) if nl.newton else p.id
         if not self.model.by_owner:  # only the keys read the row owners: dropped before
             self.halo.owner = None   # the list build, whose peak they would add 8 B a row to
-        self.ghosts.owner = self.halo.owner
+        self.ghosts.owner, self.ghosts.late = self.halo.owner, self.halo.late_rows()
         nl.build(p, lo, width, nc, self.step, keys)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)

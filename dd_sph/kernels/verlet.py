@@ -226,6 +226,33 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
     return nbr, first, rows.shape[1]
 
 
+@njit(cache=True, error_model="numpy")
+def rows_below(nbr, first, n, limit):
+    """The ``n`` rows of the compressed list ``nbr``/``first`` in a new order: first those
+    whose neighbours all lie below the row ``limit``, then the others, each in increasing
+    order; and how many come first."""
+    inner = np.empty(n, dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        below = True
+        for k in range(first[i], first[i + 1]):
+            if nbr[k] >= limit:
+                below = False
+                break
+        inner[i] = below
+        count += below
+    order = np.empty(n, dtype=np.int64)
+    a, b = 0, count
+    for i in range(n):
+        if inner[i]:
+            order[a] = i
+            a += 1
+        else:
+            order[b] = i
+            b += 1
+    return order, count
+
+
 def single_precision_slack(extent):
     """Bound on how far rounding positions within ``|x_d| <= extent`` to float32 moves
     them: at most ``extent 2^-24`` a component, ``sqrt(3) extent 2^-24`` in all. The

@@ -225,7 +225,8 @@ class Model:
         ``ghosts.forward(fields)`` refreshes the ghosts' fields, ``ghosts.reverse(arrays)``
         adds the ghost rows of per-row sums that image this rank's own particles to them
         (a ``newton`` list holds a pair with another rank's particle on both ranks);
-        ``ghosts.owner`` is the halo's row owners (``by_owner``)."""
+        ``ghosts.owner`` is the halo's row owners (``by_owner``), ``ghosts.late`` the first
+        ghost row that the halo's last messages write (``HaloPlan.late_rows``)."""
         raise NotImplementedError
 
     # whether :meth:`fused_steps` runs whole steps in one compiled call

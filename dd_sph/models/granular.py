@@ -54,12 +54,13 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..comm import any_rank, replay_plan
+from ..comm import any_rank, replay_begin, replay_end
 from ..config import FACES, GrainsConfig, GranularConfig
 from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import first_half_rows, kick_rows, kinetic_energy, scan_of
 from ..integrators import VelocityVerlet
+from ..kernels.verlet import rows_below
 from ..io import readers
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 
@@ -82,25 +83,41 @@ def _normal_force(xi, xidot, meff, reff, hertz, K, gamma, gamma_rel, kcoef, A, e
 
 @njit(cache=True, error_model="numpy")
 def granular_forces(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gamma_rel, kcoef, A,
-                    eta, dt, walls, lo, hi, g, f):
+                    eta, dt, walls, lo, hi, g, f, order=None):
     """Contact forces from a half Verlet list, wall contacts and gravity on the first
     ``nlocal`` grains; ``v`` are the velocities the dashpots see, ``dt`` the time step.
 
     ``walls[2 d + s]`` is true where the face ``s`` (0: lower, 1: upper) of axis ``d``
     is a wall. Local pairs act on both grains; a local-ghost pair acts on the local
     only and counts half of its energy and of its contact (the other half is the
-    ghost owner's). Returns (U, grain contacts, wall contacts, largest xi / R_eff).
+    ghost owner's). The rows are taken in ``order`` (all in turn without): the engine's
+    is the one the compiled steps split (:func:`granular_steps`). Returns (U, grain
+    contacts, wall contacts, largest xi / R_eff).
     """
-    epot = 0.0
-    contacts = 0.0
-    wall_contacts = 0
-    worst = 0.0
+    _gravity(f, mass, g, nlocal)
+    if order is None:
+        order = np.arange(nlocal)
+    return _contacts(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
+                     A, eta, dt, walls, lo, hi, f, order, 0, nlocal, (0.0, 0.0, 0, 0.0))
+
+
+@njit(inline="always")
+def _gravity(f, mass, g, nlocal):
     for i in range(nlocal):
         m = mass[i]
         f[i, 0] = m * g[0]
         f[i, 1] = m * g[1]
         f[i, 2] = m * g[2]
-    for i in range(nlocal):
+
+
+@njit(cache=True, error_model="numpy")
+def _contacts(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gamma_rel, kcoef, A, eta,
+              dt, walls, lo, hi, f, order, k0, k1, sums):
+    """The contacts of the rows ``order[k0:k1]`` added to ``f`` (which holds gravity) and
+    to ``sums`` = (U, grain contacts, wall contacts, largest xi / R_eff)."""
+    epot, contacts, wall_contacts, worst = sums
+    for k in range(k0, k1):
+        i = order[k]
         ri = radius[i]
         mi = mass[i]
         fx = 0.0
@@ -167,13 +184,15 @@ def granular_forces(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gam
 
 @njit(cache=True, error_model="numpy")
 def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hertz, K, gamma,
-                   gamma_rel, kcoef, A, eta, walls, lo, hi, g, arrays, xslot, plan, mpi,
-                   moved_limit, two_slack, margin):
+                   gamma_rel, kcoef, A, eta, walls, lo, hi, g, order, inner, arrays, xslot, plan,
+                   mpi, moved_limit, two_slack, margin):
     """Up to ``steps`` whole steps of the first ``n`` grains in one call, each the
     engine's step with the same kernels in the same order: the first half of velocity
     Verlet with the predicted velocities and its scan (``integrate.first_half_rows``),
-    the ghosts' x and vt from their sources (``comm.replay_plan``: the halo's forward),
-    :func:`granular_forces`, the last half-kick (``integrate.kick_rows``). It stops, on
+    the ghosts' x and vt from their sources (the halo's forward, ``comm.replay_begin`` and
+    ``replay_end``: the contacts of the ``inner`` first rows of ``order``, whose neighbours
+    are all up to date, are made while the last messages travel, then those of the other
+    rows), :func:`granular_forces` so, the last half-kick (``integrate.kick_rows``). It stops, on
     every rank at once (``comm.any_rank``), after the first half of a step whose scan asks
     for the engine on some rank: a non-finite force or position, a displacement since the
     build ``x0`` of more than ``moved_limit`` (skin/2 less the build positions' rounding,
@@ -190,9 +209,13 @@ def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hert
         if any_rank(bad_f < n or bad_x < n or r > moved_limit or not r + two_slack < margin,
                     mpi):
             return s, bad_f, bad_x, d2, sums
-        replay_plan(arrays, xslot, plan, mpi)
-        sums = granular_forces(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel,
-                               kcoef, A, eta, dt, walls, lo, hi, g, f)
+        replay_begin(arrays, xslot, plan, mpi)  # (the last messages travel ...)
+        _gravity(f, mass, g, n)
+        sums = _contacts(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
+                         A, eta, dt, walls, lo, hi, f, order, 0, inner, (0.0, 0.0, 0, 0.0))
+        replay_end(arrays, xslot, plan, mpi)  # (... while the inner rows' contacts are made)
+        sums = _contacts(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
+                         A, eta, dt, walls, lo, hi, f, order, inner, n, sums)
         kick_rows(v, f, mass, n, dt)
     return steps, n, n, 0.0, sums
 
@@ -428,8 +451,15 @@ class Granular(Model):
         epot, contacts, wall_contacts, worst = granular_forces(
             p.x, p.vt, p.radius, p.mass, p.n_local, nbr, first, self.hertz, self.K, self.gamma,
             self.gamma_rel, self.kcoef, self.A, self.eta, dt, self.walls, self.lo, self.hi,
-            self.gravity, p.f)
+            self.gravity, p.f, self.order)
         return _result(epot, contacts, wall_contacts, worst)
+
+    def rebuilt(self, p, nbr, first, ghosts):
+        """The rows' order for the contacts: first those whose neighbours all lie below
+        the halo's late rows (``ghosts.late``), which the compiled steps compute while the
+        last messages travel (:func:`granular_steps`), then the others; every step takes
+        this order, so the bits are the same either way."""
+        self.order, self.inner = rows_below(nbr, first, p.n_local, ghosts.late)
 
     fuses = True
 
@@ -438,7 +468,7 @@ class Granular(Model):
         done, bad_f, bad_x, d2, sums = granular_steps(
             steps, p.x, p.v, p.vt, p.f, p.radius, p.mass, x0, p.n_local, dt, nbr, first,
             self.hertz, self.K, self.gamma, self.gamma_rel, self.kcoef, self.A, self.eta,
-            self.walls, self.lo, self.hi, self.gravity, *plan, *limits)
+            self.walls, self.lo, self.hi, self.gravity, self.order, self.inner, *plan, *limits)
         stopped = done < steps
         scan = scan_of((bad_f, bad_x, d2), p.n_local) if stopped else None
         return done, scan, _result(*sums) if done else None
