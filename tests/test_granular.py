@@ -1,5 +1,6 @@
 """Granular contacts against analytic collisions, a bounce, published restitution series,
 the column job on 1, 2 and 3 ranks, and its bad inputs."""
+import json
 import math
 from pathlib import Path
 
@@ -319,6 +320,23 @@ def test_compiled_calls_of_steps_on_several_ranks_are_the_steps_one_by_one(
     for k in ("id", "x", "v", "vt", "f", "rows", "called", "builds", "step"):
         assert np.array_equal(got[f"one_{k}"], got[f"many_{k}"]), k
     assert got["one_builds"] > 5 and len(got["one_called"]) >= 2
+
+
+@pytest.mark.parametrize("nranks, grid", [(2, "[1, 1, 2]"), (3, "[3, 1, 1]")])
+def test_a_fault_in_a_compiled_call_on_several_ranks_stops_every_rank_as_step_by_step(
+        mid_collapse, tmp_path, nranks, grid):
+    """A NaN velocity on the rank that holds grain 5, met inside a compiled call: every
+    rank leaves the call at the same step and stops with the message and at the step of
+    the steps one by one, none waiting for the others."""
+    out = tmp_path / "fault.json"
+    r = run_parallel("fused_fault.py", [mid_collapse / "start" / "checkpoint.h5", out, grid],
+                     nranks, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    one, many = json.loads(out.read_text())
+    assert "non-finite position of particle 5 at step 20401" in one["message"]
+    assert many["message"] == one["message"]
+    assert many["steps"] == one["steps"] == [20401] * nranks
+    assert not one["fused"] and many["fused"]
 
 
 def _spoil(field, value):
