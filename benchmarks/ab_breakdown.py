@@ -39,11 +39,11 @@ def main():
     ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=["granular"])
     args = ap.parse_args()
     cases = [c for name in args.cases for c in CASES[name]]
+    trees = (("old", Path(args.old).resolve()), ("new", Path(args.new).resolve()))
     runs = {}
     for r in range(args.repeats):
         for label, job, sets, steps, ranks in cases:
-            for tag, tree in (("old", args.old), ("new", args.new)):
-                tree = Path(tree).resolve()
+            for tag, tree in trees:  # (resolved once: the loop changes the working folder)
                 os.chdir(tree)  # (``python -m`` looks in the working folder first)
                 rec = run_case(tree / "jobs" / job, sets, steps, ranks, 1,
                                {"PYTHONPATH": str(tree)})

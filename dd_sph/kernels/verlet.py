@@ -230,7 +230,8 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
 def rows_below(nbr, first, n, limit):
     """The ``n`` rows of the compressed list ``nbr``/``first`` in a new order: first those
     whose neighbours all lie below the row ``limit``, then the others, each in increasing
-    order; and how many come first."""
+    order; and how many come first. The order is unsigned, so that the rows it names are
+    indexed with no negative-index test."""
     inner = np.empty(n, dtype=np.bool_)
     count = 0
     for i in range(n):
@@ -241,7 +242,7 @@ def rows_below(nbr, first, n, limit):
                 break
         inner[i] = below
         count += below
-    order = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.uint32)
     a, b = 0, count
     for i in range(n):
         if inner[i]:

@@ -96,7 +96,7 @@ def granular_forces(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gam
     """
     _gravity(f, mass, g, nlocal)
     if order is None:
-        order = np.arange(nlocal)
+        order = np.arange(nlocal, dtype=np.uint32)
     return _contacts(x, v, radius, mass, nlocal, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
                      A, eta, dt, walls, lo, hi, f, order, 0, nlocal, (0.0, 0.0, 0, 0.0))
 
