@@ -434,7 +434,7 @@ def replay_end(arrays, xslot, plan, mpi):
         _copies(arrays, xslot, plan, c)  # (no later stage has messages)
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _copies(arrays, xslot, plan, c):
     src, src_bounds, starts, shifts, ends, copy_bounds = plan[:6]
     c0, c1 = copy_bounds[c], copy_bounds[c + 1]
@@ -442,7 +442,7 @@ def _copies(arrays, xslot, plan, c):
               ends[c0:c1], xslot)
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _gathered(arrays, xslot, plan, c):
     """Gathers stage ``c``'s outgoing rows; returns its count of messages."""
     rows, row_bounds, rshift, out, swap_bounds = plan[6], plan[7], plan[8], plan[16], plan[15]
@@ -453,7 +453,7 @@ def _gathered(arrays, xslot, plan, c):
     return _messages(plan, c)
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _messages(plan, c):
     row_bounds, rcount, swap_bounds = plan[7], plan[13], plan[15]
     k = 0
@@ -462,7 +462,7 @@ def _messages(plan, c):
     return k
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _exchange(plan, mpi, c):
     """Stage ``c``'s messages, waited for: one ``MPI_Sendrecv`` for at most one each way."""
     row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
@@ -488,7 +488,7 @@ def _exchange(plan, mpi, c):
                   recv.ctypes.data, recv.size, h[1], frm, rtag, h[0], statuses.ctypes.data))
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _post(plan, mpi, c):
     """Stage ``c``'s receives, then its sends, as requests (``MPI_Irecv``, ``MPI_Isend``)."""
     row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
@@ -509,7 +509,7 @@ def _post(plan, mpi, c):
             k += 1
 
 
-@njit(inline="always")
+@njit(cache=True)
 def _scatter(arrays, plan, c):
     rstart, rcount, in_bounds, swap_bounds, inbox = plan[12], plan[13], plan[14], plan[15], plan[17]
     for s in range(swap_bounds[c], swap_bounds[c + 1]):
