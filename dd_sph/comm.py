@@ -15,7 +15,7 @@ is held by both ranks (``newton_keys``), each adding to its own row.
 On one rank every swap is with itself and a send is a copy.
 
 Compiled code that runs many steps in one call (``Model.fused_steps``) replays the halo
-and reduces over ranks itself (:func:`replay_plan`, :func:`any_rank`): it calls the MPI
+and reduces over ranks itself (:func:`replay`, :func:`any_rank`): it calls the MPI
 library's C functions at the addresses :meth:`Comm.compiled` hands it.
 """
 import ctypes
@@ -138,7 +138,7 @@ class Comm:
         return _CARTESIAN[key][1]
 
     def compiled(self):
-        """This communicator as compiled code calls it (:func:`replay_plan`,
+        """This communicator as compiled code calls it (:func:`replay`,
         :func:`any_rank`): ``(size, the addresses of MPI_FUNCTIONS, the handles of the
         communicator, MPI_DOUBLE and MPI_MAX, MPI_PROC_NULL, requests, statuses, a
         reduction's two doubles)``; made once. None where the MPI library's functions
@@ -389,130 +389,100 @@ def any_rank(flag, mpi):
     return red[1] > 0.0
 
 
-@njit(cache=True)
-def replay_plan(arrays, xslot, plan, mpi):
-    """:meth:`HaloPlan.forward` (with images) in one compiled call, from the plan laid out
-    by :meth:`HaloPlan.compiled_plan`: :func:`replay_begin`, then :func:`replay_end`. The
-    same rows and bits as the forward."""
-    replay_begin(arrays, xslot, plan, mpi)
-    replay_end(arrays, xslot, plan, mpi)
+BEGIN, END, WHOLE = 0, 1, 2  # the parts of the plan that :func:`replay` makes
 
 
 @njit(cache=True)
-def replay_begin(arrays, xslot, plan, mpi):
-    """The plan's stages up to its last one with messages, whose messages it only posts
-    (``MPI_Irecv`` / ``MPI_Isend``): stage after stage, its copies within the rank
+def replay(arrays, xslot, plan, mpi, part):
+    """:meth:`HaloPlan.forward` (with images) from compiled code, from the plan laid out by
+    :meth:`HaloPlan.compiled_plan`: stage after stage, its copies within the rank
     (``kernels.rows.copy_rows``), then its messages, every swap's rows gathered (x
     shifted), sent and received as :meth:`Comm.exchange` does (one ``MPI_Sendrecv`` for
     at most one message each way, else ``MPI_Irecv`` / ``MPI_Isend`` / ``MPI_Waitall``)
-    and scattered to their ghost rows. Until :func:`replay_end`, the rows below
-    :meth:`HaloPlan.late_rows` are up to date (the pairs among them can be computed while
-    the last messages travel: LAMMPS' and HOOMD-blue's overlap of communication)."""
-    last = plan[-1]
-    for c in range(len(plan[2]) if last < 0 else last + 1):
-        _copies(arrays, xslot, plan, c)
-        if _gathered(arrays, xslot, plan, c) > 0:
-            if c == last:
-                _post(plan, mpi, c)
-            else:
-                _exchange(plan, mpi, c)
-                _scatter(arrays, plan, c)
+    and scattered to their ghost rows. The same rows and bits as the forward.
 
-
-@njit(cache=True)
-def replay_end(arrays, xslot, plan, mpi):
-    """The rest of the plan after :func:`replay_begin`: the wait for the last stage's
-    messages and their scatter, then the stages after it."""
-    last = plan[-1]
-    if last < 0:
-        return
-    _, fns, _, _, requests, statuses, _ = mpi
-    _ok(_waitall(fns[WAITALL], _messages(plan, last), requests.ctypes.data,
-                 statuses.ctypes.data))
-    _scatter(arrays, plan, last)
-    for c in range(last + 1, len(plan[2])):
-        _copies(arrays, xslot, plan, c)  # (no later stage has messages)
-
-
-@njit(cache=True)
-def _copies(arrays, xslot, plan, c):
-    src, src_bounds, starts, shifts, ends, copy_bounds = plan[:6]
-    c0, c1 = copy_bounds[c], copy_bounds[c + 1]
-    copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[c0:c1],
-              ends[c0:c1], xslot)
-
-
-@njit(cache=True)
-def _gathered(arrays, xslot, plan, c):
-    """Gathers stage ``c``'s outgoing rows; returns its count of messages."""
-    rows, row_bounds, rshift, out, swap_bounds = plan[6], plan[7], plan[8], plan[16], plan[15]
-    for s in range(swap_bounds[c], swap_bounds[c + 1]):
-        k0, k1 = row_bounds[s], row_bounds[s + 1]
-        if k1 > k0:
-            gather_rows(arrays, rows[k0:k1], rows[k0:k1], out[k0:k1], rshift[s], xslot)
-    return _messages(plan, c)
-
-
-@njit(cache=True)
-def _messages(plan, c):
-    row_bounds, rcount, swap_bounds = plan[7], plan[13], plan[15]
-    k = 0
-    for s in range(swap_bounds[c], swap_bounds[c + 1]):
-        k += (row_bounds[s + 1] > row_bounds[s]) + (rcount[s] > 0)
-    return k
-
-
-@njit(cache=True)
-def _exchange(plan, mpi, c):
-    """Stage ``c``'s messages, waited for: one ``MPI_Sendrecv`` for at most one each way."""
-    row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
-        plan[7], plan[9], plan[10], plan[11], plan[13], plan[14], plan[15], plan[16], plan[17])
+    ``part``: ``WHOLE``; or ``BEGIN``, the stages up to the last one with messages, whose
+    messages it only posts, then ``END``, the wait for them, their scatter and the stages
+    after it. In between, the rows below :meth:`HaloPlan.late_rows` are up to date: the
+    pairs among them can be computed while the last messages travel (the overlap of
+    communication and computation of LAMMPS' and HOOMD-blue's GPU paths)."""
+    (src, src_bounds, starts, shifts, ends, copy_bounds, rows, row_bounds, rshift, dest,
+     source, tag, rstart, rcount, in_bounds, swap_bounds, out, inbox, last) = plan
     _, fns, h, null, requests, statuses, _ = mpi
-    s0, s1 = swap_bounds[c], swap_bounds[c + 1]
-    sends = recvs = 0
-    for s in range(s0, s1):
-        sends += row_bounds[s + 1] > row_bounds[s]
-        recvs += rcount[s] > 0
-    if sends > 1 or recvs > 1:
-        _post(plan, mpi, c)
-        _ok(_waitall(fns[WAITALL], sends + recvs, requests.ctypes.data, statuses.ctypes.data))
-        return
-    send, to, stag = out[0:0], null, np.int32(0)
-    recv, frm, rtag = inbox[0:0], null, np.int32(0)
-    for s in range(s0, s1):
-        if row_bounds[s + 1] > row_bounds[s]:
-            send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
-        if rcount[s] > 0:
-            recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
-    _ok(_sendrecv(fns[SENDRECV], send.ctypes.data, send.size, h[1], to, stag,
-                  recv.ctypes.data, recv.size, h[1], frm, rtag, h[0], statuses.ctypes.data))
+    stages = len(starts)
+    if part != END:
+        for c in range(stages if last < 0 else last + 1):
+            _copy_stage(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds, c)
+            s0, s1 = swap_bounds[c], swap_bounds[c + 1]
+            sends = recvs = 0
+            for s in range(s0, s1):
+                if row_bounds[s + 1] > row_bounds[s]:
+                    sends += 1
+                    r = rows[row_bounds[s]:row_bounds[s + 1]]
+                    gather_rows(arrays, r, r, out[row_bounds[s]:row_bounds[s + 1]], rshift[s],
+                                xslot)
+                recvs += rcount[s] > 0
+            if c == last or sends > 1 or recvs > 1:
+                k = _post(fns, h, requests, row_bounds, dest, source, tag, rcount, in_bounds,
+                          out, inbox, s0, s1)
+                if c == last:
+                    continue
+                _ok(_waitall(fns[WAITALL], k, requests.ctypes.data, statuses.ctypes.data))
+            elif sends + recvs > 0:
+                send, to, stag = out[0:0], null, np.int32(0)
+                recv, frm, rtag = inbox[0:0], null, np.int32(0)
+                for s in range(s0, s1):
+                    if row_bounds[s + 1] > row_bounds[s]:
+                        send, to, stag = out[row_bounds[s]:row_bounds[s + 1]], dest[s], tag[s]
+                    if rcount[s] > 0:
+                        recv, frm, rtag = inbox[in_bounds[s]:in_bounds[s + 1]], source[s], tag[s]
+                _ok(_sendrecv(fns[SENDRECV], send.ctypes.data, send.size, h[1], to, stag,
+                              recv.ctypes.data, recv.size, h[1], frm, rtag, h[0],
+                              statuses.ctypes.data))
+            _scatter(arrays, rstart, rcount, in_bounds, inbox, s0, s1)
+    if part != BEGIN and last >= 0:
+        s0, s1 = swap_bounds[last], swap_bounds[last + 1]
+        k = 0
+        for s in range(s0, s1):
+            k += (row_bounds[s + 1] > row_bounds[s]) + (rcount[s] > 0)
+        _ok(_waitall(fns[WAITALL], k, requests.ctypes.data, statuses.ctypes.data))
+        _scatter(arrays, rstart, rcount, in_bounds, inbox, s0, s1)
+        for c in range(last + 1, stages):  # (no later stage has messages)
+            _copy_stage(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds, c)
 
 
 @njit(cache=True)
-def _post(plan, mpi, c):
-    """Stage ``c``'s receives, then its sends, as requests (``MPI_Irecv``, ``MPI_Isend``)."""
-    row_bounds, dest, source, tag, rcount, in_bounds, swap_bounds, out, inbox = (
-        plan[7], plan[9], plan[10], plan[11], plan[13], plan[14], plan[15], plan[16], plan[17])
-    _, fns, h, _, requests, _, _ = mpi
+def _copy_stage(arrays, xslot, src, src_bounds, starts, shifts, ends, copy_bounds, c):
+    """Stage ``c``'s copies within the rank."""
+    k0, k1 = copy_bounds[c], copy_bounds[c + 1]
+    copy_rows(arrays, src[src_bounds[c]:src_bounds[c + 1]], starts[c], shifts[k0:k1],
+              ends[k0:k1], xslot)
+
+
+@njit(cache=True)
+def _post(fns, h, requests, row_bounds, dest, source, tag, rcount, in_bounds, out, inbox, s0,
+          s1):
+    """The receives, then the sends of the swaps ``s0 .. s1 - 1`` as requests
+    (``MPI_Irecv``, ``MPI_Isend``); returns how many."""
     k = 0
-    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+    for s in range(s0, s1):
         if rcount[s] > 0:
             recv = inbox[in_bounds[s]:in_bounds[s + 1]]
             _ok(_irecv(fns[IRECV], recv.ctypes.data, recv.size, h[1], source[s], tag[s], h[0],
                        requests[k:].ctypes.data))
             k += 1
-    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+    for s in range(s0, s1):
         if row_bounds[s + 1] > row_bounds[s]:
             send = out[row_bounds[s]:row_bounds[s + 1]]
             _ok(_isend(fns[ISEND], send.ctypes.data, send.size, h[1], dest[s], tag[s], h[0],
                        requests[k:].ctypes.data))
             k += 1
+    return k
 
 
 @njit(cache=True)
-def _scatter(arrays, plan, c):
-    rstart, rcount, in_bounds, swap_bounds, inbox = plan[12], plan[13], plan[14], plan[15], plan[17]
-    for s in range(swap_bounds[c], swap_bounds[c + 1]):
+def _scatter(arrays, rstart, rcount, in_bounds, inbox, s0, s1):
+    for s in range(s0, s1):
         if rcount[s] > 0:
             scatter_rows(arrays, rstart[s], inbox[in_bounds[s]:in_bounds[s + 1]])
 
@@ -651,7 +621,7 @@ class HaloPlan:
                 self._forward_remote(stage.remote, arrays, xslot, images)
 
     def compiled_plan(self, p, fields):
-        """The plan as one compiled call replays it (:func:`replay_plan`; the forward with
+        """The plan as one compiled call replays it (:func:`replay`; the forward with
         images): ``(arrays, xslot, plan, mpi)``, the row views of ``fields``, the stages
         laid end to end (every stage's copies within the rank, then its swaps with other
         ranks, their message buffers included) and :meth:`Comm.compiled`. Made once per
@@ -695,7 +665,7 @@ class HaloPlan:
 
     def late_rows(self):
         """The first ghost row that the plan's last stage with messages writes (all rows
-        where there is none): :func:`replay_begin` leaves the rows below it up to date."""
+        where there is none): :func:`replay` ``BEGIN`` leaves the rows below it up to date."""
         last = self._last_messages()
         if last < 0:
             return self.n_rows

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from dd_sph.comm import Comm, HaloPlan, Migration, replay_plan
+from dd_sph.comm import BEGIN, END, WHOLE, Comm, HaloPlan, Migration, replay
 from dd_sph.decomposition import Bricks, Slabs
 from dd_sph.domain import Box
 from dd_sph.particles import Particles
@@ -187,7 +187,7 @@ def test_halo_one_rank(periodic_x):
 
 def check_compiled_replay(comm, periodic, dec_of):
     """The plan laid end to end (``compiled_plan``) and replayed in one compiled call
-    (``replay_plan``: the copies within the rank and the messages to the others) gives
+    (``replay``: the copies within the rank and the messages to the others) gives
     the ghost rows the forward gives, to the bit."""
     comm = Comm(comm)
     box = Box.from_edges(EDGES, periodic=periodic)
@@ -201,13 +201,21 @@ def check_compiled_replay(comm, periodic, dec_of):
     p.v[:p.n_local] = rng.normal(size=(p.n_local, 3))
     arrays, xslot, plan, mpi = halo.compiled_plan(p, ("x", "v"))
     assert len(plan[2]) == len(halo.stages)
-    p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
-    replay_plan(arrays, xslot, plan, mpi)
-    replayed = p.x[:p.n_total].copy(), p.v[:p.n_total].copy()
+    late = halo.late_rows()
+    replayed = {}
+    for parts in ((WHOLE,), (BEGIN, END)):
+        p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
+        for part in parts:
+            replay(arrays, xslot, plan, mpi, part)
+            replayed[part] = p.x[:p.n_total].copy(), p.v[:p.n_total].copy()
     p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
     halo.forward(p, ("x", "v"))
-    assert np.array_equal(replayed[0], p.x[:p.n_total])
-    assert np.array_equal(replayed[1], p.v[:p.n_total])
+    for part in (WHOLE, END):
+        assert np.array_equal(replayed[part][0], p.x[:p.n_total])
+        assert np.array_equal(replayed[part][1], p.v[:p.n_total])
+    # after the first part, the rows below the late ones are the forward's already
+    assert np.array_equal(replayed[BEGIN][0][:late], p.x[:late])
+    assert np.array_equal(replayed[BEGIN][1][:late], p.v[:late])
     return p.n_ghost
 
 

@@ -237,7 +237,7 @@ class Model:
         one compiled call on every rank, each the same arithmetic as the engine's step, for
         small systems whose step the Python around its kernels would dominate. ``x0``:
         the build positions; ``plan``: the halo's forward of the forwarded fields
-        (``HaloPlan.compiled_plan``, replayed by ``comm.replay_plan``; a call stops on
+        (``HaloPlan.compiled_plan``, replayed by ``comm.replay``; a call stops on
         every rank at once, ``comm.any_rank``); ``limits``: ``(moved, two_slack,
         margin)``, after whose first half a step is left to the engine (see
         ``granular_steps``). Returns

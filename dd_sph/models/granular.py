@@ -54,7 +54,7 @@ import numpy as np
 from numba import njit
 
 from .. import setups, sizes
-from ..comm import any_rank, replay_begin, replay_end
+from ..comm import BEGIN, END, any_rank, replay
 from ..config import FACES, GrainsConfig, GranularConfig
 from ..domain import Box
 from ..errors import ConfigError, UserError
@@ -189,8 +189,8 @@ def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hert
     """Up to ``steps`` whole steps of the first ``n`` grains in one call, each the
     engine's step with the same kernels in the same order: the first half of velocity
     Verlet with the predicted velocities and its scan (``integrate.first_half_rows``),
-    the ghosts' x and vt from their sources (the halo's forward, ``comm.replay_begin`` and
-    ``replay_end``: the contacts of the ``inner`` first rows of ``order``, whose neighbours
+    the ghosts' x and vt from their sources (the halo's forward, ``comm.replay`` in two
+    parts: the contacts of the ``inner`` first rows of ``order``, whose neighbours
     are all up to date, are made while the last messages travel, then those of the other
     rows), :func:`granular_forces` so, the last half-kick (``integrate.kick_rows``). It stops, on
     every rank at once (``comm.any_rank``), after the first half of a step whose scan asks
@@ -209,11 +209,11 @@ def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hert
         if any_rank(bad_f < n or bad_x < n or r > moved_limit or not r + two_slack < margin,
                     mpi):
             return s, bad_f, bad_x, d2, sums
-        replay_begin(arrays, xslot, plan, mpi)  # (the last messages travel ...)
+        replay(arrays, xslot, plan, mpi, BEGIN)  # (the last messages travel ...)
         _gravity(f, mass, g, n)
         sums = _contacts(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
                          A, eta, dt, walls, lo, hi, f, order, 0, inner, (0.0, 0.0, 0, 0.0))
-        replay_end(arrays, xslot, plan, mpi)  # (... while the inner rows' contacts are made)
+        replay(arrays, xslot, plan, mpi, END)  # (... while the inner rows' contacts are made)
         sums = _contacts(x, vt, radius, mass, n, nbr, first, hertz, K, gamma, gamma_rel, kcoef,
                          A, eta, dt, walls, lo, hi, f, order, inner, n, sums)
         kick_rows(v, f, mass, n, dt)
