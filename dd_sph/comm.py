@@ -338,7 +338,7 @@ def install_abort_hook():
 
 
 # ------------------------------------------------------------------ compiled calls
-MAX_REQUESTS = 8  # the most messages of one stage a compiled replay waits for (4 swaps)
+MAX_REQUESTS = 8  # room for the requests of one stage (its two swaps send and receive: 4)
 MPI_FUNCTIONS = ("MPI_Sendrecv", "MPI_Isend", "MPI_Irecv", "MPI_Waitall", "MPI_Allreduce")
 SENDRECV, ISEND, IRECV, WAITALL, ALLREDUCE = range(len(MPI_FUNCTIONS))
 

@@ -60,8 +60,8 @@ from ..domain import Box
 from ..errors import ConfigError, UserError
 from ..integrate import first_half_rows, kick_rows, kinetic_energy, scan_of
 from ..integrators import VelocityVerlet
-from ..kernels.verlet import rows_below
 from ..io import readers
+from ..kernels.verlet import rows_below
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
 
 
@@ -189,10 +189,10 @@ def granular_steps(steps, x, v, vt, f, radius, mass, x0, n, dt, nbr, first, hert
     """Up to ``steps`` whole steps of the first ``n`` grains in one call, each the
     engine's step with the same kernels in the same order: the first half of velocity
     Verlet with the predicted velocities and its scan (``integrate.first_half_rows``),
-    the ghosts' x and vt from their sources (the halo's forward, ``comm.replay`` in two
-    parts: the contacts of the ``inner`` first rows of ``order``, whose neighbours
-    are all up to date, are made while the last messages travel, then those of the other
-    rows), :func:`granular_forces` so, the last half-kick (``integrate.kick_rows``). It stops, on
+    the ghosts' x and vt from their sources (the halo's forward, ``comm.replay``) and
+    :func:`granular_forces` in two parts (the contacts of the ``inner`` first rows of
+    ``order``, whose neighbours are all up to date, while the last messages travel, then
+    those of the others), the last half-kick (``integrate.kick_rows``). It stops, on
     every rank at once (``comm.any_rank``), after the first half of a step whose scan asks
     for the engine on some rank: a non-finite force or position, a displacement since the
     build ``x0`` of more than ``moved_limit`` (skin/2 less the build positions' rounding,
@@ -386,6 +386,7 @@ class Granular(Model):
 
     def __init__(self, cfg):
         g, grains = cfg.granular, cfg.grains
+        self.order, self.inner = None, 0  # the contacts' row order (rebuilt: every build)
         self.hertz = g.model == "hertz"
         self.density = g.density
         if grains.read:
