@@ -549,7 +549,6 @@ class HaloPlan:
         # per row (build): see the class; a simulation whose model does not read by owner
         # drops it once the newton keys are made
         self.owner = np.zeros(0, dtype=np.int64)
-        self.n_rows = 0  # locals and ghosts at the build
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
@@ -578,7 +577,6 @@ class HaloPlan:
             if planned:
                 self.stages.append(_Stage(planned, [s.dest == rank and s.source == rank
                                                     for s in planned]))
-        self.n_rows = p.n_total
         self.owner = owner = np.arange(p.n_total, dtype=np.int64)
         for stage in self.stages:  # (an image's source precedes it: its owner is known)
             if stage.src is not None:
@@ -663,12 +661,13 @@ class HaloPlan:
                 if any(len(s.src) or s.count for s in stage.remote)]
         return busy[-1] if busy else -1
 
-    def late_rows(self):
-        """The first ghost row that the plan's last stage with messages writes (all rows
-        where there is none): :func:`replay` ``BEGIN`` leaves the rows below it up to date."""
+    def late_rows(self, p):
+        """The first ghost row that the plan's last stage with messages writes (all of
+        ``p``'s rows where there is none): :func:`replay` ``BEGIN`` leaves the rows below
+        it up to date."""
         last = self._last_messages()
         if last < 0:
-            return self.n_rows
+            return p.n_total
         return min(s.start for s in self.stages[last].remote)
 
     def _views(self, p, fields):

@@ -149,7 +149,7 @@ class Simulation:
         keys = self.halo.newton_keys(p) if nl.newton else p.id
         if not self.model.by_owner:  # only the keys read the row owners: dropped before
             self.halo.owner = None   # the list build, whose peak they would add 8 B a row to
-        self.ghosts.owner, self.ghosts.late = self.halo.owner, self.halo.late_rows()
+        self.ghosts.owner, self.ghosts.late = self.halo.owner, self.halo.late_rows(p)
         nl.build(p, lo, width, nc, self.step, keys)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)

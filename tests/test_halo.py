@@ -201,7 +201,7 @@ def check_compiled_replay(comm, periodic, dec_of):
     p.v[:p.n_local] = rng.normal(size=(p.n_local, 3))
     arrays, xslot, plan, mpi = halo.compiled_plan(p, ("x", "v"))
     assert len(plan[2]) == len(halo.stages)
-    late = halo.late_rows()
+    late = halo.late_rows(p)
     replayed = {}
     for parts in ((WHOLE,), (BEGIN, END)):
         p.x[p.n_local:p.n_total] = p.v[p.n_local:p.n_total] = np.nan
