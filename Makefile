@@ -17,7 +17,7 @@ demo: setup
 # serial tests (they also start mpiexec themselves for 1/2/3-rank comparisons),
 # then the MPI-marked tests on 2 and on 3 ranks
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 	$(MPIEXEC) -n 2 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider -o timeout=120
 	$(MPIEXEC) -n 3 $(PY) -m pytest -q --with-mpi -m mpi -p no:cacheprovider -o timeout=120
 

@@ -36,13 +36,23 @@ from .kernels.rows import ADD_OWN_ROWS, COPY_ROWS, copy_rows, gather_rows, scatt
 from .kernels.verlet import first_moved_beyond
 from .particles import NOT_GHOSTED
 
+# set by a launcher (Open MPI, MPICH/Hydra, Slurm with PMI or PMIx) in its processes
+LAUNCHER_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
+
 # A process started without a launcher (one rank, `python script.py`) is an Open MPI
 # singleton, which by default first starts a runtime daemon so that it could spawn more
 # processes; dd_sph never does, and without it MPI_Init takes 0.1 s less. Launched
 # processes ignore the setting; so does every other MPI. A script of the user's that
-# spawns processes (MPI.Comm.Spawn, mpi4py.futures) sets the variable to 0 itself.
+# spawns processes (MPI.Comm.Spawn, mpi4py.futures) sets the variable to 0 itself
+# (and OMPI_MCA_pml, below, to the layer its children use).
+# A singleton talks to no other process, so it also takes Open MPI's own point-to-point
+# layer (ob1) instead of probing UCX's transports for one: MPI_Init 0.2 s shorter. Never
+# for launched processes, whose messages between nodes UCX may carry best. A variable
+# the user set is kept.
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
-from mpi4py import MPI  # noqa: E402  (MPI_Init reads the setting above)
+if not any(k in os.environ for k in LAUNCHER_VARIABLES):
+    os.environ.setdefault("OMPI_MCA_pml", "ob1")
+from mpi4py import MPI  # noqa: E402  (MPI_Init reads the settings above)
 
 
 # message tags, one per direction, so that left == right (two ranks) works
@@ -51,8 +61,6 @@ TAG_TO_RIGHT = 12
 
 # how long the ranks that raised an error wait for the others to raise it too
 AGREE_SECONDS = 10.0
-# set by a launcher (Open MPI, MPICH/Hydra, Slurm with PMI or PMIx) in its processes
-LAUNCHER_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
 
 
 def world_rank():

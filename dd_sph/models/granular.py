@@ -48,6 +48,7 @@ A target coefficient of normal restitution e replaces the damping (converted onc
             and k: e depends on eta alone, and eta(e) is found once by bisection on
             that integration (:func:`hertz_eta`).
 """
+import functools
 import math
 
 import numpy as np
@@ -266,8 +267,11 @@ def hertz_restitution(eta, dtau=2e-4):
     return _hertz_collision(eta, dtau)[0]
 
 
+@functools.lru_cache(maxsize=16)
 def hertz_eta(e, tol=1e-10):
-    """The damping ``eta`` whose Hertz collision has restitution ``e`` (bisection)."""
+    """The damping ``eta`` whose Hertz collision has restitution ``e`` (bisection; 35
+    integrations, 30 ms, kept for the next model of the same ``e``: the set-up makes the
+    model twice, once to size the arrays)."""
     if e >= 1.0:
         return 0.0
     lo, hi = 0.0, 1.0
