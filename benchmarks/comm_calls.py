@@ -49,6 +49,15 @@ def main():
     ap.add_argument("steps", type=int)
     ap.add_argument("--set", action="append", default=[], dest="sets")
     args = ap.parse_args()
+    no_files = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0"]
+    try:
+        sim = Simulation(config.load(args.job, no_files + args.sets), out=None)
+    except UserError as e:
+        sys.exit(f"ERROR: {e}")
+    sim.run(200)
+    # (wrapped after the warm-up, once the compiled steps that call the row kernels, such
+    # as comm.replay, are compiled: a kernel wrapped before would be a Python function to
+    # them)
     for name in ("build", "forward", "reverse", "newton_keys", "_forward_remote"):
         timed(comm.HaloPlan, name, f"halo.{name}")
     timed(comm.Migration, "exchange", "migration.exchange")
@@ -59,14 +68,6 @@ def main():
     for name in ("COPY_ROWS", "ADD_OWN_ROWS"):  # (serial, threaded: kernels/loops.py)
         setattr(comm, name, tuple(wrapped(f, f"kernel {name.lower()} ({kind})")
                                   for f, kind in zip(getattr(comm, name), ("serial", "threaded"))))
-    no_files = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0"]
-    try:
-        sim = Simulation(config.load(args.job, no_files + args.sets), out=None)
-    except UserError as e:
-        sys.exit(f"ERROR: {e}")
-    sim.run(200)
-    TOTAL.clear()
-    CALLS.clear()
     t0 = time.perf_counter()
     sim.run(args.steps)
     loop = time.perf_counter() - t0

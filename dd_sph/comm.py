@@ -293,9 +293,17 @@ class Comm:
         """Send ``send`` to ``dest``, receive into ``recv`` from ``source``.
 
         -1 means no neighbour (a wall: nothing goes or comes); the same rank is a copy.
+        An empty ``send`` is not sent and an empty ``recv`` not received: both ends know a
+        message's length from the count exchanged before it (:meth:`sendrecv_count`), so
+        they skip the same messages, and a migration in which no particle leaves one way
+        makes no message that way.
         """
         if dest == self.rank and source == self.rank:
             recv[...] = send
+            return
+        dest = dest if send.size else -1
+        source = source if recv.size else -1
+        if dest < 0 and source < 0:
             return
         self.mpi.Sendrecv(send, dest=_peer(dest), sendtag=tag,
                           recvbuf=recv, source=_peer(source), recvtag=tag)
