@@ -568,14 +568,14 @@ class NeighborConfig:
 class DecompositionConfig:
     """The grid of bricks, one per rank (Px Py Pz = ranks); `[P, 1, 1]` is slabs along x. `auto` picks the factorisation of least ghost volume among those whose bricks are at least cutoff + skin wide (ties: most cuts along x)."""
 
-    grid: str | tuple[int, int, int] = _f("auto", "`\"auto\"` or `[Px, Py, Pz]`: bricks along x, y, z")
+    grid: str | tuple[int | str, int | str, int | str] = _f("auto", "`\"auto\"` or `[Px, Py, Pz]`: bricks along x, y, z; a count `\"*\"` is left to the auto choice (`[\"*\", 1, 1]`: slabs along x on any rank count, LAMMPS' `processors * 1 1`)")
 
     def validate(self):
         if isinstance(self.grid, str):
             _choice("decomposition.grid", self.grid, ("auto",))
-        elif any(g < 1 for g in self.grid):
+        elif any(g != "*" and not (isinstance(g, int) and g >= 1) for g in self.grid):
             raise ConfigError(f"decomposition.grid = {list(self.grid)}: each count must be >= 1 "
-                              "(or \"auto\")")
+                              "or \"*\" (or the grid \"auto\")")
 
 
 @dataclass(frozen=True)
@@ -934,6 +934,8 @@ def _type_name(tp):
         if len(args) == 2 and args[1] is Ellipsis:
             inner = _type_name(args[0])
             return f"list of [{inner}]" if typing.get_origin(args[0]) is tuple else f"list of {inner}"
+        if len(set(args)) == 1 and typing.get_origin(args[0]) in (typing.Union, types.UnionType):
+            return f"{len(args)} values, each {_type_name(args[0])}"
         if len(set(args)) == 1:
             return f"{len(args)} {_type_name(args[0])}s"
     return {float: "number", int: "integer", bool: "boolean", str: "string"}[tp]

@@ -259,15 +259,25 @@ def _what_fits(box, nranks, width):
             + f" ranks do, at most {most} (slabs along x: at most {slabs})")
 
 
+def _toml_grid(grid):
+    """A grid as the job file writes it: ``["*", 1, 1]``."""
+    return "[" + ", ".join(f'"{c}"' if isinstance(c, str) else str(c) for c in grid) + "]"
+
+
 def choose_grid(box, nranks, width, grid="auto"):
     """The decomposition of a job: ``grid`` as given (checked), or with ``"auto"`` the
-    fitting grid of least ghost volume. Raises :class:`UserError` naming the grids
-    that would fit."""
-    if grid == "auto":
-        grids = fitting_grids(box, nranks, width)
+    fitting grid of least ghost volume, or of a grid with counts ``"*"`` the fitting grid
+    of least ghost volume with its other counts (LAMMPS' ``processors * 1 1``). Raises
+    :class:`UserError` naming the grids that would fit."""
+    if grid == "auto" or "*" in grid:
+        grids = [g for g in fitting_grids(box, nranks, width)
+                 if grid == "auto" or all(c in ("*", k) for c, k in zip(grid, g))]
         if not grids:
-            raise UserError(f"bricks must be at least the ghost width {width:g} (cutoff + skin) "
-                            f"wide: {_what_fits(box, nranks, width)}")
+            wide = f"at least the ghost width {width:g} (cutoff + skin) wide"
+            what = (f"bricks must be {wide}" if grid == "auto" else
+                    f"decomposition.grid = {_toml_grid(grid)}: no grid of {nranks} ranks with "
+                    f"these counts has bricks {wide}")
+            raise UserError(f"{what}: {_what_fits(box, nranks, width)}")
         return Bricks(box, grids[0])
     if math.prod(grid) != nranks:
         raise UserError(f"decomposition.grid = {list(grid)} makes {math.prod(grid)} bricks, but "

@@ -3,6 +3,7 @@ against counted ghosts, the messages of grids that do not fit, and on sub-commun
 of 8 ranks the halo at brick edges and corners and the MPI Cartesian neighbours."""
 import itertools
 import json
+import re
 import sys
 
 import numpy as np
@@ -131,14 +132,42 @@ def test_too_narrow_bricks_name_the_grids_that_fit():
     assert most_ranks(box, 2.8) == 4 * 2 * 2 and most_ranks(box, 2.8, slabs=True) == 4
 
 
+def test_a_star_leaves_a_count_to_the_auto_choice_among_the_grids_that_fit():
+    """LAMMPS' ``processors * 1 1``: the best fitting grid with the given counts."""
+    box = Box.from_edges([10.0, 10.0, 30.0])
+    assert choose_grid(box, 2, 2.8).grid == (1, 1, 2)  # (the long axis, by the box)
+    assert choose_grid(box, 2, 2.8, ("*", 1, 1)).grid == (2, 1, 1)
+    assert choose_grid(box, 3, 2.8, ("*", 1, 1)).grid == (3, 1, 1)
+    assert choose_grid(box, 4, 2.8, ("*", "*", 1)).grid == (2, 2, 1)
+    assert choose_grid(box, 4, 2.8, ("*", 1, "*")).grid == (1, 1, 4)
+    assert choose_grid(box, 4, 2.8, ("*", "*", "*")).grid == choose_grid(box, 4, 2.8).grid
+    assert choose_grid(box, 6, 2.8, (2, "*", "*")).grid == (2, 1, 3)
+
+
+def test_a_star_grid_that_no_grid_fits_names_the_grids_that_do():
+    box = Box.from_edges([10.0, 10.0, 30.0])
+    with pytest.raises(UserError) as e:
+        choose_grid(box, 3, 2.8, ("*", 2, 1))
+    assert str(e.value) == (
+        'decomposition.grid = ["*", 2, 1]: no grid of 3 ranks with these counts has bricks '
+        "at least the ghost width 2.8 (cutoff + skin) wide: grids of this rank count that fit "
+        "the box: [1, 1, 3], [3, 1, 1], [1, 3, 1] (or decomposition.grid = \"auto\"); slabs "
+        "allow at most 3 ranks")
+    with pytest.raises(UserError, match=r'decomposition.grid = \["\*", 1, 1\]: no grid of 4 '):
+        choose_grid(box, 4, 2.8, ("*", 1, 1))  # (slabs 2.5 wide)
+
+
 @pytest.mark.parametrize("grid,words", [
     ([0, 1, 1], "decomposition.grid = [0, 1, 1]: each count must be >= 1"),
+    (["x", 1, 1], "decomposition.grid = ['x', 1, 1]: each count must be >= 1"),
+    (["*", 0, 1], "decomposition.grid = ['*', 0, 1]: each count must be >= 1"),
+    ([True, 1, 1], "decomposition.grid = [True, 1, 1]: expected a string or a list of 3 values"),
     ("slabs", "decomposition.grid = 'slabs': allowed values are 'auto'"),
     ([2, 1], "decomposition.grid = [2, 1]: expected a string or a list of 3 values"),
     (2, "decomposition.grid = 2: expected a string or a list of 3 values")])
 def test_a_bad_grid_in_the_job_file_is_refused(grid, words):
     raw = {"lj": {"pairs": [{"types": [0, 0], "cutoff": 2.5}]}, "decomposition": {"grid": grid}}
-    with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ConfigError, match=re.escape(words)):
         config.from_dict(raw)
 
 
@@ -148,6 +177,10 @@ def test_a_grid_reads_back_from_the_configuration_text():
     assert cfg.decomposition.grid == (1, 2, 1)
     assert config.loads(config.to_toml(cfg).encode(), "text").decomposition.grid == (1, 2, 1)
     assert config.from_dict({"lj": raw["lj"]}).decomposition.grid == "auto"
+    raw["decomposition"]["grid"] = ["*", 1, 1]
+    cfg = config.from_dict(raw)
+    assert cfg.decomposition.grid == ("*", 1, 1)
+    assert config.loads(config.to_toml(cfg).encode(), "text").decomposition.grid == ("*", 1, 1)
 
 
 def test_the_halo_at_brick_edges_and_corners_and_the_cartesian_neighbours_on_8_ranks(tmp_path):
