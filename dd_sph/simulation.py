@@ -230,6 +230,12 @@ class Simulation:
         self._forces(energy=self._thermo_due)
         self.integrator.final(self.p, self.dt)
 
+    def _reached(self, t, until):
+        """Whether the time ``t`` has reached ``until``: past it, or short of it by less
+        than a thousandth of a step, the rounding that the additions of dt leave (500 000
+        steps of 5 us end 1e-10 s short of 2.5 s), so that a run to n dt makes n steps."""
+        return t >= until - 1e-3 * self.dt
+
     def _fusable_steps(self, first, steps, until):
         """How many of the next steps may run in one compiled call (``Model.fused_steps``):
         where the model fuses its steps and every rank has fewer locals than a threaded
@@ -249,7 +255,7 @@ class Simulation:
         else:  # the steps the loop makes before the time reaches ``until``, less the last
             # (counted up to k + 1 at most: a step that goes on its own costs one addition)
             t, n = self.time, 0
-            while n <= k and t < until * (1 - 1e-12):
+            while n <= k and not self._reached(t, until):
                 t += self.dt
                 n += 1
             k = min(k, n - 1)
@@ -302,7 +308,7 @@ class Simulation:
 
         def finished():
             if until is not None:
-                return self.time >= until * (1 - 1e-12)
+                return self._reached(self.time, until)
             return self.step - first >= steps
 
         try:

@@ -375,7 +375,7 @@ def test_column_job_comes_to_rest_on_2_ranks(tmp_path):
                     f"output.dir=\"{tmp_path}\"", "--set", "output.every=0"], 2, timeout=1200)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = np.genfromtxt(tmp_path / "thermo.csv", delimiter=",", names=True)
-    assert rows["time"][-1] == pytest.approx(2.0)
+    assert rows["time"][-1] == pytest.approx(config.load(JOBS / "granular_column.toml").run.time)
     assert rows["ke"][-1] < 1e-6 * rows["ke"].max(), (rows["ke"][-1], rows["ke"].max())
     with h5py.File(tmp_path / "checkpoint.h5", "r") as f:
         x, radius = f["particles/x"][:], f["particles/radius"][:]
