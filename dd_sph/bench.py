@@ -9,7 +9,8 @@ Prints one table and writes it as JSON. The cases:
   every 20 check no``: ``neighbor.every = 20``, ``neighbor.check = false``) and as ``in.lj
   check`` (``every 1 check yes``, dd_sph's default); and a 1 000 188-atom memory run;
 * the SPH dam break (h = 2 dx) and the same at PySPH's neighbour count (h = 2.6 dx) on
-  1 x 1, 1 x 2 and 2 x 1, the granular column on 1 x 1 and 2 x 1;
+  1 x 1, 1 x 2 and 2 x 1, the granular column on 1 x 1 and 2 x 1 (its first 60 000 steps:
+  the collapse);
 * with PySPH, its example ``dam_break_3d`` (143 051 particles) against dd_sph's dam break at
   about the same particle and neighbour counts (h = 2.6 dx, 28 layers deep: 141 008), on
   1 thread and on 2 threads (PySPH with OpenMP);
@@ -323,7 +324,7 @@ def cases(tiny, lmp, pysph, folder):
               ("sph h=2.6dx", JOBS / "dam_break.toml",
                ["run.time=0.0"] + pysph_neighbours(tiny), 20 if tiny else 300),
               ("granular column", JOBS / "granular_column.toml", ["run.time=0.0"],
-               200 if tiny else 5000)]
+               200 if tiny else 60000)]  # (the collapse to t = 0.3 s)
     for name, job, sets, steps in others:
         # SPH also on 2 threads (its passes are threaded); a grain has too few pairs
         layouts = [(1, 1), (2, 1)] if name.startswith("granular") else [(1, 1), (1, 2), (2, 1)]
