@@ -274,9 +274,14 @@ def choose_grid(box, nranks, width, grid="auto"):
                  if grid == "auto" or all(c in ("*", k) for c, k in zip(grid, g))]
         if not grids:
             wide = f"at least the ghost width {width:g} (cutoff + skin) wide"
-            what = (f"bricks must be {wide}" if grid == "auto" else
-                    f"decomposition.grid = {_toml_grid(grid)}: no grid of {nranks} ranks with "
-                    f"these counts has bricks {wide}")
+            ranks = f"{nranks} rank{'s' if nranks > 1 else ''}"
+            if grid == "auto":
+                what = f"bricks must be {wide}"
+            elif any(all(c in ("*", k) for c, k in zip(grid, g)) for g in factorisations(nranks)):
+                what = (f"decomposition.grid = {_toml_grid(grid)}: no grid of {ranks} with these "
+                        f"counts has bricks {wide}")
+            else:
+                what = f"decomposition.grid = {_toml_grid(grid)}: no grid of {ranks} has these counts"
             raise UserError(f"{what}: {_what_fits(box, nranks, width)}")
         return Bricks(box, grids[0])
     if math.prod(grid) != nranks:

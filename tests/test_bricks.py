@@ -149,11 +149,12 @@ def test_a_star_grid_that_no_grid_fits_names_the_grids_that_do():
     with pytest.raises(UserError) as e:
         choose_grid(box, 3, 2.8, ("*", 2, 1))
     assert str(e.value) == (
-        'decomposition.grid = ["*", 2, 1]: no grid of 3 ranks with these counts has bricks '
-        "at least the ghost width 2.8 (cutoff + skin) wide: grids of this rank count that fit "
-        "the box: [1, 1, 3], [3, 1, 1], [1, 3, 1] (or decomposition.grid = \"auto\"); slabs "
-        "allow at most 3 ranks")
-    with pytest.raises(UserError, match=r'decomposition.grid = \["\*", 1, 1\]: no grid of 4 '):
+        'decomposition.grid = ["*", 2, 1]: no grid of 3 ranks has these counts: grids of this '
+        "rank count that fit the box: [1, 1, 3], [3, 1, 1], [1, 3, 1] (or decomposition.grid = "
+        "\"auto\"); slabs allow at most 3 ranks")
+    with pytest.raises(UserError, match=re.escape(
+            'decomposition.grid = ["*", 1, 1]: no grid of 4 ranks with these counts has bricks '
+            "at least the ghost width 2.8 (cutoff + skin) wide: grids")):
         choose_grid(box, 4, 2.8, ("*", 1, 1))  # (slabs 2.5 wide)
 
 
