@@ -39,6 +39,12 @@ from .particles import NOT_GHOSTED
 # set by a launcher (Open MPI, MPICH/Hydra, Slurm with PMI or PMIx) in its processes
 LAUNCHER_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
 
+
+def launched():
+    """Whether a launcher (``mpiexec``, ``srun``) started this process."""
+    return any(k in os.environ for k in LAUNCHER_VARIABLES)
+
+
 # A process started without a launcher (one rank, `python script.py`) is an Open MPI
 # singleton, which by default first starts a runtime daemon so that it could spawn more
 # processes; dd_sph never does, and without it MPI_Init takes 0.1 s less. Launched
@@ -50,7 +56,7 @@ LAUNCHER_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
 # for launched processes, whose messages between nodes UCX may carry best. A variable
 # the user set is kept.
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
-if not any(k in os.environ for k in LAUNCHER_VARIABLES):
+if not launched():
     os.environ.setdefault("OMPI_MCA_pml", "ob1")
 from mpi4py import MPI  # noqa: E402  (MPI_Init reads the settings above)
 
@@ -82,7 +88,7 @@ def launcher_watch():
     (its parent is gone: ``mpiexec`` or ``srun`` was killed). Ranks of a killed launcher
     would otherwise run on until the runtime notices, and write more files. A process
     that no launcher started never reports this (it may outlive its shell)."""
-    if not any(k in os.environ for k in LAUNCHER_VARIABLES):
+    if not launched():
         return lambda: False
     parent = os.getppid()
     return lambda: os.getppid() != parent

@@ -259,6 +259,11 @@ def _what_fits(box, nranks, width):
             + f" ranks do, at most {most} (slabs along x: at most {slabs})")
 
 
+def _matches(pattern, grid):
+    """Whether ``grid`` has the counts of ``pattern`` (``"*"``: any)."""
+    return all(c in ("*", k) for c, k in zip(pattern, grid))
+
+
 def _toml_grid(grid):
     """A grid as the job file writes it: ``["*", 1, 1]``."""
     return "[" + ", ".join(f'"{c}"' if isinstance(c, str) else str(c) for c in grid) + "]"
@@ -270,14 +275,14 @@ def choose_grid(box, nranks, width, grid="auto"):
     of least ghost volume with its other counts (LAMMPS' ``processors * 1 1``). Raises
     :class:`UserError` naming the grids that would fit."""
     if grid == "auto" or "*" in grid:
-        grids = [g for g in fitting_grids(box, nranks, width)
-                 if grid == "auto" or all(c in ("*", k) for c, k in zip(grid, g))]
+        pattern = ("*", "*", "*") if grid == "auto" else grid
+        grids = [g for g in fitting_grids(box, nranks, width) if _matches(pattern, g)]
         if not grids:
             wide = f"at least the ghost width {width:g} (cutoff + skin) wide"
             ranks = f"{nranks} rank{'s' if nranks > 1 else ''}"
             if grid == "auto":
                 what = f"bricks must be {wide}"
-            elif any(all(c in ("*", k) for c, k in zip(grid, g)) for g in factorisations(nranks)):
+            elif any(_matches(pattern, g) for g in factorisations(nranks)):
                 what = (f"decomposition.grid = {_toml_grid(grid)}: no grid of {ranks} with these "
                         f"counts has bricks {wide}")
             else:
