@@ -34,8 +34,8 @@ from .errors import UserError
 from .kernels.loops import pick
 from .kernels.rows import ADD_OWN_ROWS, COPY_ROWS, copy_rows, gather_rows, scatter_rows
 from .kernels.verlet import first_moved_beyond
-from .particles import NOT_GHOSTED
 
+NO_RECORD = np.iinfo(np.int64).max  # Comm.first_error: no record on this rank
 # set by a launcher (Open MPI, MPICH/Hydra, Slurm with PMI or PMIx) in its processes
 LAUNCHER_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK")
 
@@ -184,10 +184,21 @@ class Comm:
 
     # (on one rank a reduction is its argument: no call into MPI, 3 us a step less)
     def sum(self, value):
-        return value if self.size == 1 else self.mpi.allreduce(value, op=MPI.SUM)
+        return value if self.size == 1 else self._reduce_number(value, MPI.SUM)
 
     def max(self, value):
-        return value if self.size == 1 else self.mpi.allreduce(value, op=MPI.MAX)
+        return value if self.size == 1 else self._reduce_number(value, MPI.MAX)
+
+    def _reduce_number(self, value, op):
+        """A number's reduction in a typed buffer, a float as float64 and a bool or an
+        integer as int64 (so of the same kind on every rank): a third of the time of a
+        pickled ``allreduce`` (3.5 against 12 us on two ranks of one machine)."""
+        kind = np.asarray(value).dtype.kind
+        if kind not in "biuf":
+            raise TypeError(f"Comm.sum and Comm.max reduce numbers, not {type(value).__name__}")
+        out = np.array([value], dtype=np.float64 if kind == "f" else np.int64)
+        self.mpi.Allreduce(MPI.IN_PLACE, out, op=op)
+        return out[0].item()
 
     def sum_array(self, a):
         return self._reduce_array(a, MPI.SUM)
@@ -247,8 +258,15 @@ class Comm:
     def first_error(self, record):
         """The record (a tuple starting with a particle id, or None) with the smallest id
         over all ranks, or None: lets every rank raise the same message."""
-        found = [r for r in self.mpi.allgather(record) if r is not None]
-        return min(found) if found else None
+        if self.size == 1:
+            return record
+        # the smallest id first, in a typed buffer (3.5 us): the records travel only when
+        # some rank has one
+        first = np.array([NO_RECORD if record is None else record[0]], dtype=np.int64)
+        self.mpi.Allreduce(MPI.IN_PLACE, first, op=MPI.MIN)
+        if first[0] == NO_RECORD:
+            return None
+        return min(r for r in self.mpi.allgather(record) if r is not None)
 
     def gather(self, obj):
         return self.mpi.gather(obj, root=0)
@@ -295,29 +313,12 @@ class Comm:
         node.Free()
         return n
 
-    def sendrecv(self, send, dest, recv, source, tag):
-        """Send ``send`` to ``dest``, receive into ``recv`` from ``source``.
-
-        -1 means no neighbour (a wall: nothing goes or comes); the same rank is a copy.
-        An empty ``send`` is not sent and an empty ``recv`` not received: both ends know a
-        message's length from the count exchanged before it (:meth:`sendrecv_count`), so
-        they skip the same messages, and a migration in which no particle leaves one way
-        makes no message that way.
-        """
-        if dest == self.rank and source == self.rank:
-            recv[...] = send
-            return
-        dest = dest if send.size else -1
-        source = source if recv.size else -1
-        if dest < 0 and source < 0:
-            return
-        self.mpi.Sendrecv(send, dest=_peer(dest), sendtag=tag,
-                          recvbuf=recv, source=_peer(source), recvtag=tag)
-
     def exchange(self, sends, recvs):
         """Post every receive ``(buffer, source, tag)``, then every send ``(buffer, dest,
         tag)``, and wait for all of them: the messages of one stage of the halo at once
         (at most one each way: one Sendrecv, which costs less than requests)."""
+        if not sends and not recvs:
+            return
         if len(sends) <= 1 and len(recvs) <= 1:
             send, dest, stag = sends[0] if sends else (None, MPI.PROC_NULL, 0)
             recv, source, rtag = recvs[0] if recvs else (None, MPI.PROC_NULL, 0)
@@ -328,10 +329,24 @@ class Comm:
         requests += [self.mpi.Isend(buf, dest=dest, tag=tag) for buf, dest, tag in sends]
         MPI.Request.Waitall(requests)
 
-    def sendrecv_count(self, n, dest, source, tag):
-        out = np.zeros(1, dtype=np.int64)
-        self.sendrecv(np.array([n], dtype=np.int64), dest, out, source, tag)
-        return int(out[0])
+    def trade(self, parcels):
+        """Hand packed rows (:meth:`Particles.pack`) to neighbours and take theirs, every
+        parcel at once: ``parcels`` are ``(rows, dest, source, tag)``, the rows to send to
+        ``dest`` and a parcel of the same kind to receive from ``source`` by ``tag`` (-1:
+        no neighbour, nothing goes or comes). One exchange carries the counts of all, a
+        second their rows; a parcel of no rows is no message, since both ends know its
+        count. Returns the received rows, a parcel's in its place (none: no rows)."""
+        counts = [np.zeros(1, dtype=np.int64) for _ in parcels]
+        self.exchange([(np.array([len(rows)], dtype=np.int64), dest, tag)
+                       for rows, dest, _, tag in parcels if dest >= 0],
+                      [(c, source, tag) for c, (_, _, source, tag) in zip(counts, parcels)
+                       if source >= 0])
+        got = [np.empty(int(c[0]), dtype=rows.dtype) for c, (rows, *_) in zip(counts, parcels)]
+        self.exchange([(_bytes(rows), dest, tag) for rows, dest, _, tag in parcels
+                       if dest >= 0 and len(rows)],
+                      [(_bytes(g), source, tag) for g, (_, _, source, tag) in zip(got, parcels)
+                       if len(g)])
+        return got
 
 
 def _peer(r):
@@ -594,11 +609,8 @@ class HaloPlan:
                     src = np.flatnonzero(c >= hi[d] - w)
                 planned.append(_Swap(src, spec.shift, spec.dest, spec.source,
                                      TAG_TO_RIGHT if spec.side else TAG_TO_LEFT))
-            for s in planned:
-                self._build_swap(p, s)
             if planned:
-                self.stages.append(_Stage(planned, [s.dest == rank and s.source == rank
-                                                    for s in planned]))
+                self.stages.append(_Stage(planned, self._build_stage(p, planned)))
         self.owner = owner = np.arange(p.n_total, dtype=np.int64)
         for stage in self.stages:  # (an image's source precedes it: its owner is known)
             if stage.src is not None:
@@ -606,18 +618,37 @@ class HaloPlan:
             for s in stage.remote:
                 s.read = owner[s.src]
 
-    def _build_swap(self, p, s):
-        s.count = self.comm.sendrecv_count(len(s.src), s.dest, s.source, s.tag)
-        s.start = p.n_total
-        p.reserve(s.start + s.count)
-        for name in p.fields:
-            if name not in NOT_GHOSTED:
-                a = getattr(p, name)
-                buf = np.take(a, s.src, axis=0)
-                if name == "x":
-                    buf += s.shift
-                self.comm.sendrecv(buf, s.dest, a[s.start:s.start + s.count], s.source, s.tag)
-        p.n_ghost += s.count
+    def _build_stage(self, p, planned):
+        """The swaps of one dimension at once, their ghost rows one after another in plan
+        order: with other ranks through :meth:`Comm.trade` (every ghosted field of a row
+        in one message), within the rank a copy field by field (``x`` shifted across
+        the periodic seam)."""
+        rank = self.comm.rank
+        own = [s.dest == s.source == rank for s in planned]
+        parcels = []
+        for s, mine in zip(planned, own):
+            if not mine:
+                rows = p.pack(s.src, p.ghosted)
+                rows["x"] += s.shift
+                parcels.append((rows, s.dest, s.source, s.tag))
+        got = self.comm.trade(parcels)[::-1]
+        arrived = [None if mine else got.pop() for mine in own]
+        start = p.n_total
+        for s, rows in zip(planned, arrived):
+            s.count = len(s.src) if rows is None else len(rows)
+            s.start, start = start, start + s.count
+        p.reserve(start)
+        for s, rows in zip(planned, arrived):
+            end = s.start + s.count
+            if rows is None:
+                for name in p.ghosted:
+                    a = getattr(p, name)
+                    a[s.start:end] = np.take(a, s.src, axis=0)
+                p.x[s.start:end] += s.shift
+            else:
+                p.put_rows(s.start, rows)
+        p.n_ghost = start - p.n_local
+        return own
 
     def forward(self, p, fields=("x",), images=True):
         """Refresh the ghosts' ``fields`` from their sources, replaying the saved plan
@@ -757,6 +788,11 @@ class HaloPlan:
         return keys
 
 
+def _bytes(packed):
+    """The bytes of packed rows (:meth:`Particles.pack`), as a message carries them."""
+    return packed.view(np.uint8)
+
+
 def _rows(a):
     """The 2D view (rows, values per row) of a field's contiguous float64 array."""
     if a.dtype != np.float64:
@@ -772,6 +808,11 @@ class Migration:
         self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.sent = 0  # particles this rank has handed on, over all exchanges
+        # per dimension: the grid coordinates of this rank and of its lower and upper
+        # neighbours (-1, which no owner has, at a wall); the cuts move, the grid does not
+        ranks = [(self.comm.rank, *self.comm.neighbours(d)) for d in range(3)]
+        self._coords = [tuple(int(decomposition.coords(np.array([r]))[0, d]) if r >= 0 else -1
+                              for r in ranks[d]) for d in range(3)]
 
     def exchange(self, p, hops=1):
         """Send leavers to the lower or upper neighbour along each split dimension,
@@ -813,20 +854,19 @@ class Migration:
     def _hop(self, p, d, forward):
         dec, rank = self.decomposition, self.comm.rank
         lower, upper = self.comm.neighbours(d)
+        mine, lower_c, upper_c = self._coords[d]
         lo, hi = dec.bounds(rank)
-        mine = dec.coords(np.array([rank]))[0, d]
         n = p.n_local
         x = p.x[:n, d]
         # only particles outside the region along d can have another owner along d (a
         # bound test per particle; owners are looked up for those few)
-        outside = np.flatnonzero((x < lo[d]) | (x >= hi[d]))
-        owner = dec.owner(p.x[outside])
-        target = dec.coords(owner)[:, d]
-        leaving = outside[target != mine]
-        owner, target = owner[target != mine], target[target != mine]
-        # the neighbours' coordinates along d (-1, which no target has, at a wall)
-        lower_c, upper_c = (dec.coords(np.array([r]))[0, d] if r >= 0 else -1
-                            for r in (lower, upper))
+        leaving = outside = np.flatnonzero((x < lo[d]) | (x >= hi[d]))
+        owner = target = outside
+        if len(outside):
+            owner = dec.owner(p.x[outside])
+            target = dec.coords(owner)[:, d]
+            leaving = outside[target != mine]
+            owner, target = owner[target != mine], target[target != mine]
         go_lower = target == lower_c
         go_upper = ~go_lower & (target == upper_c)
         far = ~go_lower & ~go_upper
@@ -840,20 +880,16 @@ class Migration:
             if bad is not None:
                 return bad, 0
         to_lower, to_upper = leaving[go_lower], leaving[go_upper]
-        out = [(p.take_locals(to_lower), lower, upper, TAG_TO_LEFT),
-               (p.take_locals(to_upper), upper, lower, TAG_TO_RIGHT)]
-        stay = np.ones(n, dtype=bool)
-        stay[leaving] = False
-        p.keep_locals(stay)
+        parcels = [(p.pack(to_lower), lower, upper, TAG_TO_LEFT),
+                   (p.pack(to_upper), upper, lower, TAG_TO_RIGHT)]
+        if len(leaving):
+            stay = np.ones(n, dtype=bool)
+            stay[leaving] = False
+            p.keep_locals(stay)
         self.sent += len(to_lower) + len(to_upper)
         pending = 0
-        for fields, dest, source, tag in out:
-            count = self.comm.sendrecv_count(len(fields["id"]), dest, source, tag)
-            arrived = {}
-            for name, a in fields.items():
-                arrived[name] = np.empty((count,) + a.shape[1:], dtype=a.dtype)
-                self.comm.sendrecv(np.ascontiguousarray(a), dest, arrived[name], source, tag)
-            if forward and count:
+        for arrived in self.comm.trade(parcels):  # (both ways at once, a particle's
+            if forward and len(arrived):         # every field in one message)
                 pending += int(np.count_nonzero(dec.owner(arrived["x"]) != rank))
             p.append_locals(arrived)
         return None, pending

@@ -6,6 +6,8 @@ allocate nothing. The base fields below are always there; a model adds its own
 (``Model.fields``; SPH: ``rho``, ``p``, ``fixed``, ``L``). Ghosts are always the tail and
 are dropped before locals are reordered, migrated or compacted.
 """
+import math
+
 import numpy as np
 
 from .heap import release_freed
@@ -24,6 +26,8 @@ BASE_FIELDS = {
 }
 # fields a ghost row does not carry: forces are its owner's, images its owner's count
 NOT_GHOSTED = ("f", "image")
+# a field up to this size is reordered whole, a larger one a column at a time
+WHOLE_FIELD_BYTES = 1 << 20
 
 
 class Particles:
@@ -31,6 +35,8 @@ class Particles:
 
     def __init__(self, capacity=0, extra_fields=None):
         self.fields = {**BASE_FIELDS, **(extra_fields or {})}
+        self.ghosted = tuple(name for name in self.fields if name not in NOT_GHOSTED)
+        self._row_types = {}  # names -> the structured dtype of their rows (row_type)
         self.n_local = 0
         self.n_ghost = 0
         self._cap = 0
@@ -85,14 +91,33 @@ class Particles:
     def permute_locals(self, order):
         """Reorder the locals so that new row ``k`` is old row ``order[k]`` (ghosts dropped)."""
         self.drop_ghosts()
-        n = self.n_local
-        for name in self.fields:
-            for col in self._columns(name, n):
-                col[:] = col[order]
+        self._gather_locals(order)
 
-    def take_locals(self, rows):
-        """Copies of every field at the local ``rows`` (a dict, for packing)."""
-        return {name: getattr(self, name)[rows] for name in self.fields}
+    def row_type(self, names):
+        """The structured dtype of a row of the fields ``names``: the rows of a message
+        that carries them all (made once per set of names)."""
+        kind = self._row_types.get(names)
+        if kind is None:
+            kind = self._row_types[names] = np.dtype(
+                [(name, *self.fields[name]) for name in names], align=True)
+        return kind
+
+    def pack(self, rows, names=None):
+        """The fields ``names`` (all of them by default) at the rows ``rows``, packed into
+        one structured array (:meth:`row_type`): one message carries them."""
+        names = tuple(self.fields) if names is None else names
+        out = np.empty(len(rows), dtype=self.row_type(names))
+        if len(rows):
+            for name in names:
+                out[name] = np.take(getattr(self, name), rows, axis=0)
+        return out
+
+    def put_rows(self, start, packed):
+        """Write the packed rows ``packed`` (:meth:`pack`) from row ``start`` on, field by
+        field of its names (the capacity must hold them: :meth:`reserve`)."""
+        if len(packed):
+            for name in packed.dtype.names:
+                getattr(self, name)[start:start + len(packed)] = packed[name]
 
     def keep_locals(self, mask):
         """Compact the locals to those where ``mask`` is true, keeping their order (ghosts dropped)."""
@@ -100,25 +125,30 @@ class Particles:
         if np.count_nonzero(mask) == self.n_local:
             return
         keep = np.flatnonzero(mask)
-        for name in self.fields:
-            for col in self._columns(name, self.n_local):
-                col[: len(keep)] = col[keep]
+        self._gather_locals(keep)
         self.n_local = len(keep)
 
-    def _columns(self, name, n):
-        """The first ``n`` rows of a field as 1-D views, one per component: reordering a
-        column at a time needs a scratch of one column, not of the whole field."""
-        a = getattr(self, name)[:n]
-        return a.reshape(len(a), int(np.prod(a.shape[1:]))).T if a.ndim > 1 else (a,)
-
-    def append_locals(self, fields):
-        """Append particles given as a dict of arrays (ghosts dropped)."""
-        self.drop_ghosts()
-        n = len(fields["id"])
-        self.reserve(self.n_local + n)
+    def _gather_locals(self, rows):
+        """Every field's new row ``k`` is its local row ``rows[k]``. A field of a small
+        system is gathered whole (one call a field); a field of more than
+        ``WHOLE_FIELD_BYTES`` a column at a time, with a scratch of one column."""
+        n, m = self.n_local, len(rows)
         for name in self.fields:
-            getattr(self, name)[self.n_local:self.n_local + n] = fields[name]
-        self.n_local += n
+            a = getattr(self, name)
+            if a[:n].nbytes <= WHOLE_FIELD_BYTES:
+                a[:m] = np.take(a, rows, axis=0)
+                continue
+            cols = a[:n].reshape(n, math.prod(a.shape[1:])).T if a.ndim > 1 else (a[:n],)
+            for col in cols:
+                col[:m] = np.take(col, rows)
+
+    def append_locals(self, packed):
+        """Append particles given as packed rows of every field (:meth:`pack`; ghosts
+        dropped)."""
+        self.drop_ghosts()
+        self.reserve(self.n_local + len(packed))
+        self.put_rows(self.n_local, packed)
+        self.n_local += len(packed)
 
 
 def _grown(rows):

@@ -281,6 +281,35 @@ def test_migration_mpi():
     check_migration(MPI.COMM_WORLD)
 
 
+def check_reductions(mpi_comm):
+    """``Comm.sum`` and ``max`` of numbers in typed buffers keep an integer's and a
+    float's kind; ``first_error`` is the record of the smallest id over ranks, or None."""
+    comm = Comm(mpi_comm)
+    r, n = comm.rank, comm.size
+    total = comm.sum(r + 1)
+    assert total == n * (n + 1) // 2 and isinstance(total, int)
+    most = comm.max(0.5 * r)
+    assert most == 0.5 * (n - 1) and isinstance(most, float)
+    assert comm.max(r == n - 1) and not comm.max(False)
+    assert comm.sum(np.float32(0.25)) == 0.25 * n and comm.max(np.int32(r)) == n - 1
+    # every rank but the first has a record when there are several: the last one's is first
+    mine = (10 + n - 1 - r, [float(r)], "what") if r > 0 or n == 1 else None
+    assert comm.first_error(mine) == (10, [float(n - 1)], "what")
+    assert comm.first_error(None) is None
+    if n > 1:
+        with pytest.raises(TypeError, match="reduce numbers, not str"):
+            comm.max("x")
+
+
+def test_reductions_one_rank():
+    check_reductions(MPI.COMM_SELF)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_reductions_mpi():
+    check_reductions(MPI.COMM_WORLD)
+
+
 @pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (0.1, -3.3, 1e-3)])
 def test_wrap_keeps_positions_in_the_half_open_box(origin):
     box = Box.from_edges(EDGES, origin)
@@ -377,10 +406,10 @@ def test_lj_forces_on_ranks_equal_a_minimum_image_brute_force(nranks, tmp_path):
 
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_the_mpi_marked_halo_and_migration_tests_pass_on_ranks(nranks):
-    """The ``mpi`` tests of this file (halo, migration, a particle skipping a slab) in
-    plain pytest too: run with --with-mpi on 2 and 3 ranks."""
+    """The ``mpi`` tests of this file (halo, migration, reductions, a particle skipping a
+    slab) in plain pytest too: run with --with-mpi on 2 and 3 ranks."""
     proc = run_python(["-m", "pytest", "-q", "-p", "no:cacheprovider", "--with-mpi", "-m", "mpi",
                        __file__], nranks, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-    expect = "6 passed" if nranks == 3 else "5 passed"
+    expect = "7 passed" if nranks == 3 else "6 passed"
     assert expect in proc.stdout, proc.stdout[-2000:]

@@ -146,11 +146,9 @@ def test_locals_are_put_in_cell_then_id_order(id_offset, id_step):
     from dd_sph.particles import Particles
     rng = np.random.default_rng(8)
     n, lo, hi = 3000, np.zeros(3), np.full(3, 10.0)
-    p = Particles()
     ids = id_offset + id_step * rng.permutation(n).astype(np.int64)
-    p.append_locals({"id": ids, "type": np.zeros(n, np.int32), "x": rng.uniform(0.0, 10.0, (n, 3)),
-                     "v": rng.normal(size=(n, 3)), "f": np.zeros((n, 3)), "mass": np.ones(n),
-                     "image": np.zeros((n, 3), np.int32)})
+    p = Particles.from_arrays(ids, np.zeros(n, np.int32), rng.uniform(0.0, 10.0, (n, 3)),
+                              rng.normal(size=(n, 3)), np.ones(n))
     box = Box(lo, hi, (False, False, False))
     nl = NeighborList(Comm(), NeighborConfig(), 1.2, 0.2, box, newton=False)
     nc, width = nl.grid(lo, hi, n)

@@ -85,6 +85,15 @@ MUTATIONS = [
     dict(name="migration-wrong-way", what="leavers to the lower neighbour are sent upwards",
          edits=[("dd_sph/comm.py", "go_lower = target == lower_c", "go_lower = target == upper_c")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
+    dict(name="halo-build-copy-unshifted", what="a ghost the build copies within the rank "
+         "keeps its position (no shift across the periodic seam)",
+         edits=[("dd_sph/comm.py", "p.x[s.start:end] += s.shift", "pass")],
+         tests=["tests/test_halo.py"]),
+    dict(name="trade-counts-own", what="a parcel's received rows are as many as it sends, "
+         "not as many as its source said",
+         edits=[("dd_sph/comm.py", "got = [np.empty(int(c[0]), dtype=rows.dtype)",
+                 "got = [np.empty(len(rows), dtype=rows.dtype)")],
+         tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="balance-ignores-time", what="balance.mode = \"time\" weighs every particle 1",
          edits=[("dd_sph/balance.py", "w = force_time / max(len(x), 1)", "w = 1.0")],
          tests=["tests/test_balance.py"]),
