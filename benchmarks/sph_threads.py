@@ -42,10 +42,10 @@ SPENT = collections.defaultdict(float)
 def timed(name):
     f = getattr(sph, name)
 
-    def wrapper(*args):
+    def wrapper(*args, **kwargs):
         t = time.perf_counter()
         try:
-            return f(*args)
+            return f(*args, **kwargs)
         finally:
             SPENT[name] += time.perf_counter() - t
 
