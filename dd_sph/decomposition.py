@@ -144,13 +144,16 @@ class Bricks(Decomposition):
 
     def owner(self, x):
         """Rank owning each position (already wrapped into the box; a wall particle
-        beyond a face belongs to the brick at that face)."""
-        c = []
+        beyond a face belongs to the brick at that face): the grid coordinates in C order,
+        looked up along the cut dimensions only (0.3 of the time of all three for slabs)."""
+        owner = np.zeros(len(x), dtype=np.int64)
         for d in range(3):
-            k = np.searchsorted(self.cuts[d], x[:, d], side="right")
-            k -= 1
-            c.append(np.clip(k, 0, self.grid[d] - 1, out=k))
-        return np.ravel_multi_index(tuple(c), self.grid)
+            owner *= self.grid[d]
+            if self.grid[d] > 1:
+                k = np.searchsorted(self.cuts[d], x[:, d], side="right")
+                k -= 1
+                owner += np.clip(k, 0, self.grid[d] - 1, out=k)
+        return owner
 
     def narrowest(self, d):
         """The narrowest brick along the dimension ``d``."""

@@ -32,10 +32,12 @@ def test_ranks_are_laid_out_in_c_order_as_mpi_cart_create_numbers_them():
         assert lo.tolist() == [i, j, k] and hi.tolist() == [i + 1, j + 1, k + 1]
 
 
+@pytest.mark.parametrize("grid", [GRID, (1, 3, 1), (2, 1, 1), (1, 1, 1)])
 @pytest.mark.parametrize("periodic", [(True, True, True), (False, True, False)])
-def test_every_position_is_owned_by_the_brick_that_holds_it_and_neighbours_share_faces(periodic):
+def test_every_position_is_owned_by_the_brick_that_holds_it_and_neighbours_share_faces(periodic,
+                                                                                    grid):
     box = Box.from_edges([7.0, 5.0, 9.0], (-1.0, 2.0, 0.5), periodic)
-    dec = Bricks(box, GRID)
+    dec = Bricks(box, grid)
     x = box.lo + np.random.default_rng(0).random((5000, 3)) * box.edges
     x = np.vstack([x, box.lo, np.nextafter(box.hi, -np.inf)])
     for r, xi in zip(dec.owner(x), x):
