@@ -139,8 +139,8 @@ class Particles:
                 a[:m] = np.take(a, rows, axis=0)
                 continue
             cols = a[:n].reshape(n, math.prod(a.shape[1:])).T if a.ndim > 1 else (a[:n],)
-            for col in cols:
-                col[:m] = np.take(col, rows)
+            for col in cols:  # (indexing: np.take would copy a strided column first)
+                col[:m] = col[rows]
 
     def append_locals(self, packed):
         """Append particles given as packed rows of every field (:meth:`pack`; ghosts
