@@ -196,8 +196,8 @@ class Comm:
         kind = np.asarray(value).dtype.kind
         if kind not in "biuf":
             raise TypeError(f"Comm.sum and Comm.max reduce numbers, not {type(value).__name__}")
-        out = np.array([value], dtype=np.float64 if kind == "f" else np.int64)
-        self.mpi.Allreduce(MPI.IN_PLACE, out, op=op)
+        out = self._reduce_array(np.array([value], dtype=np.float64 if kind == "f" else np.int64),
+                                 op)
         return out[0].item()
 
     def sum_array(self, a):
@@ -262,8 +262,8 @@ class Comm:
             return record
         # the smallest id first, in a typed buffer (3.5 us): the records travel only when
         # some rank has one
-        first = np.array([NO_RECORD if record is None else record[0]], dtype=np.int64)
-        self.mpi.Allreduce(MPI.IN_PLACE, first, op=MPI.MIN)
+        first = self._reduce_array(np.array([NO_RECORD if record is None else record[0]],
+                                            dtype=np.int64), MPI.MIN)
         if first[0] == NO_RECORD:
             return None
         return min(r for r in self.mpi.allgather(record) if r is not None)
