@@ -816,7 +816,8 @@ class Migration:
 
     def exchange(self, p, hops=1):
         """Send leavers to the lower or upper neighbour along each split dimension,
-        compact, append arrivals.
+        fill their places with the last locals (the order of the locals is not kept: the
+        rebuild sorts them next), append arrivals.
 
         Positions must already be wrapped into the box. Each hop is one swap with each
         neighbour per dimension. With ``hops = 1`` (the step) an owner that is not a
@@ -882,10 +883,7 @@ class Migration:
         to_lower, to_upper = leaving[go_lower], leaving[go_upper]
         parcels = [(p.pack(to_lower), lower, upper, TAG_TO_LEFT),
                    (p.pack(to_upper), upper, lower, TAG_TO_RIGHT)]
-        if len(leaving):
-            stay = np.ones(n, dtype=bool)
-            stay[leaving] = False
-            p.keep_locals(stay)
+        p.remove_locals(leaving)
         self.sent += len(to_lower) + len(to_upper)
         pending = 0
         for arrived in self.comm.trade(parcels):  # (both ways at once, a particle's

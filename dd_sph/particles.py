@@ -119,14 +119,26 @@ class Particles:
             for name in packed.dtype.names:
                 getattr(self, name)[start:start + len(packed)] = packed[name]
 
-    def keep_locals(self, mask):
-        """Compact the locals to those where ``mask`` is true, keeping their order (ghosts dropped)."""
+    def remove_locals(self, rows):
+        """Drop the locals ``rows`` (increasing, distinct), each place below the new count
+        filled with one of the last locals that stays (ghosts dropped): every field moves
+        ``len(rows)`` rows at most, not all of them (LAMMPS' ``AtomVec::copy`` of the last
+        atom into a leaver's place in ``Comm::exchange``). The order of the locals is not
+        kept: the migration's caller sorts them next (``NeighborList.order_locals``), by
+        keys of their own (cell and id) that no order before changes."""
         self.drop_ghosts()
-        if np.count_nonzero(mask) == self.n_local:
+        n, m = self.n_local, len(rows)
+        if not m:
             return
-        keep = np.flatnonzero(mask)
-        self._gather_locals(keep)
-        self.n_local = len(keep)
+        left = n - m
+        holes = rows[rows < left]
+        stays = np.ones(m, dtype=bool)
+        stays[rows[rows >= left] - left] = False
+        movers = left + np.flatnonzero(stays)
+        for name in self.fields:
+            a = getattr(self, name)
+            a[holes] = a[movers]
+        self.n_local = left
 
     def _gather_locals(self, rows):
         """Every field's new row ``k`` is its local row ``rows[k]``. A field of a small

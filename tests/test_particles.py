@@ -1,5 +1,6 @@
 """The particle store: its room for the first build's ghosts, and growth that keeps rows."""
 import numpy as np
+import pytest
 
 from dd_sph.particles import Particles
 
@@ -41,13 +42,12 @@ def with_extra_fields(n):
                                  fixed=rng.integers(0, 2, n).astype(np.int32))
 
 
-def test_reordering_and_compaction_move_every_field_whole_or_by_columns(monkeypatch):
-    """``permute_locals`` and ``keep_locals`` gather a small system's fields whole and a
-    large one's a column at a time: both give every field's rows in the new order."""
+def test_reordering_moves_every_field_whole_or_by_columns(monkeypatch):
+    """``permute_locals`` gathers a small system's fields whole and a large one's a
+    column at a time: both give every field's rows in the new order."""
     import dd_sph.particles as particles
     n = 500
     order = np.random.default_rng(3).permutation(n)
-    keep = np.random.default_rng(4).random(n) < 0.6
     for limit in (particles.WHOLE_FIELD_BYTES, 0):  # whole fields, then columns
         monkeypatch.setattr(particles, "WHOLE_FIELD_BYTES", limit)
         p = with_extra_fields(n)
@@ -55,10 +55,32 @@ def test_reordering_and_compaction_move_every_field_whole_or_by_columns(monkeypa
         p.permute_locals(order)
         for name, a in before.items():
             assert np.array_equal(getattr(p, name)[:n], a[order]), name
-        p.keep_locals(keep)
-        assert p.n_local == np.count_nonzero(keep)
-        for name, a in before.items():
-            assert np.array_equal(getattr(p, name)[:p.n_local], a[order][keep]), name
+
+
+@pytest.mark.parametrize("where", ["spread", "last", "first", "all", "none"])
+def test_removed_locals_leave_every_other_row_whole_and_move_only_the_last(where):
+    """``remove_locals`` (the migration's leavers) keeps every other particle with all
+    its fields, and fills the leavers' places from the end: the rows below the first
+    leaver and the kept rows below the new count stay where they were."""
+    n = 300
+    rows = {"spread": np.flatnonzero(np.random.default_rng(5).random(n) < 0.2),
+            "last": np.arange(n - 40, n), "first": np.arange(25), "all": np.arange(n),
+            "none": np.arange(0)}[where]
+    p = with_extra_fields(n)
+    p.n_ghost = 9
+    before = {name: getattr(p, name)[:n].copy() for name in p.fields}
+    p.remove_locals(rows)
+    left = n - len(rows)
+    assert p.n_local == left and p.n_ghost == 0
+    kept = np.setdiff1d(np.arange(n), rows)
+    # each kept particle, found by id, carries all of its fields
+    at = {int(i): k for k, i in enumerate(p.id[:left])}
+    assert sorted(at) == sorted(before["id"][kept].tolist())
+    new = np.array([at[int(i)] for i in before["id"][kept]], dtype=np.int64)
+    for name, a in before.items():
+        assert np.array_equal(getattr(p, name)[new], a[kept]), name
+    still = kept[kept < left]  # those that had a place below the new count keep it
+    assert np.array_equal(new[:len(still)], still)
 
 
 def test_packed_rows_carry_every_named_field_to_their_place():

@@ -89,6 +89,11 @@ MUTATIONS = [
          "keeps its position (no shift across the periodic seam)",
          edits=[("dd_sph/comm.py", "p.x[s.start:end] += s.shift", "pass")],
          tests=["tests/test_halo.py"]),
+    dict(name="migration-fills-with-leavers", what="a leaver's place below the new count "
+         "is filled with one of the last rows that leave, not one that stays",
+         edits=[("dd_sph/particles.py", "movers = left + np.flatnonzero(stays)",
+                 "movers = left + np.flatnonzero(stays[::-1])")],
+         tests=["tests/test_particles.py", "tests/test_halo.py"]),
     dict(name="trade-counts-own", what="a parcel's received rows are as many as it sends, "
          "not as many as its source said",
          edits=[("dd_sph/comm.py", "got = [np.empty(int(c[0]), dtype=rows.dtype)",
