@@ -574,12 +574,15 @@ class HaloPlan:
     select among the rows there are when it starts and fill ghost rows of their own, so
     they are independent and run at once. Each sends every field in one message (the
     fields' rows side by side); the swaps with this rank itself are one copy of every
-    field."""
+    field (of :attr:`image_fields` at a build, where a model gives them)."""
 
-    def __init__(self, comm, decomposition, width):
+    def __init__(self, comm, decomposition, width, image_fields=None):
         self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.width = width
+        # the fields a swap within the rank copies (None: every ghosted field), for a
+        # model that reads an image's other fields at its owner (Model.image_fields)
+        self.image_fields = image_fields
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
         self._copies = {}  # fields -> the plan laid end to end (compiled_plan)
@@ -622,9 +625,11 @@ class HaloPlan:
         """The swaps of one dimension at once, their ghost rows one after another in plan
         order: with other ranks through :meth:`Comm.trade` (every ghosted field of a row
         in one message), within the rank a copy field by field (``x`` shifted across
-        the periodic seam)."""
+        the periodic seam) of the ghosted fields, or of :attr:`image_fields` alone (a
+        ``by_owner`` model: the dam break's images carry 45 of their 198 bytes)."""
         rank = self.comm.rank
         own = [s.dest == s.source == rank for s in planned]
+        copied = p.ghosted if self.image_fields is None else self.image_fields
         parcels = []
         for s, mine in zip(planned, own):
             if not mine:
@@ -641,7 +646,7 @@ class HaloPlan:
         for s, rows in zip(planned, arrived):
             end = s.start + s.count
             if rows is None:
-                for name in p.ghosted:
+                for name in copied:
                     a = getattr(p, name)
                     a[s.start:end] = np.take(a, s.src, axis=0)
                 p.x[s.start:end] += s.shift

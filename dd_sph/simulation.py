@@ -86,7 +86,8 @@ class Simulation:
         self.restarted = state is not None
         self.model.start(self, self.restarted)
         self.integrator = self.model.integrator(cfg, self.comm)
-        self.halo = HaloPlan(self.comm, self.decomposition, self.rlist)
+        self.halo = HaloPlan(self.comm, self.decomposition, self.rlist,
+                             self.model.image_fields if self.model.by_owner else None)
         # what the model sees of the halo (timed as communication)
         self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse,
                                       owner=self.halo.owner, late=0)

@@ -108,6 +108,40 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
     assert 0 < (wall & wet).sum() < wall[::7].sum()  # walls with fluid near and without
 
 
+@pytest.mark.parametrize("sets", [[], ['walls.model="adami"', 'walls.free_slip=["y-"]'],
+                                  ['sph.density="continuity"', "sph.kernel=\"wendland_c2\""]])
+def test_an_image_row_is_read_for_its_image_fields_alone(sets):
+    """A periodic image of the rank's own particle gets ``SPH.image_fields`` at a build
+    (x, and what is read at its own row); every other field is read at its owner: with
+    those fields of every image row made NaN (or -1), a force computation gives the
+    same bits for every local."""
+    sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES, *sets]),
+                     out=None).run(60)
+    sim._rebuild()
+    p, n, nt = sim.p, sim.p.n_local, sim.p.n_total
+    images = n + np.flatnonzero(sim.ghosts.owner[n:nt] < n)  # (one rank: every ghost)
+    assert len(images) == nt - n > 0.5 * n
+    fields = ("rho", "p", "f", "L", "ddelta", "grad_rho", "drho")
+
+    def computed():
+        sim.model.compute(p, sim.neighbors.nbr, sim.neighbors.first, sim.ghosts, sim.time,
+                          sim.dt)
+        return {k: getattr(p, k)[:n].copy() for k in fields}
+
+    state = {k: getattr(p, k)[:nt].copy() for k in p.fields}
+    clean = computed()
+    for k, a in state.items():
+        getattr(p, k)[:nt] = a
+    others = [k for k in p.ghosted if k not in sim.model.image_fields]
+    assert {"v", "rho", "p", "L", "slip", "vw"} <= set(others)
+    for k in others:
+        a = getattr(p, k)
+        a[images] = np.nan if a.dtype.kind == "f" else -1
+    poisoned = computed()
+    for k in fields:
+        assert np.array_equal(clean[k], poisoned[k]), k
+
+
 def test_dam_break_front_follows_martin_and_moyce(tmp_path):
     out = tmp_path / "dam"
     sets = [a for s in COARSE_DAM + [f"output.dir=\"{out}\""] for a in ("--set", s)]

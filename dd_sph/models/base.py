@@ -17,8 +17,11 @@ class states
                   ``ghosts.reverse`` (HaloPlan.newton_keys)
     by_owner      the model reads its pairs' fields other than x at ``ghosts.owner[j]``
                   and adds its sums there (HaloPlan.owner): a periodic image of the
-                  rank's own particle is a position only, the halo copies the images'
-                  x alone and nothing is reversed
+                  rank's own particle is a position only, the halo's forwards copy the
+                  images' x alone and nothing is reversed
+    image_fields  with ``by_owner``, the fields a list build copies to such an image
+                  (None: every field a ghost carries): those read at the image's own
+                  row, x and the ids of the newton keys among them
     si            SI units (written into the H5MD file) or reduced units (none written)
     columns       the thermo row as printed and in thermo.csv: key, header, format
     observables   the H5MD observables: name, key of the row, unit
@@ -113,6 +116,7 @@ class Model:
     forward = ("x",)
     newton = False
     by_owner = False
+    image_fields = None
     si = True
     columns = ()
     observables = ()

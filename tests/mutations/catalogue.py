@@ -94,6 +94,15 @@ MUTATIONS = [
          edits=[("dd_sph/particles.py", "movers = left + np.flatnonzero(stays)",
                  "movers = left + np.flatnonzero(stays[::-1])")],
          tests=["tests/test_particles.py", "tests/test_halo.py"]),
+    dict(name="sph-image-row-velocity", what="the SPH force pass reads a periodic image's "
+         "velocity at the image's row (which a build no longer fills), not at its particle's",
+         edits=[("dd_sph/models/sph.py", "du = ui - v[o, 0]", "du = ui - v[j, 0]")],
+         tests=["tests/test_sph.py"]),
+    dict(name="sph-images-without-mass", what="a build copies no mass to the SPH periodic "
+         "images, whose mass the pairs of two walls read at the image's row",
+         edits=[("dd_sph/models/sph.py", 'image_fields = ("id", "type", "x", "mass", "fixed")',
+                 'image_fields = ("id", "type", "x", "fixed")')],
+         tests=["tests/test_sph.py"]),
     dict(name="trade-counts-own", what="a parcel's received rows are as many as it sends, "
          "not as many as its source said",
          edits=[("dd_sph/comm.py", "got = [np.empty(int(c[0]), dtype=rows.dtype)",
