@@ -19,8 +19,8 @@ When ``I`` exceeds ``balance.threshold`` (or at every ``balance.every``-th rebui
 planes move:
 
 * along a grid cut in one dimension (slabs), exactly: the ``P - 1`` planes go to the cuts
-  of the cumulative work, ``W(x < c_k) = k W / P``, all bisected together (one SUM
-  reduction of P - 1 numbers per halving), each then put in the middle of the gap
+  of the cumulative work, ``W(x < c_k) = k W / P``, all searched together (one SUM
+  reduction of 255 (P - 1) numbers per round, 8 rounds), each then put in the middle of the gap
   between the particles on either side of it, so that none sits on a plane;
 * along a grid cut in two or three, the planes of one dimension shape the bricks of all
   the others, and cuts that share the work out along each dimension alone (LAMMPS'
@@ -42,7 +42,12 @@ import itertools
 
 import numpy as np
 
-BISECTIONS = 60  # halvings of the box edge: below the spacing of float64 numbers
+# the cuts along one dimension are searched together: each round one SUM reduction of the
+# work below SEARCH_POINTS points spread evenly inside each cut's bracket, which it so
+# narrows SEARCH_POINTS + 1 times; SEARCH_ROUNDS rounds narrow the box edge 2^64 times,
+# below the spacing of float64 numbers (60 halvings did it with 60 reductions)
+SEARCH_POINTS = 255
+SEARCH_ROUNDS = 8
 HISTOGRAM_BINS = 1 << 18  # bins of the work histogram over the cut dimensions
 
 
@@ -85,7 +90,7 @@ class Balancer:
                 return False
         bricks = self.bricks
         total = self.comm.sum(float(np.sum(w)) if np.ndim(w) else w * len(x))
-        owners = bricks.owner(x)
+        owners = bricks.owner_from(x, self.comm.rank)
         counts = (np.bincount(owners, weights=w, minlength=bricks.nranks) if np.ndim(w)
                   else w * np.bincount(owners, minlength=bricks.nranks).astype(np.float64))
         work = self.comm.sum_array(counts)
@@ -130,11 +135,14 @@ def balanced_bounds(comm, xs, w, total, lo, hi, min_width, parts):
     target = total * np.arange(1, parts) / parts
     a = np.full(parts - 1, float(lo))  # invariant: W(< a) < target <= W(< b)
     b = np.full(parts - 1, float(hi))
-    for _ in range(BISECTIONS):
-        m = 0.5 * (a + b)
-        low = comm.sum_array(_work_below(xs, w, m)) < target
-        a = np.where(low, m, a)
-        b = np.where(low, b, m)
+    spread = np.arange(1, SEARCH_POINTS + 1) / (SEARCH_POINTS + 1)
+    cut = np.arange(parts - 1)
+    for _ in range(SEARCH_ROUNDS):
+        m = a[:, None] + (b - a)[:, None] * spread  # increasing along each row
+        low = comm.sum_array(_work_below(xs, w, m.ravel())).reshape(m.shape) < target[:, None]
+        k = np.count_nonzero(low, axis=1)  # (W is monotone: the points below come first)
+        a = np.where(k > 0, m[cut, np.maximum(k - 1, 0)], a)
+        b = np.where(k < SEARCH_POINTS, m[cut, np.minimum(k, SEARCH_POINTS - 1)], b)
     # the gap around each cut, between the last particle before b and the first from b
     # on (the box faces where a rank has none there: they lose every max and min)
     padded = np.concatenate([[lo], xs, [hi]])

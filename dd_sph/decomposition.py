@@ -155,6 +155,22 @@ class Bricks(Decomposition):
                 owner += np.clip(k, 0, self.grid[d] - 1, out=k)
         return owner
 
+    def owner_from(self, x, rank):
+        """:meth:`owner` of positions that are mostly ``rank``'s own (its locals at a
+        rebuild): ``rank`` where a position lies inside its brick along every cut
+        dimension, looked up for the others alone (the balancer asks for every local at
+        each rebuild: 20 against 150 us for the dam break's 15 000 locals)."""
+        lo, hi = self.bounds(rank)
+        outside = np.zeros(len(x), dtype=bool)
+        for d in range(3):
+            if self.grid[d] > 1:
+                outside |= (x[:, d] < lo[d]) | (x[:, d] >= hi[d])
+        owner = np.full(len(x), rank, dtype=np.int64)
+        away = np.flatnonzero(outside)
+        if len(away):
+            owner[away] = self.owner(x[away])
+        return owner
+
     def narrowest(self, d):
         """The narrowest brick along the dimension ``d``."""
         return float(np.min(np.diff(self.cuts[d])))

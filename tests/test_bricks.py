@@ -40,9 +40,12 @@ def test_every_position_is_owned_by_the_brick_that_holds_it_and_neighbours_share
     dec = Bricks(box, grid)
     x = box.lo + np.random.default_rng(0).random((5000, 3)) * box.edges
     x = np.vstack([x, box.lo, np.nextafter(box.hi, -np.inf)])
-    for r, xi in zip(dec.owner(x), x):
+    owner = dec.owner(x)
+    for r, xi in zip(owner, x):
         lo, hi = dec.bounds(r)
         assert np.all((lo <= xi) & (xi < hi))
+    for r in range(dec.nranks):  # looked up from a rank's point of view: the same owners
+        assert np.array_equal(dec.owner_from(x, r), owner)
     for r in range(dec.nranks):
         lo, hi = dec.bounds(r)
         c = dec.coords(np.array([r]))[0]
@@ -69,6 +72,7 @@ def test_a_wall_particle_beyond_a_face_belongs_to_the_brick_at_that_face():
     dec = Bricks(box, (2, 2, 1))
     beyond = np.array([[-0.3, -0.2, 1.0], [4.2, 1.0, 1.0], [1.0, 4.5, 3.9], [4.1, 4.1, 0.0]])
     assert dec.owner(beyond).tolist() == [0, 2, 1, 3]
+    assert all(dec.owner_from(beyond, r).tolist() == [0, 2, 1, 3] for r in range(4))
 
 
 def test_factorisations_are_every_ordered_triple():

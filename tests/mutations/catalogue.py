@@ -111,6 +111,12 @@ MUTATIONS = [
     dict(name="balance-ignores-time", what="balance.mode = \"time\" weighs every particle 1",
          edits=[("dd_sph/balance.py", "w = force_time / max(len(x), 1)", "w = 1.0")],
          tests=["tests/test_balance.py"]),
+    dict(name="balance-search-keeps-bracket", what="the search for the cuts never lowers a "
+         "bracket's upper end (it narrows from below only)",
+         edits=[("dd_sph/balance.py",
+                 "b = np.where(k < SEARCH_POINTS, m[cut, np.minimum(k, SEARCH_POINTS - 1)], b)",
+                 "b = np.where(k < 0, m[cut, np.minimum(k, SEARCH_POINTS - 1)], b)")],
+         tests=["tests/test_balance.py"]),
     dict(name="halo-no-corners", what="the y and z swaps image only the locals, not the "
          "ghosts of the dimensions before (no edge and corner ghosts)",
          edits=[("dd_sph/comm.py", "c = p.x[: p.n_total, d]", "c = p.x[: p.n_local, d]")],
