@@ -11,7 +11,9 @@ proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
     w_i = T_r (1 + n_i) / sum_{k of rank r} (1 + n_k),
 
 so that a wall particle, whose pairs with other walls the SPH passes never visit, weighs
-less than a fluid one. The imbalance is the largest brick's work over the mean,
+less than a fluid one. Before any force time is measured (the set-up, which builds twice
+with ``pairs``, ``time`` and ``cost``), ``time`` and ``cost`` weigh 1 + n_i where there
+is a list. The imbalance is the largest brick's work over the mean,
 
     I = max_b W_b / (W / P),   W_b = sum_{i in brick b} w_i.
 
@@ -68,8 +70,8 @@ class Balancer:
         (with ``pairs`` and ``cost``) the pairs in each one's row of the last list. Each
         particle weighs 1, or with ``pairs`` 1 + its pairs, or with ``time`` its rank's
         force time over its count, or with ``cost`` that time shared out by 1 + pairs;
-        while no rank has timed a force computation (set-up) counts stand in (with
-        ``cost``, 1 + pairs, where there is a list), and without a list ``pairs`` counts,
+        while no rank has timed a force computation (set-up) 1 + pairs stand in with
+        ``time`` and ``cost`` where there is a list, else counts, and without a list ``pairs`` counts,
         except at a restart's replayed build, which keeps the cuts of its checkpoint.
         Collective; returns whether the cuts moved."""
         restored, self.restored = self.restored, False
@@ -86,6 +88,8 @@ class Balancer:
                 w = share * (force_time / share.sum() if timed else 1.0)
             elif timed:
                 w = force_time / max(len(x), 1)
+            elif share is not None and not restored:
+                w = share
             elif restored:
                 return False
         bricks = self.bricks

@@ -131,7 +131,8 @@ class Simulation:
         if self.balancer is not None:
             with self.timers.section("comm"):
                 pairs = (self.model.pair_counts(p.n_local, nl.first)
-                         if nl.first is not None and self.balancer.mode in ("pairs", "cost")
+                         if nl.first is not None
+                         and self.balancer.mode in ("pairs", "cost", "time")
                          else None)
                 if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
                                            self.builds_total, pairs):
@@ -198,7 +199,7 @@ class Simulation:
     def setup(self):
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
-        if (self.balancer is not None and self.balancer.mode in ("pairs", "cost")
+        if (self.balancer is not None and self.balancer.mode in ("pairs", "cost", "time")
                 and not self.restarted):
             with self.timers.section("neigh"):  # cuts by count (no list yet), then by its pairs
                 self._rebuild()

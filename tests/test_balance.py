@@ -171,16 +171,17 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
     """``cost``: each particle weighs its rank's force time times (1 + its pairs) over the
     rank's sum of (1 + pairs), against ``cumulative_cuts`` of those weights (numpy only);
     particles with no pairs (walls among walls) weigh little, so the cuts differ from the
-    time-weighted ones; before any time is measured the weights are 1 + pairs, which
-    ``pairs`` takes always."""
+    time-weighted ones; before any time is measured the weights are 1 + pairs (with
+    ``time`` too), which ``pairs`` takes always."""
     case = THREE if nranks == 3 else TWO
     rng = np.random.default_rng(7)
     pairs = [np.where(rng.random(len(x)) < 0.3, 0, rng.integers(20, 60, len(x))).tolist()
              for x in case["x"]]
     cases = [{**case, "mode": "cost", "pairs": pairs},
              {**case, "mode": "cost", "pairs": pairs, "force_time": [0.0] * nranks},
-             {**case, "mode": "time"}, {**case, "mode": "pairs", "pairs": pairs}]
-    cost, untimed, timed, by_pairs = balancer_calls(tmp_path, cases, nranks)
+             {**case, "mode": "time"}, {**case, "mode": "pairs", "pairs": pairs},
+             {**case, "mode": "time", "pairs": pairs, "force_time": [0.0] * nranks}]
+    cost, untimed, timed, by_pairs, time_untimed = balancer_calls(tmp_path, cases, nranks)
     xs = np.concatenate(case["x"])
     share = [1.0 + np.array(n, float) for n in pairs]
     w = np.concatenate([t * s / s.sum() for s, t in zip(share, case["force_time"])])
@@ -193,6 +194,8 @@ def test_cost_weighted_cuts_share_each_ranks_time_by_its_particles_pairs(tmp_pat
                                               / sum(case["force_time"]), rel=1e-12)
     want = cumulative_cuts(xs, np.concatenate(share), nranks, lo, hi)
     assert untimed["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
+    # ``time`` before any time is measured (the set-up's second build) weighs 1 + pairs too
+    assert time_untimed["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
     # ``pairs``: 1 + pairs whatever the times (LAMMPS' weight neigh)
     assert by_pairs["moved"] and by_pairs["bounds"] == pytest.approx(want, rel=0, abs=1e-12)
     n = [np.sum(s) for s in share]
