@@ -67,7 +67,7 @@ class Balancer:
     def rebalance(self, x, force_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
         positions, ``force_time`` its force computation since the last rebuild, ``pairs``
-        (with ``pairs`` and ``cost``) the pairs in each one's row of the last list. Each
+        (with ``pairs``, ``time`` and ``cost``) the pairs in each one's row of the last list. Each
         particle weighs 1, or with ``pairs`` 1 + its pairs, or with ``time`` its rank's
         force time over its count, or with ``cost`` that time shared out by 1 + pairs;
         while no rank has timed a force computation (set-up) 1 + pairs stand in with

@@ -626,7 +626,7 @@ class HaloPlan:
         order: with other ranks through :meth:`Comm.trade` (every ghosted field of a row
         in one message), within the rank a copy field by field (``x`` shifted across
         the periodic seam) of the ghosted fields, or of :attr:`image_fields` alone (a
-        ``by_owner`` model: the dam break's images carry 45 of their 198 bytes)."""
+        ``by_owner`` model: the dam break's images carry 41 of their 198 bytes)."""
         rank = self.comm.rank
         own = [s.dest == s.source == rank for s in planned]
         copied = p.ghosted if self.image_fields is None else self.image_fields

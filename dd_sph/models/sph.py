@@ -684,7 +684,7 @@ class SPH(Model):
     newton = True
     by_owner = True
     # (the keys read the ids, sph_fixed_pairs the walls' masses and flags at the row)
-    image_fields = ("id", "type", "x", "mass", "fixed")
+    image_fields = ("id", "x", "mass", "fixed")
     columns = (Column("dt", "Dt", ".4g"), Column("ke", "KinEng", ".8g"),
                Column("front", "Front", ".6g"), Column("rho_max", "RhoMax/rho0", ".6g"),
                Column("p_max", "Pmax", ".6g"))

@@ -100,8 +100,8 @@ MUTATIONS = [
          tests=["tests/test_sph.py"]),
     dict(name="sph-images-without-mass", what="a build copies no mass to the SPH periodic "
          "images, whose mass the pairs of two walls read at the image's row",
-         edits=[("dd_sph/models/sph.py", 'image_fields = ("id", "type", "x", "mass", "fixed")',
-                 'image_fields = ("id", "type", "x", "fixed")')],
+         edits=[("dd_sph/models/sph.py", 'image_fields = ("id", "x", "mass", "fixed")',
+                 'image_fields = ("id", "x", "fixed")')],
          tests=["tests/test_sph.py"]),
     dict(name="trade-counts-own", what="a parcel's received rows are as many as it sends, "
          "not as many as its source said",
