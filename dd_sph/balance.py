@@ -63,6 +63,9 @@ class Balancer:
         self.restored = restored  # the cuts came from a checkpoint, no rebuild since
         self.count = 0  # rebalances done
         self.imbalance = 1.0  # of the last rebuild, before any rebalance there
+        # the weights read the last list's pairs (time and cost until a time is measured),
+        # so that set-up builds twice
+        self.reads_pairs = self.mode in ("pairs", "time", "cost")
 
     def rebalance(self, x, force_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
@@ -84,10 +87,9 @@ class Balancer:
         elif self.mode in ("time", "cost"):
             timed = self.comm.sum(force_time) > 0.0
             share = 1.0 + pairs if pairs is not None else None
-            if self.mode == "cost" and share is not None and (timed or not restored):
-                w = share * (force_time / share.sum() if timed else 1.0)
-            elif timed:
-                w = force_time / max(len(x), 1)
+            if timed:
+                w = (share * (force_time / share.sum()) if self.mode == "cost" and share is not None
+                     else force_time / max(len(x), 1))
             elif share is not None and not restored:
                 w = share
             elif restored:

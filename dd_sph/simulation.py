@@ -131,9 +131,7 @@ class Simulation:
         if self.balancer is not None:
             with self.timers.section("comm"):
                 pairs = (self.model.pair_counts(p.n_local, nl.first)
-                         if nl.first is not None
-                         and self.balancer.mode in ("pairs", "cost", "time")
-                         else None)
+                         if nl.first is not None and self.balancer.reads_pairs else None)
                 if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
                                            self.builds_total, pairs):
                     hops = self.decomposition.max_hops  # owners may be several away
@@ -199,8 +197,7 @@ class Simulation:
     def setup(self):
         """Neighbour lists and forces at the current state (done by the first ``run``)."""
         checks.check_escape(self)  # in the run, the per-step reduction does it
-        if (self.balancer is not None and self.balancer.mode in ("pairs", "cost", "time")
-                and not self.restarted):
+        if self.balancer is not None and self.balancer.reads_pairs and not self.restarted:
             with self.timers.section("neigh"):  # cuts by count (no list yet), then by its pairs
                 self._rebuild()
         self.rebuild_and_forces()
