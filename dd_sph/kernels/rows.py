@@ -60,9 +60,18 @@ def gather_rows(arrays, rows, read, out, shift, xslot):
                 out[k, at + 1] = a[r, 1] + shift[1]
                 out[k, at + 2] = a[r, 2] + shift[2]
         else:
-            for k in range(len(rows)):
-                _put(out, k, at, a, read[k], 0, w, False)
+            _gather_field(out, at, a, read)
         at += w
+
+
+@njit(cache=True)
+def _gather_field(out, at, a, read):
+    """``out[k, at:at + w] = a[read[k]]``: one field of :func:`gather_rows`, a call of its
+    own (inlined in the loop over the fields' tuple, the copy of two 1D fields took ten
+    times as long as that of one)."""
+    w = a.shape[1]
+    for k in range(len(read)):
+        _put(out, k, at, a, read[k], 0, w, False)
 
 
 @njit(cache=True)
