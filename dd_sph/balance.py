@@ -2,8 +2,10 @@
 
 At a neighbour-list rebuild, before migration, the work of every brick under the current
 cuts is counted from the particles' positions: each particle carries a weight, 1
-(``balance.mode = "count"``), its rank's force time since the last rebuild over the rank's
-particle count (``"time"``, LAMMPS' ``weight time``), one plus its pairs in the last list
+(``balance.mode = "count"``), its rank's work since the last rebuild (the force
+computation and the list build, without their communication, as LAMMPS' ``weight time``
+takes Pair and Neigh) over the rank's particle count (``"time"``), one plus its pairs in
+the last list
 (``"pairs"``, LAMMPS' ``weight neigh``: ``w_i = 1 + n_i``, a function of the state alone,
 so that a run repeats its bits), or the rank's time shared out over its particles in
 proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
@@ -11,7 +13,7 @@ proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
     w_i = T_r (1 + n_i) / sum_{k of rank r} (1 + n_k),
 
 so that a wall particle, whose pairs with other walls the SPH passes never visit, weighs
-less than a fluid one. Before any force time is measured (the set-up, which builds twice
+less than a fluid one. Before any work time is measured (the set-up, which builds twice
 with ``pairs``, ``time`` and ``cost``), ``time`` and ``cost`` weigh 1 + n_i where there
 is a list. The imbalance is the largest brick's work over the mean,
 
@@ -67,12 +69,13 @@ class Balancer:
         # so that set-up builds twice
         self.reads_pairs = self.mode in ("pairs", "time", "cost")
 
-    def rebalance(self, x, force_time, build, pairs=None):
+    def rebalance(self, x, work_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
-        positions, ``force_time`` its force computation since the last rebuild, ``pairs``
-        (with ``pairs``, ``time`` and ``cost``) the pairs in each one's row of the last list. Each
-        particle weighs 1, or with ``pairs`` 1 + its pairs, or with ``time`` its rank's
-        force time over its count, or with ``cost`` that time shared out by 1 + pairs;
+        positions, ``work_time`` its work since the last rebuild (force computation and list
+        build: ``Simulation``), ``pairs`` (with ``pairs``, ``time`` and ``cost``) the pairs
+        in each one's row of the last list. Each particle weighs 1, or with ``pairs`` 1 +
+        its pairs, or with ``time`` its rank's work time over its count, or with ``cost``
+        that time shared out by 1 + pairs;
         while no rank has timed a force computation (set-up) 1 + pairs stand in with
         ``time`` and ``cost`` where there is a list, else counts, and without a list ``pairs`` counts,
         except at a restart's replayed build, which keeps the cuts of its checkpoint.
@@ -85,11 +88,11 @@ class Balancer:
             elif restored:
                 return False
         elif self.mode in ("time", "cost"):
-            timed = self.comm.sum(force_time) > 0.0
+            timed = self.comm.sum(work_time) > 0.0
             share = 1.0 + pairs if pairs is not None else None
             if timed:
-                w = (share * (force_time / share.sum()) if self.mode == "cost" and share is not None
-                     else force_time / max(len(x), 1))
+                w = (share * (work_time / share.sum()) if self.mode == "cost" and share is not None
+                     else work_time / max(len(x), 1))
             elif share is not None and not restored:
                 w = share
             elif restored:
@@ -108,10 +111,13 @@ class Balancer:
         if len(split) == 1:
             d = split[0]
             cuts = bricks.cuts[d]
-            order = np.argsort(x[:, d], kind="stable")
-            bricks.cuts[d] = balanced_bounds(self.comm, x[order, d],
-                                             w[order] if np.ndim(w) else w, total, cuts[0],
-                                             cuts[-1], self.min_width, bricks.grid[d])
+            if np.ndim(w):  # (one weight each: in the order of the sorted coordinates)
+                order = np.argsort(x[:, d], kind="stable")
+                xs, ws = x[order, d], w[order]
+            else:  # (the sort alone: 0.18 against 0.77 ms for 12 000 nearly sorted x)
+                xs, ws = np.sort(x[:, d]), w
+            bricks.cuts[d] = balanced_bounds(self.comm, xs, ws, total, cuts[0], cuts[-1],
+                                             self.min_width, bricks.grid[d])
         else:
             lo, hi = [c[0] for c in bricks.cuts], [c[-1] for c in bricks.cuts]
             work = self.comm.sum_array(work_histogram(x, lo, hi, bricks.grid, w))

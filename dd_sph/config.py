@@ -582,7 +582,7 @@ class DecompositionConfig:
 class BalanceConfig:
     """Cut planes that follow the work (LAMMPS fix balance shift xyz), moved at a neighbour-list rebuild; the imbalance is the largest brick's work over the mean."""
 
-    mode: str = _f("off", "`off`, `count` (equal particle counts), `pairs` (each particle weighs 1 + its pairs in the last list: walls weigh less than fluid; reproducible), `time` (equal measured force time per rank) or `cost` (the force time shared out over each rank's particles by their pairs: walls weigh less than fluid)")
+    mode: str = _f("off", "`off`, `count` (equal particle counts), `pairs` (each particle weighs 1 + its pairs in the last list: walls weigh less than fluid; reproducible), `time` (equal measured work per rank: force computation and list builds, LAMMPS' weight time) or `cost` (that time shared out over each rank's particles by their pairs: walls weigh less than fluid)")
     threshold: float = _f(1.1, "rebalance at a rebuild where the imbalance exceeds this (>= 1)")
     every: int = _f(0, "also rebalance at every N-th rebuild, whatever the imbalance (0: only past the threshold)")
 

@@ -99,7 +99,9 @@ class Simulation:
                                       self.model.newton)
         # rebuilds since the start of the job (a restart replays its checkpoint's rebuild)
         self.builds_total = int(state.get("builds", 1)) - 1 if state is not None else 0
-        self._force_time = 0.0  # this rank's force computation since the last rebuild
+        # this rank's force computation and list builds since the last rebuild's balance
+        # (LAMMPS' weight time: Pair + Neigh)
+        self._work_time = 0.0
         self.dt = cfg.integrator.dt if cfg.integrator.dt is not None else self.model.default_dt
         # (a job read from a trajectory frame goes on from its step and time)
         self.step, self.time, segment, self.until = made.step, made.time, 0, None
@@ -132,10 +134,10 @@ class Simulation:
             with self.timers.section("comm"):
                 pairs = (self.model.pair_counts(p.n_local, nl.first)
                          if nl.first is not None and self.balancer.reads_pairs else None)
-                if self.balancer.rebalance(p.x[:p.n_local], self._force_time,
+                if self.balancer.rebalance(p.x[:p.n_local], self._work_time,
                                            self.builds_total, pairs):
                     hops = self.decomposition.max_hops  # owners may be several away
-        self._force_time = 0.0
+        self._work_time = 0.0
         with self.timers.section("comm"):
             bad = self.migration.exchange(p, hops)
         checks.raise_stranded(self, bad)
@@ -179,7 +181,7 @@ class Simulation:
         with self.timers.section("pair"):
             self.result = self.model.compute(p, nl.nbr, nl.first, self.ghosts, self.time,
                                              self.dt, energy)
-        self._force_time += self.timers.t["pair"] - before
+        self._work_time += self.timers.t["pair"] - before
         self.force_step = self.step  # (the next step's scan checks the forces)
         if self.integrator.adaptive:
             maxima = self.result.maxima
@@ -224,8 +226,13 @@ class Simulation:
         ahead = not nl.certain(self.step)
         d2 = checks.step_reduction(self, scan, self._refresh_ghosts if ahead else None)
         if nl.due(nl.moved(d2), self.step):
+            before = self.timers.t["neigh"]
             with self.timers.section("neigh"):
                 self._rebuild()
+            # the build's own work (its communication is timed apart), which the next
+            # rebuild's balance weighs with the force computation's: a rank with more
+            # particles (walls) spends more in the list build than its force time says
+            self._work_time += self.timers.t["neigh"] - before
         self._forces(energy=self._thermo_due)
         self.integrator.final(self.p, self.dt)
 

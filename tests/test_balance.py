@@ -381,3 +381,35 @@ def test_a_restart_with_a_wider_ghost_layer_widens_the_checkpoints_slabs(tmp_pat
     assert r.returncode == 0, r.stderr[-3000:]
     before, after, rlist = map(float, r.stdout.split("widths")[1].split())
     assert before < rlist <= after * (1 + 1e-12)
+
+
+SLOW_BUILDS = """
+import json, sys, time
+from dd_sph import config
+from dd_sph.simulation import Simulation
+raw, slow = json.loads(sys.argv[1]), float(sys.argv[2])
+sim = Simulation(config.from_dict(raw), out=None)
+# rank 1's list builds take ``slow`` seconds more
+sim.on_rebuild.append(lambda s: time.sleep(slow) if s.comm.rank == 1 else None)
+sim.run(60)
+counts = sim.comm.gather(sim.p.n_local)
+if sim.comm.rank == 0:
+    print("RESULT", json.dumps({"counts": counts, "rebalances": sim.balancer.count}))
+"""
+
+
+def test_time_weights_take_the_list_builds_work_too(tmp_path):
+    """``time`` weighs each rank's force computation and list builds since the last
+    rebuild (LAMMPS' weight time: Pair + Neigh): a rank whose builds take 50 ms more (a
+    hook, which runs inside the build, against a few ms of work per build of 400 atoms)
+    is given far fewer particles, down to the slab of the ghost width (170 of 800); by
+    the force time alone it kept 370, 518 and 415 in three runs."""
+    from mpirun import run_python
+
+    cfg = {**LJ, "neighbor": {"skin": 0.3, "every": 5, "check": False},
+           "balance": {"mode": "time", "threshold": 1.05}}
+    r = run_python(["-c", SLOW_BUILDS, json.dumps(cfg), "0.05"], 2, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    got = json.loads(r.stdout.split("RESULT", 1)[1])
+    slow, other = got["counts"][1], got["counts"][0]
+    assert got["rebalances"] >= 1 and slow < 0.6 * other, got

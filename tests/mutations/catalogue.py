@@ -109,7 +109,12 @@ MUTATIONS = [
                  "got = [np.empty(len(rows), dtype=rows.dtype)")],
          tests=["tests/test_halo.py", "tests/test_decomposition.py"]),
     dict(name="balance-ignores-time", what="balance.mode = \"time\" weighs every particle 1",
-         edits=[("dd_sph/balance.py", "else force_time / max(len(x), 1))", "else 1.0)")],
+         edits=[("dd_sph/balance.py", "else work_time / max(len(x), 1))", "else 1.0)")],
+         tests=["tests/test_balance.py"]),
+    dict(name="balance-time-without-builds", what="balance.mode = \"time\" weighs the force "
+         "computation alone, not the list builds",
+         edits=[("dd_sph/simulation.py", '            self._work_time += self.timers.t["neigh"] - before\n',
+                 "")],
          tests=["tests/test_balance.py"]),
     dict(name="balance-search-keeps-bracket", what="the search for the cuts never lowers a "
          "bracket's upper end (it narrows from below only)",
