@@ -5,10 +5,9 @@ cuts is counted from the particles' positions: each particle carries a weight, 1
 (``balance.mode = "count"``), its rank's work since the last rebuild (the force
 computation and the list build, without their communication, as LAMMPS' ``weight time``
 takes Pair and Neigh) over the rank's particle count (``"time"``), one plus its pairs in
-the last list
-(``"pairs"``, LAMMPS' ``weight neigh``: ``w_i = 1 + n_i``, a function of the state alone,
-so that a run repeats its bits), or the rank's time shared out over its particles in
-proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
+the last list (``"pairs"``, LAMMPS' ``weight neigh``: ``w_i = 1 + n_i``, a function of the
+state alone, so that a run repeats its bits), or the rank's time shared out over its
+particles in proportion to those (``"cost"``, ``weight time`` with ``weight neigh``),
 
     w_i = T_r (1 + n_i) / sum_{k of rank r} (1 + n_k),
 
