@@ -413,3 +413,28 @@ def test_time_weights_take_the_list_builds_work_too(tmp_path):
     got = json.loads(r.stdout.split("RESULT", 1)[1])
     slow, other = got["counts"][1], got["counts"][0]
     assert got["rebalances"] >= 1 and slow < 0.6 * other, got
+
+
+FUSES = """
+import json, sys
+from dd_sph import config
+from dd_sph.simulation import Simulation
+quiet = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.thermo_every=0"]
+sim = Simulation(config.load(sys.argv[1], quiet + [f'balance.mode="{sys.argv[2]}"']), out=None)
+sim.run(5)
+if sim.comm.rank == 0:
+    print("RESULT", json.dumps(sim.fuses))
+"""
+
+
+@pytest.mark.parametrize("mode, fuses", [("count", True), ("time", False), ("cost", False)])
+def test_steps_are_not_fused_where_the_balance_times_the_forces(mode, fuses):
+    """The granular column fuses its steps into compiled calls on 2 ranks, except where
+    the balance weighs measured time (``time``, ``cost``): such a call's time holds its
+    messages and waits, not the rank's force computation alone."""
+    from mpirun import run_python
+    from test_granular import JOBS
+
+    r = run_python(["-c", FUSES, JOBS / "granular_column.toml", mode], 2, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads(r.stdout.split("RESULT", 1)[1]) is fuses
