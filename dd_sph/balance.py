@@ -67,6 +67,8 @@ class Balancer:
         # the weights read the last list's pairs (time and cost until a time is measured),
         # so that set-up builds twice
         self.reads_pairs = self.mode in ("pairs", "time", "cost")
+        # the weights read the ranks' measured work (Simulation times it)
+        self.weighs_time = self.mode in ("time", "cost")
 
     def rebalance(self, x, work_time, build, pairs=None):
         """Move the cuts if due at rebuild number ``build``; ``x`` are this rank's wrapped
@@ -74,11 +76,10 @@ class Balancer:
         build: ``Simulation``), ``pairs`` (with ``pairs``, ``time`` and ``cost``) the pairs
         in each one's row of the last list. Each particle weighs 1, or with ``pairs`` 1 +
         its pairs, or with ``time`` its rank's work time over its count, or with ``cost``
-        that time shared out by 1 + pairs;
-        while no rank has timed a force computation (set-up) 1 + pairs stand in with
-        ``time`` and ``cost`` where there is a list, else counts, and without a list ``pairs`` counts,
-        except at a restart's replayed build, which keeps the cuts of its checkpoint.
-        Collective; returns whether the cuts moved."""
+        that time shared out by 1 + pairs; while no rank has timed a force computation
+        (set-up) 1 + pairs stand in with ``time`` and ``cost`` where there is a list, else
+        counts, and without a list ``pairs`` counts, except at a restart's replayed build,
+        which keeps the cuts of its checkpoint. Collective; returns whether the cuts moved."""
         restored, self.restored = self.restored, False
         w = 1.0
         if self.mode == "pairs":
@@ -86,7 +87,7 @@ class Balancer:
                 w = 1.0 + pairs
             elif restored:
                 return False
-        elif self.mode in ("time", "cost"):
+        elif self.weighs_time:
             timed = self.comm.sum(work_time) > 0.0
             share = 1.0 + pairs if pairs is not None else None
             if timed:

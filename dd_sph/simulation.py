@@ -156,10 +156,10 @@ class Simulation:
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
         # steps in compiled calls where every rank runs its loops serial (collective), and
-        # no balance by measured work (time, cost) asks for the force time, which a call
-        # of many steps and their messages does not tell apart
+        # no balance weighs the measured work (Balancer.weighs_time): a call of many steps
+        # does not tell their force time apart from their messages
         self.fuses = (self.model.fuses and self.comm.max(p.n_local) < THREADED_ROWS
-                      and (self.balancer is None or self.balancer.mode not in ("time", "cost"))
+                      and (self.balancer is None or not self.balancer.weighs_time)
                       and self.halo.comm.compiled() is not None)
         for hook in self.on_rebuild:
             hook(self)

@@ -139,7 +139,11 @@ def balancer_calls(tmp_path, cases, nranks):
 
     job = tmp_path / "cases.json"
     job.write_text(json.dumps(cases))
-    r = run_parallel("bal_time_weights.py", [job], nranks, timeout=120)
+    return printed_result(run_parallel("bal_time_weights.py", [job], nranks, timeout=120))
+
+
+def printed_result(r):
+    """The JSON a finished MPI script printed on rank 0 after ``RESULT``."""
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout.split("RESULT", 1)[1])
 
@@ -408,9 +412,8 @@ def test_time_weights_take_the_list_builds_work_too(tmp_path):
 
     cfg = {**LJ, "neighbor": {"skin": 0.3, "every": 5, "check": False},
            "balance": {"mode": "time", "threshold": 1.05}}
-    r = run_python(["-c", SLOW_BUILDS, json.dumps(cfg), "0.05"], 2, timeout=180)
-    assert r.returncode == 0, r.stderr[-3000:]
-    got = json.loads(r.stdout.split("RESULT", 1)[1])
+    got = printed_result(run_python(["-c", SLOW_BUILDS, json.dumps(cfg), "0.05"], 2,
+                                    timeout=180))
     slow, other = got["counts"][1], got["counts"][0]
     assert got["rebalances"] >= 1 and slow < 0.6 * other, got
 
@@ -436,5 +439,4 @@ def test_steps_are_not_fused_where_the_balance_times_the_forces(mode, fuses):
     from test_granular import JOBS
 
     r = run_python(["-c", FUSES, JOBS / "granular_column.toml", mode], 2, timeout=180)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert json.loads(r.stdout.split("RESULT", 1)[1]) is fuses
+    assert printed_result(r) is fuses

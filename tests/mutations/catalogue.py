@@ -118,8 +118,8 @@ MUTATIONS = [
          tests=["tests/test_balance.py"]),
     dict(name="fused-under-time-balance", what="steps are fused into compiled calls where "
          "balance.mode = \"time\" weighs the force time, whose calls it cannot time",
-         edits=[("dd_sph/simulation.py", 'self.balancer.mode not in ("time", "cost"))',
-                 'self.balancer.mode != "cost")')],
+         edits=[("dd_sph/simulation.py", "or not self.balancer.weighs_time)",
+                 'or self.balancer.mode != "cost")')],
          tests=["tests/test_balance.py"]),
     dict(name="balance-search-keeps-bracket", what="the search for the cuts never lowers a "
          "bracket's upper end (it narrows from below only)",
