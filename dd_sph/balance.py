@@ -81,6 +81,9 @@ class Balancer:
         counts, and without a list ``pairs`` counts, except at a restart's replayed build,
         which keeps the cuts of its checkpoint. Collective; returns whether the cuts moved."""
         restored, self.restored = self.restored, False
+        # every rank times the same force computations and builds: whether any work is
+        # timed is the same on every rank, so it is read from this rank's own
+        timed = self.weighs_time and work_time > 0.0
         w = 1.0
         if self.mode == "pairs":
             if pairs is not None:
@@ -88,7 +91,6 @@ class Balancer:
             elif restored:
                 return False
         elif self.weighs_time:
-            timed = self.comm.sum(work_time) > 0.0
             share = 1.0 + pairs if pairs is not None else None
             if timed:
                 w = (share * (work_time / share.sum()) if self.mode == "cost" and share is not None
@@ -98,11 +100,13 @@ class Balancer:
             elif restored:
                 return False
         bricks = self.bricks
-        total = self.comm.sum(float(np.sum(w)) if np.ndim(w) else w * len(x))
         owners = bricks.owner_from(x, self.comm.rank)
         counts = (np.bincount(owners, weights=w, minlength=bricks.nranks) if np.ndim(w)
                   else w * np.bincount(owners, minlength=bricks.nranks).astype(np.float64))
-        work = self.comm.sum_array(counts)
+        # one reduction: the total work, then each brick's under the current cuts
+        sums = self.comm.sum_array(np.concatenate(
+            [[float(np.sum(w)) if np.ndim(w) else w * len(x)], counts]))
+        total, work = float(sums[0]), sums[1:]
         self.imbalance = float(work.max() * len(work) / total) if total > 0 else 1.0
         due = self.imbalance > self.threshold or (self.every and build % self.every == 0)
         if not due or total <= 0:

@@ -39,6 +39,7 @@ class NeighborList:
         self.dangerous = 0  # builds that came after a particle had moved skin/2
         self._moved_before = False
         self._maxn = 64  # width of the build scratch (grows)
+        self.most_locals = 0  # the most locals on a rank at the last build
         # the single-precision positions' rounding comes off the skin (one figure on every
         # rank: they lie in the box)
         self._slack = single_precision_slack(np.abs(np.concatenate([box.lo, box.hi])).max())
@@ -66,7 +67,8 @@ class NeighborList:
         25 180 locals, where the id order sorted again by cell took 1.9 ms. Ids too
         spread for a 63-bit key are sorted by id, then by cell (a stable counting sort)."""
         n, ncells = p.n_local, int(np.prod(nc))
-        self._check_index_range(n, ncells)
+        if not _indexable(n, ncells):  # (the build that follows stops every rank)
+            return
         ids = p.id[:n]
         if not self.settings.sort:
             p.permute_locals(np.argsort(ids, kind="stable"))
@@ -92,9 +94,34 @@ class NeighborList:
         """Cell list of locals and ghosts, then the half Verlet list from it (the cell
         arrays are dropped at the end: between builds only the list is kept). ``keys``:
         what a ``newton`` list compares a local's and a ghost's pair by
-        (``HaloPlan.newton_keys``)."""
+        (``HaloPlan.newton_keys``). Collective: one MAX reduction after it stops every rank
+        where any rank's rows or cells pass the cell list's 32-bit indices (checked before
+        its kernels, which are then skipped, as :meth:`order_locals` skips its sort) or
+        its pairs the list's offsets, and gives :attr:`most_locals`."""
         n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
-        self._check_index_range(nt, ncells)
+        indexable = _indexable(nt, ncells)
+        if indexable:
+            self._build_list(p, lo, width, nc, keys)
+        # one MAX reduction stops every rank alike and tells the most locals on a rank
+        worst = self.comm.max_array(np.array(
+            [not indexable, indexable and self.nbr is None, n, nt, ncells], dtype=np.int64))
+        bad_index, bad_pairs, self.most_locals, rows, cells = (int(k) for k in worst)
+        if bad_index:
+            raise UserError(f"a rank holds more than {np.iinfo(CELL_INT).max} particles or cells "
+                            f"(the most: {rows} rows, {cells} cells): more than the cell "
+                            "list's 32-bit indices hold; use more ranks")
+        if bad_pairs:
+            raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "
+                            "list's 32-bit offsets hold; use more ranks")
+        self.x_built = p.x[:n].astype(np.float32)
+        self.built_step = step
+        self.dangerous += self._moved_before
+        self._moved_before = False
+        self.builds += 1
+
+    def _build_list(self, p, lo, width, nc, keys):
+        """The cell list and the Verlet list from it (:meth:`build`)."""
+        n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
         cell = np.empty(nt, dtype=CELL_INT)
         cell_index(p.x, nt, lo, width, nc, cell)
         linked = self.settings.cell_list == "linked"
@@ -113,21 +140,6 @@ class NeighborList:
         self.nbr, self.first, self._maxn = verlet_list(
             p.x, n, cell, nc, CELL_REACH, linked, head, nxt, start, order, gstart, gorder,
             self.rlist ** 2, self._maxn, self.nbr, keys, self.newton)
-        if self.comm.max(self.nbr is None):  # every rank stops with the same message
-            raise UserError(f"more than {MAX_PAIRS} neighbour pairs on a rank: more than the "
-                            "list's 32-bit offsets hold; use more ranks")
-        self.x_built = p.x[:n].astype(np.float32)
-        self.built_step = step
-        self.dangerous += self._moved_before
-        self._moved_before = False
-        self.builds += 1
-
-    def _check_index_range(self, rows, ncells):
-        """Every rank stops when any rank's cell list would not fit 32-bit indices."""
-        if self.comm.max(max(rows, ncells + 1) > np.iinfo(CELL_INT).max):
-            raise UserError(f"a rank holds more than {np.iinfo(CELL_INT).max} particles or cells "
-                            f"(here: {rows} rows in {ncells} cells): more than the cell list's "
-                            "32-bit indices hold; use more ranks")
 
     # ---------------------------------------------------------------- between builds
     def moved(self, d2):
@@ -163,3 +175,8 @@ class NeighborList:
 
     def reset_counts(self):
         self.builds = self.dangerous = 0
+
+
+def _indexable(rows, ncells):
+    """Whether ``rows`` particles in ``ncells`` cells fit the cell list's 32-bit indices."""
+    return max(rows, ncells + 1) <= np.iinfo(CELL_INT).max

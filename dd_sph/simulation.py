@@ -155,10 +155,11 @@ class Simulation:
         nl.build(p, lo, width, nc, self.step, keys)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
-        # steps in compiled calls where every rank runs its loops serial (collective), and
-        # no balance weighs the measured work (Balancer.weighs_time): a call of many steps
-        # does not tell their force time apart from their messages
-        self.fuses = (self.model.fuses and self.comm.max(p.n_local) < THREADED_ROWS
+        # steps in compiled calls where every rank runs its loops serial (the most locals on
+        # a rank, from the list build's reduction), and no balance weighs the measured work
+        # (Balancer.weighs_time): a call of many steps does not tell their force time apart
+        # from their messages
+        self.fuses = (self.model.fuses and nl.most_locals < THREADED_ROWS
                       and (self.balancer is None or not self.balancer.weighs_time)
                       and self.halo.comm.compiled() is not None)
         for hook in self.on_rebuild:

@@ -119,6 +119,54 @@ def test_an_error_on_one_rank_alone_stops_the_job_within_seconds(tmp_path):
     assert "ERROR: deliberate refusal on rank 1 (met on rank 1 only" in err
 
 
+LIST_OVERFLOW_ON_LAST_RANK = """
+import sys
+from mpi4py import MPI
+import dd_sph.kernels.verlet
+import dd_sph.neighbor as neighbor
+from dd_sph.cli import main
+
+fault, builds = sys.argv[1], 0
+if MPI.COMM_WORLD.rank == MPI.COMM_WORLD.size - 1:
+    def indexable(rows, ncells):  # the third build's rows past the 32-bit cell indices
+        return builds < 2 or fault != "index"
+
+    def verlet_list(*args):  # the third build's pairs past the list's 32-bit offsets
+        global builds
+        builds += 1
+        if builds == 3 and fault == "pairs":
+            return None, None, 64
+        return dd_sph.kernels.verlet.verlet_list(*args)
+
+    def build(self, *args, builds_before=neighbor.NeighborList.build):
+        global builds
+        if fault == "index":
+            builds += 1
+        return builds_before(self, *args)
+
+    neighbor._indexable, neighbor.verlet_list = indexable, verlet_list
+    neighbor.NeighborList.build = build
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.parametrize("fault, nranks", [("index", 2), ("pairs", 2), ("pairs", 3)])
+def test_a_neighbour_list_too_large_on_one_rank_stops_every_rank(tmp_path, fault, nranks):
+    """One rank's list past its 32-bit indices (rows or cells) or offsets (pairs), at a
+    build of the loop: every rank stops at the build's one reduction, with the message,
+    status 2 and no traceback, and no rank waits for another."""
+    script = tmp_path / "overflow.py"
+    script.write_text(LIST_OVERFLOW_ON_LAST_RANK)
+    r = run_python([script, fault, "run", JOBS / "lj_melt.toml",
+                    *sets(*SMALL, 'output.dir=""', "output.every=0", "checkpoint.every=0",
+                         "neighbor.check=false", "neighbor.every=5")],
+                   nranks, timeout=120)
+    err = one_error(r)
+    want = ("32-bit indices hold; use more ranks" if fault == "index" else
+            "neighbour pairs on a rank: more than the list's 32-bit offsets hold")
+    assert want in err and "met on rank" not in err, err[-2000:]
+
+
 # ------------------------------------------------------------------ text
 @pytest.mark.parametrize("nranks", [1, 2])
 def test_a_non_ascii_output_folder_works_end_to_end(tmp_path, nranks):

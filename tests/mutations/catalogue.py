@@ -121,6 +121,14 @@ MUTATIONS = [
          edits=[("dd_sph/simulation.py", "or not self.balancer.weighs_time)",
                  'or self.balancer.mode != "cost")')],
          tests=["tests/test_balance.py"]),
+    dict(name="list-overflow-stops-one-rank", what="a rank whose neighbour list passes its "
+         "32-bit indices or offsets stops alone, before the build's reduction, and the others "
+         "wait for it", edits=[("dd_sph/neighbor.py",
+                                "            self._build_list(p, lo, width, nc, keys)\n",
+                                "            self._build_list(p, lo, width, nc, keys)\n"
+                                "        if not indexable or self.nbr is None:\n"
+                                "            raise UserError('this rank\\'s list overflows')\n")],
+         tests=["tests/test_faults.py", "-k", "neighbour_list_too_large"]),
     dict(name="balance-search-keeps-bracket", what="the search for the cuts never lowers a "
          "bracket's upper end (it narrows from below only)",
          edits=[("dd_sph/balance.py",
