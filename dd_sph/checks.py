@@ -86,10 +86,17 @@ def raise_stranded(sim, bad):
                         f"{sim.step}: reduce integrator.dt or use fewer ranks")
 
 
-def check_jumps(sim):
+def check_jumps(sim, d2=None):
     """A particle that moved farther along a split dimension than the narrowest region
-    since the last build could skip a rank: stop with its id instead of losing it."""
-    bad = sim.migration.jumped(sim.p, sim.neighbors.x_built)
+    since the last build could skip a rank: stop with its id instead of losing it.
+    Collective. ``d2``: the largest squared displacement since the build over all ranks
+    (the step's reduction), where known; when it shows that no particle moved the
+    narrowest region of any split dimension, none can have, and the check's reductions
+    (one per split dimension) are left out."""
+    dec, nl = sim.decomposition, sim.neighbors
+    if d2 is not None and all(nl.within(d2, dec.narrowest(d)) for d in dec.split):
+        return
+    bad = sim.migration.jumped(sim.p, nl.x_built)
     if bad is not None:
         pid, x, d, limit = bad
         raise UserError(f"particle {pid} moved farther than one {sim.decomposition.region} "

@@ -122,11 +122,14 @@ class Simulation:
         self.output = Output(self, folder, segment, self.restarted)
 
     # ------------------------------------------------------------------ neighbour lists
-    def _rebuild(self):
+    def _rebuild(self, d2=None):
+        """Balance, migration, halo and lists at the current positions; ``d2``: the step's
+        largest squared displacement since the last build over all ranks, where a step's
+        reduction made it (:func:`checks.check_jumps`)."""
         p, box, comm, nl = self.p, self.box, self.comm, self.neighbors
         p.drop_ghosts()
         if nl.x_built is not None:
-            checks.check_jumps(self)
+            checks.check_jumps(self, d2)
         box.wrap(p.x[:p.n_local], p.image[:p.n_local])
         self.builds_total += 1
         hops = 1
@@ -230,7 +233,7 @@ class Simulation:
         if nl.due(nl.moved(d2), self.step):
             before = self.timers.t["neigh"]
             with self.timers.section("neigh"):
-                self._rebuild()
+                self._rebuild(d2)
             # the build's own work (its communication is timed apart), which the next
             # rebuild's balance weighs with the force computation's: a rank with more
             # particles (walls) spends more in the list build than its force time says

@@ -129,6 +129,12 @@ MUTATIONS = [
                                 "        if not indexable or self.nbr is None:\n"
                                 "            raise UserError('this rank\\'s list overflows')\n")],
          tests=["tests/test_faults.py", "-k", "neighbour_list_too_large"]),
+    dict(name="jump-check-skipped-after-a-step", what="a rebuild after a step leaves the jump "
+         "check out whatever the step's largest displacement",
+         edits=[("dd_sph/checks.py",
+                 "if d2 is not None and all(nl.within(d2, dec.narrowest(d)) for d in dec.split):",
+                 "if d2 is not None:")],
+         tests=["tests/test_decomposition.py", "-k", "jumping"]),
     dict(name="balance-search-keeps-bracket", what="the search for the cuts never lowers a "
          "bracket's upper end (it narrows from below only)",
          edits=[("dd_sph/balance.py",
