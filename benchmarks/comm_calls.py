@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from call_timers import timed, wrapped
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import dd_sph.comm as comm  # noqa: E402
 from dd_sph import config  # noqa: E402
@@ -22,25 +24,6 @@ from dd_sph.simulation import Simulation  # noqa: E402
 
 TOTAL = collections.defaultdict(float)
 CALLS = collections.Counter()
-
-
-def timed(owner, name, label):
-    """Replace ``owner.name`` by a wrapper that adds its wall time to ``label``."""
-    setattr(owner, name, wrapped(getattr(owner, name), label))
-
-
-def wrapped(f, label):
-    """``f`` with its wall time added to ``label``."""
-
-    def wrapper(*args, **kwargs):
-        t = time.perf_counter()
-        try:
-            return f(*args, **kwargs)
-        finally:
-            TOTAL[label] += time.perf_counter() - t
-            CALLS[label] += 1
-
-    return wrapper
 
 
 def main():
@@ -59,14 +42,14 @@ def main():
     # as comm.replay, are compiled: a kernel wrapped before would be a Python function to
     # them)
     for name in ("build", "forward", "reverse", "newton_keys", "_forward_remote"):
-        timed(comm.HaloPlan, name, f"halo.{name}")
-    timed(comm.Migration, "exchange", "migration.exchange")
+        timed(comm.HaloPlan, name, f"halo.{name}", TOTAL, CALLS)
+    timed(comm.Migration, "exchange", "migration.exchange", TOTAL, CALLS)
     for name in ("exchange", "max_array_while", "max_array", "max", "sum", "sum_array"):
-        timed(comm.Comm, name, f"comm.{name}")
+        timed(comm.Comm, name, f"comm.{name}", TOTAL, CALLS)
     for name in ("gather_rows", "scatter_rows"):
-        timed(comm, name, f"kernel {name}")
+        timed(comm, name, f"kernel {name}", TOTAL, CALLS)
     for name in ("COPY_ROWS", "ADD_OWN_ROWS"):  # (serial, threaded: kernels/loops.py)
-        setattr(comm, name, tuple(wrapped(f, f"kernel {name.lower()} ({kind})")
+        setattr(comm, name, tuple(wrapped(f, f"kernel {name.lower()} ({kind})", TOTAL, CALLS)
                                   for f, kind in zip(getattr(comm, name), ("serial", "threaded"))))
     t0 = time.perf_counter()
     sim.run(args.steps)

@@ -23,10 +23,10 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from dd_sph import config  # noqa: E402
+from dd_sph.bench import NO_FILES  # noqa: E402
 from dd_sph.simulation import Simulation  # noqa: E402
 
-QUIET = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.time=0.0",
-         "run.thermo_every=0"]
+QUIET = NO_FILES + ["run.time=0.0"]
 
 
 def timed(record, label, fn):

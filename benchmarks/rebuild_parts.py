@@ -17,27 +17,13 @@ import sys
 import time
 from pathlib import Path
 
+from call_timers import timed
+
 ROOT = Path(os.environ.get("TREE", Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(ROOT))
-from dd_sph import checks, config  # noqa: E402
-from dd_sph import neighbor  # noqa: E402
+from dd_sph import checks, config, neighbor  # noqa: E402
+from dd_sph.bench import NO_FILES  # noqa: E402
 from dd_sph.simulation import Simulation  # noqa: E402
-
-QUIET = ['output.dir=""', "output.every=0", "checkpoint.every=0", "run.time=0.0",
-         "run.thermo_every=0"]
-
-
-def timed(acc, calls, owner, name, label):
-    fn = getattr(owner, name)
-
-    def call(*args, **kwargs):
-        t = time.perf_counter()
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            acc[label] += time.perf_counter() - t
-            calls[label] += 1
-    setattr(owner, name, call)
 
 
 def main(argv=None):
@@ -47,7 +33,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=60000)
     ap.add_argument("--set", action="append", default=[])
     args = ap.parse_args(argv)
-    sim = Simulation(config.load(args.job, QUIET + args.set), out=None)
+    sim = Simulation(config.load(args.job, NO_FILES + ["run.time=0.0"] + args.set), out=None)
     sim.run(args.warm)
     acc, calls = collections.defaultdict(float), collections.Counter()
     nl = sim.neighbors
@@ -59,7 +45,7 @@ def main(argv=None):
              (sim.model, "rebuilt", "  model after a build"), (sim.comm, "max", "Comm.max")]
     for owner, name, label in parts:
         if owner is not None:
-            timed(acc, calls, owner, name, label)
+            timed(owner, name, label, acc, calls)
     t = time.perf_counter()
     sim.run(args.steps)
     t = time.perf_counter() - t

@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from call_timers import timed
+
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -39,19 +41,6 @@ PASSES = ("sph_density", "sph_wall_sums", "sph_correction_sums", "sph_density_gr
 SPENT = collections.defaultdict(float)
 
 
-def timed(name):
-    f = getattr(sph, name)
-
-    def wrapper(*args, **kwargs):
-        t = time.perf_counter()
-        try:
-            return f(*args, **kwargs)
-        finally:
-            SPENT[name] += time.perf_counter() - t
-
-    setattr(sph, name, wrapper)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("job", nargs="?", default=str(ROOT / "jobs" / "dam_break.toml"))
@@ -59,7 +48,7 @@ def main():
     ap.add_argument("--set", action="append", default=[], dest="sets")
     args = ap.parse_args()
     for name in PASSES:
-        timed(name)
+        timed(sph, name, name, SPENT)
     sim = Simulation(config.load(args.job, NO_FILES + ["run.time=0.0"] + args.sets), out=None,
                      threads=2)
     sim.run(5)

@@ -122,30 +122,26 @@ def test_an_error_on_one_rank_alone_stops_the_job_within_seconds(tmp_path):
 LIST_OVERFLOW_ON_LAST_RANK = """
 import sys
 from mpi4py import MPI
-import dd_sph.kernels.verlet
 import dd_sph.neighbor as neighbor
 from dd_sph.cli import main
 
-fault, builds = sys.argv[1], 0
+fault, builds = sys.argv[1], 0  # the last rank's list builds so far
 if MPI.COMM_WORLD.rank == MPI.COMM_WORLD.size - 1:
-    def indexable(rows, ncells):  # the third build's rows past the 32-bit cell indices
-        return builds < 2 or fault != "index"
-
-    def verlet_list(*args):  # the third build's pairs past the list's 32-bit offsets
+    def build(self, *args, counted=neighbor.NeighborList.build):
         global builds
         builds += 1
-        if builds == 3 and fault == "pairs":
+        return counted(self, *args)
+
+    def indexable(rows, ncells, fits=neighbor._indexable):  # the third build's rows past
+        return fits(rows, ncells) and not (fault == "index" and builds == 3)  # the indices
+
+    def verlet_list(*args, built=neighbor.verlet_list):  # the third build's pairs past
+        if fault == "pairs" and builds == 3:               # the list's 32-bit offsets
             return None, None, 64
-        return dd_sph.kernels.verlet.verlet_list(*args)
+        return built(*args)
 
-    def build(self, *args, builds_before=neighbor.NeighborList.build):
-        global builds
-        if fault == "index":
-            builds += 1
-        return builds_before(self, *args)
-
-    neighbor._indexable, neighbor.verlet_list = indexable, verlet_list
     neighbor.NeighborList.build = build
+    neighbor._indexable, neighbor.verlet_list = indexable, verlet_list
 sys.exit(main(sys.argv[2:]))
 """
 
