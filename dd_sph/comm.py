@@ -583,6 +583,10 @@ class HaloPlan:
         # the fields a swap within the rank copies (None: every ghosted field), for a
         # model that reads an image's other fields at its owner (Model.image_fields)
         self.image_fields = image_fields
+        # the swaps, by dimension: fixed by the grid and the box (the cuts move, the swaps'
+        # neighbours and periodic shifts do not)
+        specs = decomposition.swaps(self.comm.rank, self.comm.neighbours)
+        self.specs = [[s for s in specs if s.dim == d] for d in range(3)]
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
         self._copies = {}  # fields -> the plan laid end to end (compiled_plan)
@@ -599,11 +603,10 @@ class HaloPlan:
         self.stages = []
         self._copies = {}
         lo, hi = self.decomposition.bounds(rank)
-        specs = self.decomposition.swaps(rank, self.comm.neighbours)
         for d in range(3):
             c = p.x[: p.n_total, d]
             planned = []
-            for spec in (s for s in specs if s.dim == d):
+            for spec in self.specs[d]:
                 if spec.dest < 0:
                     src = np.zeros(0, np.int64)
                 elif spec.side == 0:
@@ -819,7 +822,7 @@ class Migration:
         self._coords = [tuple(int(decomposition.coords(np.array([r]))[0, d]) if r >= 0 else -1
                               for r in ranks[d]) for d in range(3)]
 
-    def exchange(self, p, hops=1):
+    def exchange(self, p, hops=1, near=False):
         """Send leavers to the lower or upper neighbour along each split dimension,
         fill their places with the last locals (the order of the locals is not kept: the
         rebuild sorts them next), append arrivals.
@@ -827,16 +830,20 @@ class Migration:
         Positions must already be wrapped into the box. Each hop is one swap with each
         neighbour per dimension. With ``hops = 1`` (the step) an owner that is not a
         neighbour stops the run: the record ``(id, x, owner)`` of such a particle is
-        returned, and the caller raises. After the bounds moved (rebalancing) owners may
-        be several regions away: with ``hops > 1`` such particles travel one region a hop
-        towards their owner (by grid coordinate, not across the periodic seam), until no
-        rank holds a particle that is not its own (one MAX reduction a hop);
-        ``decomposition.max_hops`` hops always suffice.
+        returned, and the caller raises. That takes a reduction per dimension, left out
+        with ``near``: the caller knows that every owner is at most a region away along
+        each dimension (the jump check passed, :func:`checks.check_jumps`, and the cuts
+        have not moved since the last build), and a farther one is then a fault of the
+        code (RuntimeError, which aborts every rank). After the bounds moved (rebalancing)
+        owners may be several regions away: with ``hops > 1`` such particles travel one
+        region a hop towards their owner (by grid coordinate, not across the periodic
+        seam), until no rank holds a particle that is not its own (one MAX reduction a
+        hop); ``decomposition.max_hops`` hops always suffice.
         """
         for hop in range(hops):
             pending = 0
             for d in self.decomposition.split:
-                bad, moved = self._hop(p, d, forward=hops > 1)
+                bad, moved = self._hop(p, d, hops > 1, near)
                 if bad is not None:
                     return bad
                 pending += moved
@@ -857,7 +864,7 @@ class Migration:
                 return bad[0], bad[1], d, limit
         return None
 
-    def _hop(self, p, d, forward):
+    def _hop(self, p, d, forward, near):
         dec, rank = self.decomposition, self.comm.rank
         lower, upper = self.comm.neighbours(d)
         mine, lower_c, upper_c = self._coords[d]
@@ -879,6 +886,11 @@ class Migration:
         if forward:
             go_lower |= far & (target < mine)
             go_upper |= far & (target > mine)
+        elif near:
+            if far.any():
+                k = np.flatnonzero(far)[0]
+                raise RuntimeError(f"particle {int(p.id[leaving[k]])} is more than a region "
+                                   f"from its owner {int(owner[k])} after a passed jump check")
         else:
             k = np.flatnonzero(far)[:1]
             bad = self.comm.first_error((int(p.id[leaving[k[0]]]), p.x[leaving[k[0]]].tolist(),

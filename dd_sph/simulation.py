@@ -128,7 +128,8 @@ class Simulation:
         reduction made it (:func:`checks.check_jumps`)."""
         p, box, comm, nl = self.p, self.box, self.comm, self.neighbors
         p.drop_ghosts()
-        if nl.x_built is not None:
+        jumps_checked = nl.x_built is not None  # (none before the first build)
+        if jumps_checked:
             checks.check_jumps(self, d2)
         box.wrap(p.x[:p.n_local], p.image[:p.n_local])
         self.builds_total += 1
@@ -142,7 +143,9 @@ class Simulation:
                     hops = self.decomposition.max_hops  # owners may be several away
         self._work_time = 0.0
         with self.timers.section("comm"):
-            bad = self.migration.exchange(p, hops)
+            # (after a passed jump check, with the cuts where they were, every owner is a
+            # neighbour at most)
+            bad = self.migration.exchange(p, hops, near=jumps_checked and hops == 1)
         checks.raise_stranded(self, bad)
         lo, hi = self.decomposition.bounds(comm.rank)
         lo, hi = lo - self.rlist, hi + self.rlist

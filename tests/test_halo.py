@@ -148,9 +148,10 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     assert len(images[0]) > 0 if comm.size == 1 else (~own).any()
 
 
-def check_migration(mpi_comm, grid=None):
+def check_migration(mpi_comm, grid=None, near=False):
     """Particles moved by less than a region along each dimension reach their owners, with
-    their own fields, in one exchange."""
+    their own fields, in one exchange; it asks the other ranks whether an owner is farther
+    than a neighbour once per split dimension, and not at all with ``near``."""
     comm = Comm(mpi_comm)
     box = Box.from_edges(EDGES)
     dec = Bricks(box, grid) if grid is not None else Slabs(box, comm.size)
@@ -164,7 +165,11 @@ def check_migration(mpi_comm, grid=None):
     box.wrap(moved, images)
     v = np.sin(np.arange(len(x)))[:, None] * np.array([1.0, 2.0, 3.0])
     migration = Migration(comm, dec)
-    assert migration.exchange(p) is None
+    asked = []
+    first_error = migration.comm.first_error
+    migration.comm.first_error = lambda record: asked.append(record) or first_error(record)
+    assert migration.exchange(p, near=near) is None
+    assert len(asked) == (0 if near else len(dec.split))
     n = p.n_local
     assert np.all(dec.owner(p.x[:n]) == comm.rank)
     ids = np.sort(np.concatenate(comm.mpi.allgather(p.id[:n].copy())))
@@ -277,8 +282,9 @@ def test_halo_mpi(periodic_x):
 
 
 @pytest.mark.mpi(min_size=2)
-def test_migration_mpi():
-    check_migration(MPI.COMM_WORLD)
+@pytest.mark.parametrize("near", [False, True])
+def test_migration_mpi(near):
+    check_migration(MPI.COMM_WORLD, near=near)
 
 
 def check_reductions(mpi_comm):
@@ -411,5 +417,5 @@ def test_the_mpi_marked_halo_and_migration_tests_pass_on_ranks(nranks):
     proc = run_python(["-m", "pytest", "-q", "-p", "no:cacheprovider", "--with-mpi", "-m", "mpi",
                        __file__], nranks, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-    expect = "7 passed" if nranks == 3 else "6 passed"
+    expect = "8 passed" if nranks == 3 else "7 passed"
     assert expect in proc.stdout, proc.stdout[-2000:]
