@@ -41,7 +41,7 @@ def main():
     # (wrapped after the warm-up, once the compiled steps that call the row kernels, such
     # as comm.replay, are compiled: a kernel wrapped before would be a Python function to
     # them)
-    for name in ("build", "forward", "reverse", "newton_keys", "_forward_remote"):
+    for name in ("build", "forward", "reverse", "mirrored", "_forward_remote"):
         timed(comm.HaloPlan, name, f"halo.{name}", TOTAL, CALLS)
     timed(comm.Migration, "exchange", "migration.exchange", TOTAL, CALLS)
     for name in ("exchange", "max_array_while", "max_array", "max", "sum", "sum_array"):

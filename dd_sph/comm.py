@@ -10,7 +10,9 @@ ghosts of the dimensions before it, so that edge and corner images exist. For mo
 that hold a pair of a local and a ghost once (``newton``), ``reverse`` replays the
 plan's copies backwards and adds what a periodic image of this rank's own particle
 gathered to it (``reverse_comm`` without messages): a pair with another rank's particle
-is held by both ranks (``newton_keys``), each adding to its own row.
+is held by both ranks (``mirrored``), each adding to its own row. The images of the
+rank's own particles whose shift points down are the mirrors of others (``mirrored``);
+along the dimensions where no later swap sends to another rank they are not made.
 ``Migration`` hands particles that left the rank's region to the rank that owns them.
 On one rank every swap is with itself and a send is a copy.
 
@@ -576,7 +578,7 @@ class HaloPlan:
     fields' rows side by side); the swaps with this rank itself are one copy of every
     field (of :attr:`image_fields` at a build, where a model gives them)."""
 
-    def __init__(self, comm, decomposition, width, image_fields=None):
+    def __init__(self, comm, decomposition, width, image_fields=None, newton=False):
         self.comm = comm.cartesian(decomposition.grid, decomposition.box.periodic)
         self.decomposition = decomposition
         self.width = width
@@ -587,22 +589,33 @@ class HaloPlan:
         # neighbours and periodic shifts do not)
         specs = decomposition.swaps(self.comm.rank, self.comm.neighbours)
         self.specs = [[s for s in specs if s.dim == d] for d in range(3)]
+        # for a model whose list is ``newton``, the dimensions from which on no swap sends
+        # rows to another rank: their copies leave out the images :meth:`mirrored` names
+        # (the list would not look at them, and no other rank receives them)
+        rank = self.comm.rank
+        sends = [s.dim for s in specs if s.dest >= 0 and not s.dest == s.source == rank]
+        self.unmirrored_from = (max(sends) + 1 if sends else 0) if newton else 3
         self.stages = []  # one per dimension that has swaps, in plan order
         self._kept = {}  # fields -> (particles, capacity, row views, slot of x): _views
         self._copies = {}  # fields -> the plan laid end to end (compiled_plan)
         # per row (build): see the class; a simulation whose model does not read by owner
-        # drops it once the newton keys are made
+        # drops it once the mirrored rows are found
         self.owner = np.zeros(0, dtype=np.int64)
+        self._lead = np.zeros(0, dtype=np.int8)  # per row (build): see :meth:`mirrored`
 
     def build(self, p):
         """Drop old ghosts, then plan and perform every swap, appending ghosts to ``p``.
         The swaps of a dimension select among the rows there are when it starts (the
-        locals, then the ghosts of the dimensions before it too: LAMMPS' ``borders``)."""
-        w, rank = self.width, self.comm.rank
+        locals, then the ghosts of the dimensions before it too: LAMMPS' ``borders``).
+        Along the dimensions from :attr:`unmirrored_from` on, the copies within the rank
+        leave out the images that :meth:`mirrored` would name."""
+        w, rank, n = self.width, self.comm.rank, p.n_local
         p.drop_ghosts()
         self.stages = []
         self._copies = {}
         lo, hi = self.decomposition.bounds(rank)
+        self.owner = owner = np.arange(n, dtype=np.int64)  # (grown a stage at a time)
+        self._lead = lead = np.zeros(n, dtype=np.int8)
         for d in range(3):
             c = p.x[: p.n_total, d]
             planned = []
@@ -613,14 +626,22 @@ class HaloPlan:
                     src = np.flatnonzero(c < lo[d] + w)
                 else:
                     src = np.flatnonzero(c >= hi[d] - w)
+                if d >= self.unmirrored_from and spec.dest == spec.source == rank:
+                    src = src[~_mirrors(lead[src], owner[src], spec.shift[d], n)]
                 planned.append(_Swap(src, spec.shift, spec.dest, spec.source,
                                      TAG_TO_RIGHT if spec.side else TAG_TO_LEFT))
             if planned:
-                self.stages.append(_Stage(planned, self._build_stage(p, planned)))
-        self.owner = owner = np.arange(p.n_total, dtype=np.int64)
-        for stage in self.stages:  # (an image's source precedes it: its owner is known)
-            if stage.src is not None:
-                owner[stage.start:stage.start + len(stage.src)] = owner[stage.src]
+                first = p.n_total
+                stage = _Stage(planned, self._build_stage(p, planned))
+                self.stages.append(stage)
+                self.owner = owner = np.concatenate(
+                    [owner, np.arange(first, p.n_total, dtype=np.int64)])
+                self._lead = lead = np.concatenate([lead, np.zeros(p.n_total - first, np.int8)])
+                if stage.src is not None:  # (an image's source precedes it)
+                    rows = slice(stage.start, stage.start + len(stage.src))
+                    owner[rows] = owner[stage.src]
+                    lead[rows] = _lead_of(lead[stage.src], stage)
+        for stage in self.stages:
             for s in stage.remote:
                 s.read = owner[s.src]
 
@@ -765,7 +786,7 @@ class HaloPlan:
         its sum to the ghost it was copied from. ``arrays``: float64 per-row sums (forces,
         densities) that hold every row this rank has. Afterwards the locals hold their
         whole sums, since a pair with another rank's particle is held by both ranks (see
-        :meth:`newton_keys`); the ghost rows hold partial sums (scratch). The sums into a
+        :meth:`mirrored`); the ghost rows hold partial sums (scratch). The sums into a
         row are added in the plan's reverse order.
         """
         if not arrays:
@@ -775,25 +796,37 @@ class HaloPlan:
             if stage.src is not None:
                 pick(ADD_OWN_ROWS, len(stage.src))(rows, stage.src, stage.start, stage.ends)
 
-    def newton_keys(self, p):
-        """The ids a ``newton`` list compares (``kernels/verlet.py``: a pair of a local
-        and a ghost is kept in the row whose key is the smaller): each row's id, and the
-        largest int64 for a ghost that images another rank's particle (received, or
-        copied from such a ghost). A pair of two ranks' particles is so held by both,
-        each adding to its own row; a pair with a periodic image of this rank's own
-        particle once, and ``reverse`` (or a ``by_owner`` law at :attr:`owner`) adds the
-        image's share to it. The ghosts of another rank's particles are the rows whose
-        owner is not a local (:attr:`owner`, made by :meth:`build`). The pairs across
-        the cut faces are computed twice, but no sum travels back to another rank:
-        three messages fewer a step for SPH (densities, correction sums, forces).
-        Where no ghost images another rank's particle (one rank), the keys are the ids
-        themselves: a view, read only, and no copy of n_total int64."""
-        remote = self.owner[:p.n_total] >= p.n_local  # (a ghost received, or its image)
-        if not remote.any():
-            return p.id[:p.n_total]
-        keys = p.id[:p.n_total].copy()
-        keys[remote] = np.iinfo(np.int64).max
-        return keys
+    def mirrored(self, p):
+        """The ghost rows a ``newton`` list leaves out of its cell list
+        (``kernels/verlet.py``): the periodic images of this rank's own particles whose
+        shift points down, its first nonzero component (along x, then y, then z)
+        negative. A pair of local ``i`` and such an image of ``j`` (shifted by ``S``) is the
+        pair of ``j`` and the image of ``i`` shifted by ``-S``, which the halo holds too
+        (it holds every image within the ghost width of the region) and the list keeps:
+        a pair with an image is found once, and the images' candidates are halved (LAMMPS'
+        ``newton_pair on`` keeps such a pair once by a rule on the coordinates too). A
+        ghost that images another rank's particle (received, or copied from such a ghost:
+        :attr:`owner` is not a local) is never left out: that pair is held by both ranks,
+        each adding to its own row, and no sum travels back. A copy within the rank takes
+        its source's direction, or where the source is a local, its swap's shift's: the
+        stages go along x, y, z in turn, so a copy of a ghost keeps the first nonzero
+        component of its source's shift. Only the images that a later stage sends to
+        another rank are left: :meth:`build` makes no others."""
+        nt = p.n_total
+        return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))
+
+
+def _lead_of(source, stage):
+    """The sign of the first nonzero shift component of a stage's copies: their sources'
+    (``source``), or where that is 0 (a local), the copy's own swap's."""
+    own = np.sign(stage.shifts.sum(axis=1)).astype(np.int8)  # (one axis each)
+    return np.where(source != 0, source, np.repeat(own, np.diff(stage.ends, prepend=0)))
+
+
+def _mirrors(lead, owner, shift, n):
+    """Which of a copy's sources (their leads and owners) would become images that
+    :meth:`HaloPlan.mirrored` names, shifted by ``shift`` along the swap's axis."""
+    return (np.where(lead != 0, lead, np.sign(shift)) < 0) & (owner < n)
 
 
 def _bytes(packed):

@@ -90,18 +90,19 @@ class NeighborList:
         sorted_cells(cell, 0, n, ncells, start, order)
         p.permute_locals(by_id[order])
 
-    def build(self, p, lo, width, nc, step, keys):
+    def build(self, p, lo, width, nc, step, hidden=None):
         """Cell list of locals and ghosts, then the half Verlet list from it (the cell
-        arrays are dropped at the end: between builds only the list is kept). ``keys``:
-        what a ``newton`` list compares a local's and a ghost's pair by
-        (``HaloPlan.newton_keys``). Collective: one MAX reduction after it stops every rank
-        where any rank's rows or cells pass the cell list's 32-bit indices (checked before
+        arrays are dropped at the end: between builds only the list is kept). ``hidden``:
+        the ghost rows a ``newton`` list leaves out of the cell list (``HaloPlan.mirrored``:
+        their pairs are found from their mirror images). Collective: one MAX reduction
+        after it stops every rank where any rank's rows or cells pass the cell list's
+        32-bit indices (checked before
         its kernels, which are then skipped, as :meth:`order_locals` skips its sort) or
         its pairs the list's offsets, and gives :attr:`most_locals`."""
         n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
-        indexable = _indexable(nt, ncells)
+        indexable = _indexable(nt, ncells + 1)  # (a cell more: the hidden ghosts')
         if indexable:
-            self._build_list(p, lo, width, nc, keys)
+            self._build_list(p, lo, width, nc, hidden)
         # one MAX reduction stops every rank alike and tells the most locals on a rank
         worst = self.comm.max_array(np.array(
             [not indexable, indexable and self.nbr is None, n, nt, ncells], dtype=np.int64))
@@ -119,27 +120,33 @@ class NeighborList:
         self._moved_before = False
         self.builds += 1
 
-    def _build_list(self, p, lo, width, nc, keys):
-        """The cell list and the Verlet list from it (:meth:`build`)."""
+    def _build_list(self, p, lo, width, nc, hidden):
+        """The cell list and the Verlet list from it (:meth:`build`). The ``hidden`` ghosts
+        go to a cell of their own past the grid's, which no stencil reaches."""
         n, nt, ncells = p.n_local, p.n_total, int(np.prod(nc))
         cell = np.empty(nt, dtype=CELL_INT)
         cell_index(p.x, nt, lo, width, nc, cell)
+        cells = ncells  # (the ghosts' cells)
+        if hidden is not None and len(hidden):
+            cell[hidden] = ncells
+            cells = ncells + 1
         linked = self.settings.cell_list == "linked"
         empty = np.empty(1, dtype=CELL_INT)  # the other layout's arrays are not needed
-        head = np.empty(ncells, dtype=CELL_INT) if linked else empty
+        head = np.empty(cells, dtype=CELL_INT) if linked else empty
         nxt = np.empty(nt, dtype=CELL_INT) if linked else empty
         start, gstart = ((empty, empty) if linked else
-                         (np.empty(ncells + 1, dtype=CELL_INT), np.empty(ncells + 1, dtype=CELL_INT)))
+                         (np.empty(ncells + 1, dtype=CELL_INT),
+                          np.empty(cells + 1, dtype=CELL_INT)))
         order, gorder = ((empty, empty) if linked else
                          (np.empty(n, dtype=CELL_INT), np.empty(nt - n, dtype=CELL_INT)))
         if linked:
-            linked_cells(cell, nt, ncells, head, nxt)
+            linked_cells(cell, nt, cells, head, nxt)
         else:  # the locals' list and the ghosts' (the locals' is in index order: sorted)
             sorted_cells(cell, 0, n, ncells, start, order)
-            sorted_cells(cell, n, nt, ncells, gstart, gorder)
+            sorted_cells(cell, n, nt, cells, gstart, gorder)
         self.nbr, self.first, self._maxn = verlet_list(
             p.x, n, cell, nc, CELL_REACH, linked, head, nxt, start, order, gstart, gorder,
-            self.rlist ** 2, self._maxn, self.nbr, keys, self.newton)
+            self.rlist ** 2, self._maxn, self.nbr)
 
     # ---------------------------------------------------------------- between builds
     def moved(self, d2):

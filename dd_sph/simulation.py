@@ -87,7 +87,8 @@ class Simulation:
         self.model.start(self, self.restarted)
         self.integrator = self.model.integrator(cfg, self.comm)
         self.halo = HaloPlan(self.comm, self.decomposition, self.rlist,
-                             self.model.image_fields if self.model.by_owner else None)
+                             self.model.image_fields if self.model.by_owner else None,
+                             self.model.newton)
         # what the model sees of the halo (timed as communication)
         self.ghosts = SimpleNamespace(forward=self._forward, reverse=self._reverse,
                                       owner=self.halo.owner, late=0)
@@ -154,11 +155,11 @@ class Simulation:
         nl.order_locals(p, lo, width, nc)
         with self.timers.section("comm"):
             self.halo.build(p)
-        keys = self.halo.newton_keys(p) if nl.newton else p.id
-        if not self.model.by_owner:  # only the keys read the row owners: dropped before
-            self.halo.owner = None   # the list build, whose peak they would add 8 B a row to
+        hidden = self.halo.mirrored(p) if nl.newton else None
+        if not self.model.by_owner:  # only the mirrored rows read the row owners: dropped
+            self.halo.owner = None   # before the list build (8 B a row at its peak)
         self.ghosts.owner, self.ghosts.late = self.halo.owner, self.halo.late_rows(p)
-        nl.build(p, lo, width, nc, self.step, keys)
+        nl.build(p, lo, width, nc, self.step, hidden)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
         self.model.rebuilt(p, nl.nbr, nl.first, self.ghosts)
         # steps in compiled calls where every rank runs its loops serial (the most locals on

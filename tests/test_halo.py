@@ -123,14 +123,17 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     assert x[corner].tolist() == [0.0, 0.0, 0.0]
     count = comm.sum(int(np.sum(p.id[p.n_local:p.n_total] == corner)))
     assert count == 2 ** sum(periodic) - 1
-    # a newton list keys a ghost by its id where it images a particle of this rank, by
-    # the largest int64 where it images another rank's (the pair is held by both ranks)
-    keys = halo.newton_keys(p)
+    # a newton list leaves out the images of this rank's own particles whose shift's first
+    # nonzero component is negative (their mirror images hold their pairs), never a ghost
+    # of another rank's particle (the pair is held by both ranks)
     mine = dict(zip(p.id[:p.n_local].tolist(), range(p.n_local)))
     own = np.array([i in mine for i in p.id[g].tolist()], dtype=bool)
-    assert np.array_equal(keys[:p.n_local], p.id[:p.n_local])
-    assert np.array_equal(keys[g][own], p.id[g][own])
-    assert np.all(keys[g][~own] == np.iinfo(np.int64).max)
+    steps = np.rint(shift / EDGES).astype(int)  # (the image's shift in box edges)
+    lead = np.array([next((k for k in row if k), 0) for row in steps.tolist()])
+    assert (lead[own] != 0).all()
+    expect = p.n_local + np.flatnonzero(own & (lead < 0))
+    assert np.array_equal(halo.mirrored(p), expect)
+    assert (len(expect) > 0) == own.any() == (own & (lead > 0)).any()
     # reverse adds what the ghost rows hold to their particles, through the same images,
     # where the ghosts image this rank's own: every particle receives the sum of the
     # values of its images on its rank, and nothing travels to another rank
@@ -146,6 +149,27 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     assert np.abs(scalar[:p.n_local] - expect[:, 0]).max() < 1e-12
     assert np.count_nonzero(expect[:, 0]) == len(set(images[0].tolist()))
     assert len(images[0]) > 0 if comm.size == 1 else (~own).any()
+    # the plan of a newton list makes no such image where no later dimension sends rows
+    # to another rank (made in a dimension past the last that the grid splits), and only
+    # those: the images it keeps are the others, with the same rows forwarded to them
+    split = [d for d in range(3) if dec.grid[d] > 1]
+    made_in = np.array([max((d for d in range(3) if k[d]), default=-1) for k in steps.tolist()])
+    dropped = own & (lead < 0) & (made_in > max(split, default=-1))
+    assert dropped.any() == (not split or (max(split) < 2 and periodic[2]))
+    kept = sorted(zip(p.id[g][~dropped].tolist(), map(tuple, shift[~dropped].round(9))))
+    p = local_store(comm, dec, x)
+    newton = HaloPlan(comm, dec, W, newton=True)
+    newton.build(p)
+    g = slice(p.n_local, p.n_total)
+    got = p.x[g] - x[p.id[g]]
+    assert sorted(zip(p.id[g].tolist(), map(tuple, got.round(9)))) == kept
+    own = np.array([i in mine for i in p.id[g].tolist()], dtype=bool)
+    lead = np.array([next((k for k in row if k), 0)
+                     for row in np.rint(got / EDGES).astype(int).tolist()])
+    assert np.array_equal(newton.mirrored(p), p.n_local + np.flatnonzero(own & (lead < 0)))
+    p.x[:p.n_local] = moved[p.id[:p.n_local]]
+    newton.forward(p, ("x",))
+    assert np.abs(p.x[g] - (moved[p.id[g]] + got)).max() < 1e-13
 
 
 def check_migration(mpi_comm, grid=None, near=False):

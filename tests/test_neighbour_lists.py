@@ -10,6 +10,7 @@ from dd_sph import checks
 from dd_sph.kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
 from dd_sph.integrate import verlet_first_half
 from dd_sph.kernels.verlet import BLOCK, first_moved_beyond, single_precision_slack, verlet_list
+from dd_sph.comm import HaloPlan
 from dd_sph.simulation import Simulation
 from conftest import make_config, random_positions
 from mpirun import SCRIPTS, run_parallel
@@ -208,8 +209,10 @@ def test_periodic_lists_equal_minimum_image_brute_force(layout, seed):
 
 @pytest.mark.parametrize("layout", ["linked", "sorted"])
 def test_a_newton_list_holds_every_pair_once_over_locals_and_ghosts(layout):
-    """With ``newton`` (the SPH law's list) a local-ghost pair is kept only in the row of
-    the smaller id: every minimum-image pair is in the list exactly once."""
+    """With ``newton`` (the SPH law's list) a pair of a local and a periodic image of
+    another is found once, from the row whose image's shift points up (the others are left
+    out of the cell list, ``HaloPlan.mirrored``): every minimum-image pair is in the list
+    exactly once."""
     rc, skin = 1.2, 0.3
     edges = np.array([3.1, 3.9, 3.05])
     x = random_positions(300, edges, 21)
@@ -219,7 +222,9 @@ def test_a_newton_list_holds_every_pair_once_over_locals_and_ghosts(layout):
                       neighbor={"skin": skin, "cell_list": layout})
     sim = Simulation(cfg, out=None)
     sim.neighbors.newton = True
+    sim.halo = HaloPlan(sim.comm, sim.decomposition, sim.rlist, newton=True)
     sim._rebuild()
+    assert sim.halo.unmirrored_from == 0  # (one rank: half the images are never made)
     p = sim.p
     got = sorted((min(a, b), max(a, b)) for a, b in
                  ((int(p.id[i]), int(p.id[sim.neighbors.nbr[k]])) for i in range(p.n_local)

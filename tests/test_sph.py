@@ -1,5 +1,6 @@
 """SPH as a fluid solver: gradient correction, hydrostatic tank, dam break, ranks, walls."""
 import csv
+import itertools
 import json
 from pathlib import Path
 
@@ -74,12 +75,12 @@ def test_hydrostatic_tank_pressure_and_density():
 
 
 def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_after_rebuilds():
-    """The pairs of two fixed particles are summed once per list build, and each
-    local-ghost pair is in the list once (the pair loops add the image's share to its
+    """The pairs of two fixed particles are summed once per list build, and each pair
+    with a periodic image is in the list once (the pair loops add the image's share to its
     particle, ``HaloPlan.owner``); after a run with rebuilds, every local's density still
-    equals sum_j m_j W(r_ij) over all rows (locals and ghosts, the periodic images among
-    them, each with its particle's fields), walls under the fluid too, and its L and F
-    the equations summed over all rows."""
+    equals sum_j m_j W(r_ij) over every particle and every periodic image of it (made here
+    from the box, each with its particle's fields), walls under the fluid too, and its L
+    and F the equations summed over all of them."""
     sim = Simulation(config.load(JOBS / "dam_break.toml", [*COARSE_DAM, *NO_FILES]),
                      out=None).run(300)
     assert sim.neighbors.builds > 1
@@ -90,7 +91,12 @@ def test_walls_and_fluid_keep_the_brute_force_density_correction_and_forces_afte
     assert np.count_nonzero(sim.neighbors.nbr[:sim.neighbors.first[n]] >= n) > n  # pairs with ghosts are in it
     owner = sim.ghosts.owner[:nt]  # one rank: every ghost is a periodic image of a local
     assert np.array_equal(p.id[owner], p.id[:nt]) and (owner[n:] < n).all()
-    x, mass, fixed, rho = p.x[:nt], p.mass[owner], p.fixed[owner], p.rho[owner]
+    box = sim.decomposition.box  # every image within one box edge, the locals first
+    shifts = sorted(itertools.product(*[(-1, 0, 1) if per else (0,) for per in box.periodic]),
+                    key=lambda k: k != (0, 0, 0))
+    x = np.concatenate([p.x[:n] + np.array(k) * box.edges for k in shifts])
+    owner = np.tile(np.arange(n), len(shifts))
+    mass, fixed, rho = p.mass[owner], p.fixed[owner], p.rho[owner]
     L = matrices(p.L[owner])
     wet = np.zeros(n, bool)
     for rows in np.array_split(np.arange(0, n, 7), 16):  # every 7th local (walls among them)
@@ -120,7 +126,7 @@ def test_an_image_row_is_read_for_its_image_fields_alone(sets):
     sim._rebuild()
     p, n, nt = sim.p, sim.p.n_local, sim.p.n_total
     images = n + np.flatnonzero(sim.ghosts.owner[n:nt] < n)  # (one rank: every ghost)
-    assert len(images) == nt - n > 0.5 * n
+    assert len(images) == nt - n > 0.25 * n  # (the upward images of 5 periodic layers)
     fields = ("rho", "p", "f", "L", "ddelta", "grad_rho", "drho")
 
     def computed():

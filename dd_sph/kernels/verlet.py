@@ -2,14 +2,16 @@
 
 The list holds, for each local ``i``, every ``j`` with ``|x_i - x_j| < r_c + skin``
 (Verlet 1967): each local pair once (``j > i``, Newton's third law) and every
-local-ghost pair (the ghost's owner computes its own copy of the pair). With
-``newton`` (LAMMPS' ``newton_pair on`` for the periodic images of the rank's own
-particles) a local-ghost pair is kept only in the row of the smaller key
-(``HaloPlan.newton_keys``): a pair with such an image once, and the law adds the
-image's share to its particle (``HaloPlan.reverse``, or at once at the image's owner
-row, ``HaloPlan.owner``); a pair with another rank's
-particle on both ranks, as without ``newton``. It stays valid while no particle has
-moved more than ``skin / 2`` since the build.
+local-ghost pair (the ghost's owner computes its own copy of the pair), over the ghosts
+in the cell list. A ``newton`` list (LAMMPS' ``newton_pair on`` for the periodic images
+of the rank's own particles) leaves the images whose shift points down out of the cell
+list (``HaloPlan.mirrored``): a pair of ``i`` with such an image of ``j`` is the pair of
+``j`` with the image of ``i`` shifted the other way, so each pair with an image is found
+once, and half the images' candidates are never looked at. The law adds the image's
+share to its particle (``HaloPlan.reverse``, or at once at the image's owner row,
+``HaloPlan.owner``); a pair with another rank's particle is on both ranks, as without
+``newton``. It stays valid while no particle has moved more than ``skin / 2`` since the
+build.
 
 It is stored compressed (CSR): ``nbr[first[i]:first[i + 1]]``. Rows are built a
 block at a time into a scratch of fixed width; a row that overflows reports its true
@@ -22,8 +24,8 @@ from .pairs import separation
 
 
 @njit(inline="always")
-def _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count):
-    if j == i or (j < nlocal and j < i) or (newton and j >= nlocal and ids[j] < ids[i]):
+def _take(i, j, x, nlocal, rlist2, rows, r, count):
+    if j == i or (j < nlocal and j < i):
         return count
     if separation(x, i, j)[3] < rlist2:
         if count < rows.shape[1]:
@@ -44,18 +46,15 @@ def _stencil(c, nc, reach):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head, nxt, rlist2,
-                       rows, counts):
+def verlet_rows_linked(x, r0, r1, nlocal, cell, nc, reach, head, nxt, rlist2, rows, counts):
     """Rows ``r0 .. r1 - 1`` of the half list into the scratch ``rows[i - r0]``, from the
     linked cell list ``head``/``nxt`` of locals and ghosts.
 
     Cells are at least ``r_list / reach`` wide, so neighbours lie within ``reach`` cells
     along each axis: a (2 reach + 1)^3 stencil. Half-width cells (``reach = 2``) look
     at 125/8 = 15.6 instead of 27 cell volumes of candidates. Rows longer than the
-    scratch are truncated but counted in ``counts``; returns the largest count.
-    ``newton``: a ghost ``j`` only where ``ids[j] > ids[i]`` (the keys of the module: the
-    other copy of a pair with an image, ghost ``i`` in row ``j``, is dropped; a periodic
-    axis holds twice the range, so a particle never meets its own image).
+    scratch are truncated but counted in ``counts``; returns the largest count. (A
+    periodic axis holds twice the range, so a particle never meets its own image.)
     """
     ny, nz = nc[1], nc[2]
     for i in prange(r0, r1):
@@ -68,15 +67,15 @@ def verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head, nx
                 for az in range(z0, z1):
                     j = head[row + az]
                     while j >= 0:
-                        count = _take(i, j, x, nlocal, ids, newton, rlist2, rows, r, count)
+                        count = _take(i, j, x, nlocal, rlist2, rows, r, count)
                         j = nxt[j]
         counts[r] = count
     return _largest(counts, r1 - r0)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start, order,
-                       gstart, gorder, in_cell_order, rlist2, rows, counts):
+def verlet_rows_sorted(x, r0, r1, nlocal, cell, nc, reach, start, order, gstart, gorder,
+                       in_cell_order, rlist2, rows, counts):
     """As :func:`verlet_rows_linked`, from the sorted cell lists of the locals
     (``start``/``order``) and of the ghosts (``gstart``/``gorder``), kept apart so that a
     row meets the local pairs j > i without looking at the others: with the locals
@@ -104,7 +103,6 @@ def verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start, o
         r = uint64(i - r0)
         ui = uint64(i)
         xi, yi, zi = x[ui, 0], x[ui, 1], x[ui, 2]
-        idi = ids[ui] if newton else 0
         count = uint64(0)
         for ax in range(x0, x1):
             for ay in range(y0, y1):
@@ -123,8 +121,7 @@ def verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start, o
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
                     rows[r, min(count, last)] = j
-                    count += uint64((dx * dx + dy * dy + dz * dz < rlist2)
-                                    & (not newton or ids[j] > idi))
+                    count += uint64(dx * dx + dy * dy + dz * dz < rlist2)
         counts[r] = count
     return _largest(counts, r1 - r0)
 
@@ -165,13 +162,13 @@ SPARE = 1.03  # room for more pairs at later builds (in.lj: under 1 % more over 
 
 
 def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gstart, gorder,
-                rlist2, width=64, nbr=None, ids=None, newton=False):
+                rlist2, width=64, nbr=None):
     """The half list of the first ``nlocal`` particles against all of ``x``, compressed:
     the neighbours of ``i`` are ``nbr[first[i]:first[i + 1]]``.
 
-    Every local pair once (``j > i``, Newton's third law) and every local-ghost pair
-    (the ghost's owner computes its own copy; with ``newton``, only the copy in the row
-    of the smaller of the ``ids``, the keys of the module). Rows are built ``BLOCK`` at a time into a
+    Every local pair once (``j > i``, Newton's third law) and every pair of a local and a
+    ghost of the cell list (the ghost's owner computes its own copy; a ``newton`` list's
+    cell list leaves the mirrored images out). Rows are built ``BLOCK`` at a time into a
     scratch of ``width`` columns, which grows (and the block is built again) when a row
     overflows, then packed: the list costs 4 bytes per pair, where a padded table would
     cost its longest row (twice the mean: rows at a brick face hold all their ghost
@@ -185,8 +182,6 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
     beyond, ``nbr`` and ``first`` are None (the caller stops).
     """
     first = np.empty(nlocal + 1, dtype=np.uint32)
-    if ids is None:
-        ids = np.empty(0, dtype=np.int64)  # only read with ``newton``
     rows = np.empty((min(BLOCK, max(nlocal, 1)), width), dtype=np.int32)
     counts = np.empty(len(rows), dtype=np.int64)
     in_cell_order = not linked and _is_identity(order)
@@ -195,12 +190,11 @@ def verlet_list(x, nlocal, cell, nc, reach, linked, head, nxt, start, order, gst
         nonlocal rows
         while True:
             if linked:
-                most = verlet_rows_linked(x, r0, r1, nlocal, ids, newton, cell, nc, reach, head,
-                                          nxt, rlist2, rows, counts)
+                most = verlet_rows_linked(x, r0, r1, nlocal, cell, nc, reach, head, nxt, rlist2,
+                                          rows, counts)
             else:
-                most = verlet_rows_sorted(x, r0, r1, nlocal, ids, newton, cell, nc, reach, start,
-                                          order, gstart, gorder, in_cell_order, rlist2, rows,
-                                          counts)
+                most = verlet_rows_sorted(x, r0, r1, nlocal, cell, nc, reach, start, order,
+                                          gstart, gorder, in_cell_order, rlist2, rows, counts)
             if most <= rows.shape[1]:
                 return int(counts[:r1 - r0].sum())
             # overflow: grow and build again, never truncate

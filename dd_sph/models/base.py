@@ -11,17 +11,17 @@ class states
     forward       the fields the halo refreshes at every step between list builds
                   (at a build every field is copied to the ghosts)
     newton        the list holds a pair of a local and a periodic image of the rank's
-                  own particle once, in the row of the smaller id (LAMMPS' ``newton_pair
-                  on``), a pair with another rank's particle on both ranks; the model
-                  adds what it scattered to ghost rows back to their particles with
-                  ``ghosts.reverse`` (HaloPlan.newton_keys)
+                  own particle once, from the row of the particle whose image's shift
+                  points up (LAMMPS' ``newton_pair on``; HaloPlan.mirrored), a pair with
+                  another rank's particle on both ranks; the model adds what it scattered
+                  to ghost rows back to their particles with ``ghosts.reverse``
     by_owner      the model reads its pairs' fields other than x at ``ghosts.owner[j]``
                   and adds its sums there (HaloPlan.owner): a periodic image of the
                   rank's own particle is a position only, the halo's forwards copy the
                   images' x alone and nothing is reversed
     image_fields  with ``by_owner``, the fields a list build copies to such an image
                   (None: every field a ghost carries): those read at the image's own
-                  row, x and the ids of the newton keys among them
+                  row, x and the id that names it among them
     si            SI units (written into the H5MD file) or reduced units (none written)
     columns       the thermo row as printed and in thermo.csv: key, header, format
     observables   the H5MD observables: name, key of the row, unit

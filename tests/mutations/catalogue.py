@@ -73,10 +73,27 @@ MUTATIONS = [
          edits=[("dd_sph/comm.py", 'self._views(p, ("x",) * (xslot >= 0))',
                  'self._views(p, ())')],
          tests=["tests/test_halo.py", "-k", "one_rank"]),
-    dict(name="newton-keys-once", what="a newton list holds a pair with another rank's "
-         "particle once (no rank adds the other's share)",
-         edits=[("dd_sph/comm.py", "keys[remote] = np.iinfo(np.int64).max", "pass")],
+    dict(name="newton-mirrors-remote", what="a newton list leaves out the images of other "
+         "ranks' particles whose shift points down too (a pair across ranks on one rank only)",
+         edits=[("dd_sph/comm.py",
+                 "return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))",
+                 "return np.flatnonzero(self._lead[:nt] < 0)")],
          tests=["tests/test_halo.py", "tests/test_grids.py"]),
+    dict(name="newton-mirrors-none", what="a newton list leaves no image out and the halo "
+         "makes every image (a pair with an image of the rank's own particle twice)",
+         edits=[("dd_sph/comm.py",
+                 "return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))",
+                 "return np.flatnonzero((self._lead[:nt] < -1) & (self.owner[:nt] < p.n_local))"),
+                ("dd_sph/comm.py", "return (np.where(lead != 0, lead, np.sign(shift)) < 0) & (owner < n)",
+                 "return (np.where(lead != 0, lead, np.sign(shift)) < -1) & (owner < n)")],
+         tests=["tests/test_neighbour_lists.py", "-k", "newton_list"]),
+    dict(name="newton-images-dropped-before-sends", what="a newton halo leaves out its own "
+         "down-shifted images along every dimension, also those a later dimension sends to "
+         "another rank (which then misses their pairs)",
+         edits=[("dd_sph/comm.py",
+                 "self.unmirrored_from = (max(sends) + 1 if sends else 0) if newton else 3",
+                 "self.unmirrored_from = 0 if newton else 3")],
+         tests=["tests/test_bricks.py", "-k", "halo_at_brick_edges"]),
     dict(name="halo-stale-views", what="the forward keeps writing the particles' old arrays "
          "after they grew",
          edits=[("dd_sph/comm.py", "if kept is None or kept[0] is not p or kept[1] != p.capacity:",
@@ -124,8 +141,8 @@ MUTATIONS = [
     dict(name="list-overflow-stops-one-rank", what="a rank whose neighbour list passes its "
          "32-bit indices or offsets stops alone, before the build's reduction, and the others "
          "wait for it", edits=[("dd_sph/neighbor.py",
-                                "            self._build_list(p, lo, width, nc, keys)\n",
-                                "            self._build_list(p, lo, width, nc, keys)\n"
+                                "            self._build_list(p, lo, width, nc, hidden)\n",
+                                "            self._build_list(p, lo, width, nc, hidden)\n"
                                 "        if not indexable or self.nbr is None:\n"
                                 "            raise UserError('this rank\\'s list overflows')\n")],
          tests=["tests/test_faults.py", "-k", "neighbour_list_too_large"]),
