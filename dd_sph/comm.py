@@ -796,6 +796,12 @@ class HaloPlan:
             if stage.src is not None:
                 pick(ADD_OWN_ROWS, len(stage.src))(rows, stage.src, stage.start, stage.ends)
 
+    def drop_owners(self):
+        """Free the rows' owners and shift directions (9 bytes a row), which a model that
+        does not read by owner needs only up to :meth:`mirrored`; the next build makes
+        them again."""
+        self.owner = self._lead = None
+
     def mirrored(self, p):
         """The ghost rows a ``newton`` list leaves out of its cell list
         (``kernels/verlet.py``): the periodic images of this rank's own particles whose

@@ -157,7 +157,7 @@ class Simulation:
             self.halo.build(p)
         hidden = self.halo.mirrored(p) if nl.newton else None
         if not self.model.by_owner:  # only the mirrored rows read the row owners: dropped
-            self.halo.owner = None   # before the list build (8 B a row at its peak)
+            self.halo.drop_owners()  # before the list build (9 B a row at its peak)
         self.ghosts.owner, self.ghosts.late = self.halo.owner, self.halo.late_rows(p)
         nl.build(p, lo, width, nc, self.step, hidden)
         self.escape_margin = self.model.escape_margin(p, p.n_local, self.interior)
