@@ -822,17 +822,22 @@ class HaloPlan:
         return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))
 
 
+def _copied_lead(lead, own):
+    """The sign of the first nonzero shift component of copies: their sources' ``lead``,
+    or where that is 0 (a local), their own swap's shift's sign ``own``."""
+    return np.where(lead != 0, lead, own)
+
+
 def _lead_of(source, stage):
-    """The sign of the first nonzero shift component of a stage's copies: their sources'
-    (``source``), or where that is 0 (a local), the copy's own swap's."""
+    """:func:`_copied_lead` of a stage's copies, from their sources' leads ``source``."""
     own = np.sign(stage.shifts.sum(axis=1)).astype(np.int8)  # (one axis each)
-    return np.where(source != 0, source, np.repeat(own, np.diff(stage.ends, prepend=0)))
+    return _copied_lead(source, np.repeat(own, np.diff(stage.ends, prepend=0)))
 
 
 def _mirrors(lead, owner, shift, n):
     """Which of a copy's sources (their leads and owners) would become images that
     :meth:`HaloPlan.mirrored` names, shifted by ``shift`` along the swap's axis."""
-    return (np.where(lead != 0, lead, np.sign(shift)) < 0) & (owner < n)
+    return (_copied_lead(lead, np.sign(shift)) < 0) & (owner < n)
 
 
 def _bytes(packed):

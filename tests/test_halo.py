@@ -68,6 +68,11 @@ def ghosts_of(p):
     return sorted(zip(p.id[g].tolist(), map(tuple, p.x[g])))
 
 
+def first_nonzero(steps):
+    """Each row's first nonzero entry (0 where there is none)."""
+    return np.array([next((k for k in row if k), 0) for row in steps.tolist()])
+
+
 def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     """The ghosts of every rank are exactly the periodic images within W of its region;
     ``grid`` (default: slabs) and ``periodic`` (default: x as given, y and z periodic)."""
@@ -129,7 +134,7 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     mine = dict(zip(p.id[:p.n_local].tolist(), range(p.n_local)))
     own = np.array([i in mine for i in p.id[g].tolist()], dtype=bool)
     steps = np.rint(shift / EDGES).astype(int)  # (the image's shift in box edges)
-    lead = np.array([next((k for k in row if k), 0) for row in steps.tolist()])
+    lead = first_nonzero(steps)
     assert (lead[own] != 0).all()
     expect = p.n_local + np.flatnonzero(own & (lead < 0))
     assert np.array_equal(halo.mirrored(p), expect)
@@ -164,8 +169,7 @@ def check_halo(mpi_comm, periodic_x, grid=None, periodic=None):
     got = p.x[g] - x[p.id[g]]
     assert sorted(zip(p.id[g].tolist(), map(tuple, got.round(9)))) == kept
     own = np.array([i in mine for i in p.id[g].tolist()], dtype=bool)
-    lead = np.array([next((k for k in row if k), 0)
-                     for row in np.rint(got / EDGES).astype(int).tolist()])
+    lead = first_nonzero(np.rint(got / EDGES).astype(int))
     assert np.array_equal(newton.mirrored(p), p.n_local + np.flatnonzero(own & (lead < 0)))
     p.x[:p.n_local] = moved[p.id[:p.n_local]]
     newton.forward(p, ("x",))

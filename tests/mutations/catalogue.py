@@ -84,8 +84,8 @@ MUTATIONS = [
          edits=[("dd_sph/comm.py",
                  "return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))",
                  "return np.flatnonzero((self._lead[:nt] < -1) & (self.owner[:nt] < p.n_local))"),
-                ("dd_sph/comm.py", "return (np.where(lead != 0, lead, np.sign(shift)) < 0) & (owner < n)",
-                 "return (np.where(lead != 0, lead, np.sign(shift)) < -1) & (owner < n)")],
+                ("dd_sph/comm.py", "return (_copied_lead(lead, np.sign(shift)) < 0) & (owner < n)",
+                 "return (_copied_lead(lead, np.sign(shift)) < -1) & (owner < n)")],
          tests=["tests/test_neighbour_lists.py", "-k", "newton_list"]),
     dict(name="newton-images-dropped-before-sends", what="a newton halo leaves out its own "
          "down-shifted images along every dimension, also those a later dimension sends to "
