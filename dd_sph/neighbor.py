@@ -12,7 +12,8 @@ import math
 import numpy as np
 
 from .errors import UserError
-from .kernels.cells import CELL_INT, cell_index, grid_shape, linked_cells, sorted_cells
+from .kernels.cells import (CELL_INT, cell_id_order, cell_index, grid_shape, linked_cells,
+                             sorted_cells)
 from .kernels.verlet import MAX_PAIRS, single_precision_slack, verlet_list
 
 CELL_REACH = 2  # cells of half the list range: 1.7 times fewer candidate pairs than 27 full cells
@@ -59,36 +60,23 @@ class NeighborList:
     def order_locals(self, p, lo, width, nc):
         """Locals in (cell, id) order (``neighbor.sort``), else in id order: a function of
         positions and ids alone, so a restart rebuilds exactly the lists an uninterrupted
-        run has after the same rebuild.
-
-        One sort of the key ``cell * span + (id - min id)``: the locals are in the order
-        of the last build but for the few that crossed a cell or arrived, and the stable
-        sort (a merge of sorted runs for int64 keys) takes 0.3 ms for the dam break's
-        25 180 locals, where the id order sorted again by cell took 1.9 ms. Ids too
-        spread for a 63-bit key are sorted by id, then by cell (a stable counting sort)."""
+        run has after the same rebuild. The order is one compiled counting sort by cell with
+        each cell's few locals put in id order (``kernels.cells.cell_id_order``): the
+        locals come in the order of the last build but for the few that crossed a cell or
+        arrived."""
         n, ncells = p.n_local, int(np.prod(nc))
         if not _indexable(n, ncells):  # (the build that follows stops every rank)
             return
-        ids = p.id[:n]
         if not self.settings.sort:
-            p.permute_locals(np.argsort(ids, kind="stable"))
+            p.permute_locals(np.argsort(p.id[:n], kind="stable"))
             return
         cell = np.empty(n, dtype=CELL_INT)
         cell_index(p.x, n, lo, width, nc, cell)
-        low = int(ids.min()) if n else 0
-        span = (int(ids.max()) - low + 1) if n else 1
-        if ncells * span < 2 ** 62:
-            key = cell.astype(np.int64)
-            key *= span
-            key += ids - low
-            p.permute_locals(np.argsort(key, kind="stable"))
-            return
-        by_id = np.argsort(ids, kind="stable")
-        cell = cell[by_id]  # (gathering 4 bytes a particle, not the 24 of x[by_id])
         start = np.empty(ncells + 1, dtype=CELL_INT)
         order = np.empty(n, dtype=CELL_INT)
-        sorted_cells(cell, 0, n, ncells, start, order)
-        p.permute_locals(by_id[order])
+        cell_id_order(cell, p.id, n, ncells, start, order)
+        del cell, start  # (freed before the fields are gathered)
+        p.permute_locals(order)
 
     def build(self, p, lo, width, nc, step, hidden=None):
         """Cell list of locals and ghosts, then the half Verlet list from it (the cell

@@ -136,10 +136,12 @@ def test_sorted_cells_is_a_stable_counting_sort():
     assert np.array_equal(np.diff(start), np.bincount(cell[400:], minlength=50))
 
 
+@pytest.mark.parametrize("cells", [None, 5, 2])
 @pytest.mark.parametrize("id_offset, id_step", [(0, 1), (-50, 3), (-2 ** 61, 2 ** 51)])
-def test_locals_are_put_in_cell_then_id_order(id_offset, id_step):
-    # the last ids are far apart: a key cell * span + id would not fit 63 bits, and the
-    # ids are sorted first, then by cell
+def test_locals_are_put_in_cell_then_id_order(id_offset, id_step, cells):
+    # the last ids are far apart (a key cell * span + id would not fit 63 bits); the list's
+    # grid holds under one local a cell, 5 x 5 x 5 about 24 (put in id order by insertion,
+    # from a random order at first), 2 x 2 x 2 about 375 (by a sort of their ids)
     from dd_sph.comm import Comm
     from dd_sph.config import NeighborConfig
     from dd_sph.domain import Box
@@ -153,6 +155,8 @@ def test_locals_are_put_in_cell_then_id_order(id_offset, id_step):
     box = Box(lo, hi, (False, False, False))
     nl = NeighborList(Comm(), NeighborConfig(), 1.2, 0.2, box, newton=False)
     nc, width = nl.grid(lo, hi, n)
+    if cells is not None:
+        nc, width = np.full(3, cells), (hi - lo) / cells
     for _ in range(2):  # from a random order, then from the order of the last build
         before = {k: dict(zip(p.id.tolist(), getattr(p, k)[:n].tolist())) for k in ("x", "v")}
         nl.order_locals(p, lo, width, nc)

@@ -86,3 +86,30 @@ def sorted_cells(cell, i0, i1, ncells, start, order):
         c = cell[i]
         order[cursor[c]] = i
         cursor[c] += 1
+
+
+SHORT_RUN = 32  # cells of at most this many particles are put in id order by insertion
+
+
+@njit(cache=True, error_model="numpy")
+def cell_id_order(cell, ids, n, ncells, start, order):
+    """The permutation that puts the first ``n`` particles in (cell, id) order: the
+    counting sort of :func:`sorted_cells`, then each cell's particles by id (insertion
+    for a cell of at most :data:`SHORT_RUN`, nearly in order from the last build; else a
+    sort of its ids). 4 bytes a particle besides ``cell``, where a sort of 64-bit keys
+    ``cell * span + id`` holds the keys, the 8-byte permutation and the sort's buffer."""
+    sorted_cells(cell, 0, n, ncells, start, order)
+    for c in range(ncells):
+        a, b = start[c], start[c + 1]
+        if b - a <= SHORT_RUN:
+            for k in range(a + 1, b):
+                i = order[k]
+                key = ids[i]
+                m = k - 1
+                while m >= a and ids[order[m]] > key:
+                    order[m + 1] = order[m]
+                    m -= 1
+                order[m + 1] = i
+        else:
+            run = order[a:b].copy()
+            order[a:b] = run[np.argsort(ids[run])]
