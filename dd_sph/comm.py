@@ -21,6 +21,7 @@ and reduces over ranks itself (:func:`replay`, :func:`any_rank`): it calls the M
 library's C functions at the addresses :meth:`Comm.compiled` hands it.
 """
 import ctypes
+import faulthandler
 import math
 import os
 import sys
@@ -60,6 +61,17 @@ def launched():
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
 if not launched():
     os.environ.setdefault("OMPI_MCA_pml", "ob1")
+# A rank that crashes in compiled code (a segmentation fault, glibc aborting on a corrupt
+# heap) prints its Python stack, the file and line that called the code, and dies by the
+# signal, so that the launcher ends the job. Python's faulthandler writes without
+# allocating; installed before MPI_Init, it keeps these signals from Open MPI's handler
+# (``opal_signal``: a handler already there is not replaced), whose C backtrace names no
+# Python line and which allocates, which can deadlock in a heap that the crash corrupted.
+if not faulthandler.is_enabled() and sys.__stderr__ is not None:
+    try:
+        faulthandler.enable(file=sys.__stderr__)
+    except (OSError, ValueError):  # (a stream without a file descriptor: left alone)
+        pass
 from mpi4py import MPI  # noqa: E402  (MPI_Init reads the settings above)
 
 

@@ -119,6 +119,17 @@ def test_an_error_on_one_rank_alone_stops_the_job_within_seconds(tmp_path):
     assert "ERROR: deliberate refusal on rank 1 (met on rank 1 only" in err
 
 
+@pytest.mark.parametrize("nranks", [1, 2])
+def test_a_crash_in_native_code_prints_the_python_stack_and_ends_the_job(nranks):
+    # (Python's faulthandler, installed before MPI_Init: Open MPI's own handler prints a
+    # C backtrace only, and allocates, which can hang a rank whose heap is corrupt)
+    r = run_python([SCRIPTS / "native_crash.py"], nranks, timeout=120)
+    assert r.returncode != 0
+    assert "Fatal Python error: Segmentation fault" in r.stderr, r.stderr[-3000:]
+    assert "native_crash.py\", line 9" in r.stderr, r.stderr[-3000:]
+    assert "Process received signal" not in r.stderr + r.stdout
+
+
 LIST_OVERFLOW_ON_LAST_RANK = """
 import sys
 from mpi4py import MPI
