@@ -831,7 +831,13 @@ class HaloPlan:
         component of its source's shift. Only the images that a later stage sends to
         another rank are left: :meth:`build` makes no others."""
         nt = p.n_total
-        return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))
+        return np.flatnonzero(_is_mirror(self._lead[:nt], self.owner[:nt], p.n_local))
+
+
+def _is_mirror(lead, owner, n):
+    """Which rows (their leads and owners) :meth:`HaloPlan.mirrored` names: images of a
+    local (``owner`` below ``n``) whose shift's first nonzero component is negative."""
+    return (lead < 0) & (owner < n)
 
 
 def _copied_lead(lead, own):
@@ -849,7 +855,7 @@ def _lead_of(source, stage):
 def _mirrors(lead, owner, shift, n):
     """Which of a copy's sources (their leads and owners) would become images that
     :meth:`HaloPlan.mirrored` names, shifted by ``shift`` along the swap's axis."""
-    return (_copied_lead(lead, np.sign(shift)) < 0) & (owner < n)
+    return _is_mirror(_copied_lead(lead, np.sign(shift)), owner, n)
 
 
 def _bytes(packed):

@@ -74,19 +74,15 @@ MUTATIONS = [
          edits=[("dd_sph/comm.py", 'self._views(p, ("x",) * (xslot >= 0))',
                  'self._views(p, ())')],
          tests=["tests/test_halo.py", "-k", "one_rank"]),
-    dict(name="newton-mirrors-remote", what="a newton list leaves out the images of other "
-         "ranks' particles whose shift points down too (a pair across ranks on one rank only)",
-         edits=[("dd_sph/comm.py",
-                 "return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))",
-                 "return np.flatnonzero(self._lead[:nt] < 0)")],
+    dict(name="newton-mirrors-remote", what="a newton halo and list leave out the images "
+         "of other ranks' particles whose shift points down too (a pair across ranks on one "
+         "rank only)",
+         edits=[("dd_sph/comm.py", "    return (lead < 0) & (owner < n)", "    return lead < 0")],
          tests=["tests/test_halo.py", "tests/test_grids.py"]),
     dict(name="newton-mirrors-none", what="a newton list leaves no image out and the halo "
          "makes every image (a pair with an image of the rank's own particle twice)",
-         edits=[("dd_sph/comm.py",
-                 "return np.flatnonzero((self._lead[:nt] < 0) & (self.owner[:nt] < p.n_local))",
-                 "return np.flatnonzero((self._lead[:nt] < -1) & (self.owner[:nt] < p.n_local))"),
-                ("dd_sph/comm.py", "return (_copied_lead(lead, np.sign(shift)) < 0) & (owner < n)",
-                 "return (_copied_lead(lead, np.sign(shift)) < -1) & (owner < n)")],
+         edits=[("dd_sph/comm.py", "    return (lead < 0) & (owner < n)",
+                 "    return (lead < -1) & (owner < n)")],
          tests=["tests/test_neighbour_lists.py", "-k", "newton_list"]),
     dict(name="newton-images-dropped-before-sends", what="a newton halo leaves out its own "
          "down-shifted images along every dimension, also those a later dimension sends to "
