@@ -14,12 +14,12 @@ are printed, in microseconds.
 """
 import argparse
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
-import time  # noqa: E402
 
 from dd_sph import config  # noqa: E402
 from dd_sph.bench import NO_FILES  # noqa: E402
