@@ -72,7 +72,7 @@ from ..taylor_green import initial_field
 from ..threads import ChunkBuffers
 from . import sph_files
 from .base import Column, Field, ForceResult, Initial, Model, Observable, gravitational_energy
-from .sph_walls import SUMS, set_wall_motion, sph_wall_state, sph_wall_sums
+from .sph_walls import SUMS, eos_density, set_wall_motion, sph_wall_state, sph_wall_sums
 
 
 EOS_KINDS = ("linear", "tait")
@@ -626,12 +626,13 @@ def morris_lattice_factor(h_over_dx, kernel):
     return float(np.sum(lap * grid[:, 1] ** 2) / np.sum(w)) / 2.0
 
 
+@njit(cache=True)
 def equation_of_state_density(p, rho0, k, tait):
-    """The density of pressure ``p`` under the linear or Tait equation of state (Tait's
-    floored at 1e-6 rho0 below its lowest pressure, -rho0 k / 7)."""
-    if tait:
-        return rho0 * np.maximum(1.0 + 7.0 * p / (rho0 * k), 1e-6) ** (1.0 / 7.0)
-    return rho0 + p / k
+    """:func:`sph_walls.eos_density` of each pressure in ``p``."""
+    rho = np.empty(len(p))
+    for i in range(len(p)):
+        rho[i] = eos_density(p[i], rho0, k, tait)
+    return rho
 
 
 def hydrostatic_pressure(sites, blocks, gravity, rho0):

@@ -76,10 +76,20 @@ def sph_wall_sums(x, v, rho, p, fixed, nlocal, owner, mixed, mixed_first, h, wen
     add_chunks(buf, S, bounds, blocks, True)
 
 
+@njit(inline="always")
+def eos_density(p, rho0, k, tait):
+    """The equation of state inverted: the density of the pressure ``p`` (less the
+    background pressure), linear ``rho0 + p / k`` or Tait's ``rho0 (1 + 7 p / (rho0 k))^(1/7)``
+    (Monaghan 1994), floored at 1e-6 rho0 below Tait's lowest pressure, -rho0 k / 7."""
+    if tait:
+        return rho0 * max(1.0 + 7.0 * p / (rho0 * k), 1e-6) ** (1.0 / 7.0)
+    return rho0 + p / k
+
+
 @njit(cache=True, error_model="numpy")
 def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, pb, p, rho, vw):
-    """The wall locals' pressure, density (the equation of state inverted: linear
-    rho0 + (p - pb) / k, or Tait; ``pb`` the background pressure) and viscous velocity ``vw`` from their sums ``S``
+    """The wall locals' pressure, density (:func:`eos_density` of p - pb, ``pb`` the
+    background pressure) and viscous velocity ``vw`` from their sums ``S``
     (:func:`sph_wall_sums`); a fluid local's ``vw`` is its
     velocity."""
     for i in range(nlocal):
@@ -95,10 +105,7 @@ def sph_wall_state(S, fixed, v, nlocal, gravity, rho0, k, tait, clamp, pb, p, rh
         if clamp:
             pw = max(pw, 0.0)
         p[i] = pw
-        if tait:  # p = rho0 k / 7 ((rho / rho0)^7 - 1) + pb
-            rho[i] = rho0 * max(1.0 + 7.0 * (pw - pb) / (rho0 * k), 1e-6) ** (1.0 / 7.0)
-        else:
-            rho[i] = rho0 + (pw - pb) / k
+        rho[i] = eos_density(pw - pb, rho0, k, tait)
         for d in range(3):
             vw[i, d] = 2.0 * v[i, d] - S[i, 5 + d] / sw
 
