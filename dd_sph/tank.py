@@ -26,14 +26,16 @@ def frame_row(t, y, v, p, depth, rho0, g, dx):
     return (t, float(np.sqrt((speed ** 2).mean())), float(speed.max()), float(y.min()), ratio)
 
 
-def report_tank(out, folder, depth, rho0, gravity, floor, dx):
+def report_tank(out, folder, depth, rho0, gravity, origin, dx):
     """Every trajectory frame of ``folder`` against hydrostatics: tank.csv there and, printed
     to ``out``, up to ten frames (the last among them). ``gravity`` points along minus
-    one axis; ``floor`` is the tank's inner face across it."""
+    one axis; the tank's inner face across it, its floor, is at the box ``origin``'s
+    coordinate along it."""
     from .plot import Trajectory
 
     g = float(np.linalg.norm(gravity))
     axis = int(np.argmax(np.abs(gravity)))
+    floor = origin[axis]
     traj = Trajectory(folder)
     rows = []
     for k, t in enumerate(traj.times):

@@ -883,9 +883,7 @@ class SPH(Model):
         self.column_width = cfg.dam_break.column_width
         self.channel = cfg.channel.flow
         self.vortex = cfg.taylor_green.velocity
-        self.box_edge = cfg.box.edges[0]
-        self.depth, self.box_origin = cfg.tank.depth, cfg.box.origin
-        self.interior_y0, self.interior_height = cfg.box.origin[1], cfg.box.edges[1]
+        self.depth, self.inside = cfg.tank.depth, cfg.box  # ([box]: the tank's inside)
         self.dx = cfg.fluid.dx
         self.walls = cfg.walls
         # the list without the pairs of two fixed particles and the density's start values
@@ -1149,16 +1147,15 @@ class SPH(Model):
             from ..channel import report_channel
             drive = self.gravity[0] if self.channel == "poiseuille" else self.walls.moving[0].velocity[0]
             report_channel(out, folder, self.channel, drive, self.mu / self.rho0,
-                           self.interior_height, self.interior_y0, self.dx)
+                           self.inside.edges[1], self.inside.origin[1], self.dx)
         if self.depth > 0.0 and folder is not None:
             from ..tank import report_tank
-            axis = int(np.argmax(np.abs(self.gravity)))
-            report_tank(out, folder, self.depth, self.rho0, self.gravity, self.box_origin[axis],
+            report_tank(out, folder, self.depth, self.rho0, self.gravity, self.inside.origin,
                         self.dx)
         if self.vortex > 0.0:
             from ..taylor_green import report_decay
             t, ke = rows("time", "ke")
-            report_decay(out, folder, t, ke, self.mu / self.rho0, self.box_edge)
+            report_decay(out, folder, t, ke, self.mu / self.rho0, self.inside.edges[0])
         if self.column_width > 0:
             from ..dam_break import report_front
             t, x = rows("time", "front")
