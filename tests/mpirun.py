@@ -16,11 +16,15 @@ def mpiexec():
     raise RuntimeError("no mpiexec found: set DD_SPH_MPIEXEC")
 
 
+# what mpiexec needs here (root, more ranks than cores), and one Numba thread per rank
+MPI_ENV = dict(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+
+
 def run_python(args, nranks, timeout=300, mpiexec_args=(), **env_extra):
     """``mpiexec -n nranks python *args``, one Numba thread per rank unless ``env_extra``
     says otherwise; returns the CompletedProcess."""
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+    env = dict(os.environ, **MPI_ENV)
     env.update(env_extra)
     cmd = [mpiexec(), "-n", str(nranks), *mpiexec_args, sys.executable, *map(str, args)]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)

@@ -13,12 +13,10 @@ from pathlib import Path
 import h5py
 import pytest
 
-from mpirun import SCRIPTS, mpiexec, run_python
+from mpirun import MPI_ENV, SCRIPTS, mpiexec, run_python
 
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 SMALL = ["system.cells=[6, 5, 5]", "run.steps=40", "run.thermo_every=20"]
-MPI_ENV = dict(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
 
 
 def sets(*items):

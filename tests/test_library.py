@@ -9,12 +9,13 @@ from dd_sph import config
 from dd_sph.errors import UserError
 from dd_sph.simulation import Simulation
 
+from conftest import NO_FILES
+
 JOBS = Path(__file__).resolve().parents[1] / "jobs"
 LJ = ["system.cells=[4, 4, 4]", "output.every=25", "checkpoint.every=0", "run.thermo_every=50"]
 DAM = ["fluid.dx=0.0028575", "fluid.blocks[0].hi=[0.05715, 0.1143, 0.0142875]",
        "box.edges=[0.28575, 0.142875, 0.0142875]", "run.time=0.0", "output.every=10",
        "checkpoint.every=0", "run.thermo_every=10", "sph.density=\"continuity\""]
-NO_FILES = ["output.dir=\"\"", "output.every=0", "checkpoint.every=0"]
 
 
 def datasets(folder):
