@@ -59,11 +59,10 @@ def main(argv=None):
     messages = (none, np.zeros_like(plan[1]), plan[2], np.zeros((0, 3)), none,
                 np.zeros_like(plan[5])) + plan[6:]
     swaps = [s for stage in halo.stages for s in stage.remote]
-    width = plan[16].shape[1]
+    width = sum(a.shape[1] for a in arrays)  # (doubles a row of the message)
     buffers = [(np.zeros((len(s.src), width)), np.zeros((s.count, width)), s) for s in swaps]
     calls = {
-        "HaloPlan.forward (Python)":
-            lambda: halo.forward(p, fields, images=not sim.model.by_owner),
+        "HaloPlan.forward (Python)": lambda: sim.ghosts.forward(fields),  # (the step's)
         "comm.replay, messages only (compiled)":
             lambda: replay(arrays, xslot, messages, mpi, WHOLE),
         "Comm.exchange of the buffers (mpi4py)":
